@@ -1,0 +1,1 @@
+"""cadloc.alignment — see the issues for what lands here."""

@@ -1,0 +1,92 @@
+"""Small vector helpers shared by the feature recognisers (numpy only, metres and radians)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: angular tolerance for "parallel" and "perpendicular" (rad)
+ANGLE_TOL = 1e-4
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    n = np.linalg.norm(v)
+    return v / n if n > 0 else v
+
+
+def canonical(d: np.ndarray) -> np.ndarray:
+    """The direction d or -d, whichever has its first clearly non-zero component positive."""
+    d = unit(d)
+    for c in d:
+        if abs(c) > 1e-9:
+            return d if c > 0 else -d
+    return d
+
+
+def parallel(a: np.ndarray, b: np.ndarray, tol: float = ANGLE_TOL) -> bool:
+    """True when the lines of directions a and b are parallel (either sense)."""
+    return float(np.linalg.norm(np.cross(a, b))) < tol
+
+
+def perpendicular(a: np.ndarray, b: np.ndarray, tol: float = ANGLE_TOL) -> bool:
+    return abs(float(a @ b)) < tol
+
+
+def line_distance(p: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> float:
+    """Distance of point p from the line (origin, unit direction)."""
+    r = p - origin
+    return float(np.linalg.norm(r - (r @ direction) * direction))
+
+
+def foot_point(origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """The point of the line nearest the coordinate origin: a canonical point for a line."""
+    return origin - (origin @ direction) * direction
+
+
+def same_line(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray, tol: float) -> bool:
+    """Two lines coincide within `tol` metres (and ANGLE_TOL in direction)."""
+    return parallel(d1, d2) and line_distance(p2, p1, d1) < tol
+
+
+def perpendicular_basis(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors completing d to a right-handed orthonormal frame (u, v, d)."""
+    d = unit(d)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = unit(np.cross(helper, d))
+    v = np.cross(d, u)
+    return u, v
+
+
+def angular_span(angles: np.ndarray) -> float:
+    """How much of the circle a set of polar angles covers: 2 pi less the largest gap (rad)."""
+    if len(angles) < 2:
+        return 0.0
+    a = np.sort(np.mod(angles, 2 * np.pi))
+    gaps = np.diff(np.concatenate([a, [a[0] + 2 * np.pi]]))
+    return float(2 * np.pi - gaps.max())
+
+
+def cluster_lines(points: np.ndarray, directions: np.ndarray, tol: float) -> np.ndarray:
+    """Label lines (n points, n directions) so that coincident lines share a label; (n,) int.
+
+    Labels are given in order of first appearance; each line joins the first earlier line that
+    coincides with it (directions within ANGLE_TOL, distance below `tol` metres).
+    """
+    n = len(points)
+    labels = -np.ones(n, dtype=int)
+    if n == 0:
+        return labels
+    p = np.asarray(points, dtype=float)
+    d = np.array([canonical(x) for x in directions])
+    next_label = 0
+    for i in range(n):
+        if labels[i] >= 0:
+            continue
+        rest = np.flatnonzero(labels < 0)
+        par = np.linalg.norm(np.cross(d[rest], d[i]), axis=1) < ANGLE_TOL
+        r = p[rest] - p[i]
+        off = r - np.outer(r @ d[i], d[i])
+        same = par & (np.linalg.norm(off, axis=1) < tol)
+        labels[rest[same]] = next_label
+        next_label += 1
+    return labels

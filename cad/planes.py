@@ -1,0 +1,79 @@
+"""Planar faces grouped by plane, and the planes a part can rest on stably under gravity."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from .brep import BrepRecords
+from .geometry import perpendicular_basis
+
+#: the centre of mass must project this far inside the support polygon, as a share of its size
+STABILITY_MARGIN = 0.005
+
+
+@dataclass(frozen=True)
+class PlaneGroup:
+    """Coplanar planar faces with one outward `normal` (3,), their area-weighted centroid `point`,
+    total `area`, boundary `loops` (each face's outer loop first) and loops per face."""
+
+    normal: np.ndarray
+    point: np.ndarray
+    area: float
+    loops: tuple[np.ndarray, ...]
+    face_loops: tuple[int, ...]
+    faces: tuple[int, ...]
+
+
+def plane_groups(rec: BrepRecords, tol: float) -> list[PlaneGroup]:
+    """Group the planar faces by (outward normal, offset), largest area first."""
+    groups: list[list] = []
+    for f in rec.faces:
+        if f.kind != "plane" or f.area <= 0:
+            continue
+        offset = float(f.normal @ f.centroid)
+        for g in groups:
+            if g[0] @ f.normal > 1 - 1e-9 and abs(g[1] - offset) < tol:
+                g[2].append(f)
+                break
+        else:
+            groups.append([f.normal, offset, [f]])
+    out = []
+    for normal, _, faces in groups:
+        area = sum(f.area for f in faces)
+        point = sum(f.area * f.centroid for f in faces) / area
+        loops = tuple(lp.points for f in faces for lp in f.loops)
+        out.append(PlaneGroup(normal, point, area, loops, tuple(len(f.loops) for f in faces),
+                              tuple(f.index for f in faces)))
+    out.sort(key=lambda g: (-round(g.area, 12), tuple(np.round(g.normal, 9)), round(float(g.normal @ g.point), 9)))
+    return out
+
+
+def resting_planes(groups: list[PlaneGroup], rec: BrepRecords, center_of_mass: np.ndarray,
+                   tol: float) -> list[int]:
+    """Indices of the plane groups the part can stand on, gravity along their outward normal.
+
+    A plane qualifies when the whole part lies on its inner side (it is a supporting plane) and the
+    centre of mass projects inside the convex hull of the contact (the group's boundary) with a margin.
+    """
+    all_pts = np.vstack([f.boundary for f in rec.faces if len(f.boundary)])
+    out = []
+    for k, g in enumerate(groups):
+        offset = float(g.normal @ g.point)
+        if (all_pts @ g.normal).max() > offset + tol:
+            continue
+        u, v = perpendicular_basis(g.normal)
+        contact = np.vstack(g.loops)
+        xy = np.column_stack([contact @ u, contact @ v])
+        try:
+            hull = ConvexHull(xy)
+        except (QhullError, ValueError):
+            continue
+        c = np.array([center_of_mass @ u, center_of_mass @ v])
+        size = float(np.sqrt(hull.volume))
+        margin = STABILITY_MARGIN * size
+        if np.all(hull.equations[:, :2] @ c + hull.equations[:, 2] <= -margin):
+            out.append(k)
+    return out

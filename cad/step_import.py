@@ -1,0 +1,236 @@
+"""Reading STEP bytes with the OpenCascade kernel (XDE reader): parts, assembly instances, units.
+
+The kernel converts the file's length unit to its session unit on transfer; we pin that session unit
+to millimetres and scale millimetres to metres once, when geometry leaves the kernel (`MM`).
+Kernel (OCP) types stay inside `cad/`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import EmptyStepFile, NoSolidError, NotStepFile, StepReadError, TruncatedStepFile
+from .model import Pose
+
+#: metres per kernel length unit (the session unit is pinned to millimetres below)
+MM = 1e-3
+
+_MAGIC = b"ISO-10303-21"
+_TRAILER = b"END-ISO-10303-21"
+
+
+@dataclass
+class StepInstance:
+    """One part to extract: a kernel shape in its own frame, placed in the file's world frame.
+
+    `path` is the instance path in the assembly tree ("0" for a lone part, "0/2/1" nested);
+    `placement` is in metres; `shape` is an OCP TopoDS_Shape in kernel units (mm).
+    """
+
+    path: str
+    name: str
+    product: str
+    placement: Pose
+    shape: object
+    prototype_key: int
+
+
+@dataclass
+class StepDocument:
+    """What a STEP file holds: its SHA-256, its declared length unit, and the parts to extract."""
+
+    sha256: str
+    source_units: str
+    instances: list[StepInstance]
+
+
+@contextmanager
+def quiet_stdout():
+    """Send what the kernel prints to stdout (transfer statistics) to stderr for the duration."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def sniff(data: bytes, source: str) -> None:
+    """Reject what is plainly not a complete STEP file before the kernel sees it.
+
+    This looks only at the ISO-10303-21 framing (header magic and trailer), never at entities.
+    """
+    if not data.strip():
+        raise EmptyStepFile(source)
+    head = data[:4096].lstrip()
+    if not head.startswith(_MAGIC):
+        raise NotStepFile(source)
+    if _TRAILER not in data[-4096:]:
+        raise TruncatedStepFile(source)
+
+
+def _unit_name(raw: str) -> str:
+    raw = raw.strip().lower()
+    table = {"millimetre": "mm", "millimeter": "mm", "mm": "mm", "metre": "m", "meter": "m", "m": "m",
+             "centimetre": "cm", "centimeter": "cm", "inch": "inch", "in": "inch", "foot": "ft",
+             "feet": "ft", "ft": "ft", "micrometre": "um", "micron": "um"}
+    return table.get(raw, raw or "mm")
+
+
+def _label_name(label) -> str:
+    from OCP.TDataStd import TDataStd_Name
+
+    attr = TDataStd_Name()
+    if label.FindAttribute(TDataStd_Name.GetID_s(), attr):
+        return attr.Get().ToExtString()
+    return ""
+
+
+def _location_pose(loc) -> Pose:
+    trsf = loc.Transformation()
+    m = np.eye(4)
+    for i in range(3):
+        for j in range(4):
+            m[i, j] = trsf.Value(i + 1, j + 1)
+    m[:3, 3] *= MM
+    return Pose.from_matrix(m)
+
+
+def _solids(shape) -> list:
+    from OCP.TopAbs import TopAbs_SOLID
+    from OCP.TopExp import TopExp_Explorer
+
+    out = []
+    exp = TopExp_Explorer(shape, TopAbs_SOLID)
+    while exp.More():
+        out.append(exp.Current())
+        exp.Next()
+    return out
+
+
+def _init_kernel_units() -> None:
+    from OCP.Interface import Interface_Static
+    from OCP.STEPControl import STEPControl_Controller
+
+    STEPControl_Controller.Init_s()
+    # Other code in the process (cadquery's exporter, for one) may leave this static changed.
+    Interface_Static.SetCVal_s("xstep.cascade.unit", "MM")
+
+
+def read_step_bytes(data: bytes, source: str = "<bytes>") -> StepDocument:
+    """Read STEP bytes into parts to extract, in the file's world frame, lengths converted to metres.
+
+    Raises EmptyStepFile, NotStepFile, TruncatedStepFile, StepReadError or NoSolidError.
+    """
+    sniff(data, source)
+    fd, tmp = tempfile.mkstemp(suffix=".step")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        return _read_path(tmp, data, source)
+    finally:
+        os.unlink(tmp)
+
+
+def _read_path(path: str, data: bytes, source: str) -> StepDocument:
+    from OCP.IFSelect import IFSelect_RetDone
+    from OCP.STEPCAFControl import STEPCAFControl_Reader
+    from OCP.TCollection import TCollection_ExtendedString
+    from OCP.TColStd import TColStd_SequenceOfAsciiString
+    from OCP.TDF import TDF_LabelSequence
+    from OCP.TDocStd import TDocStd_Document
+    from OCP.UnitsMethods import UnitsMethods_LengthUnit
+    from OCP.XCAFDoc import XCAFDoc_DocumentTool
+
+    _init_kernel_units()
+    doc = TDocStd_Document(TCollection_ExtendedString("XmlOcaf"))
+    XCAFDoc_DocumentTool.SetLengthUnit_s(doc, 1.0, UnitsMethods_LengthUnit.UnitsMethods_LengthUnit_Millimeter)
+    reader = STEPCAFControl_Reader()
+    reader.SetNameMode(True)
+    reader.SetColorMode(False)
+    reader.SetLayerMode(False)
+    reader.SetPropsMode(False)
+    reader.SetGDTMode(False)
+    reader.SetMatMode(False)
+    reader.SetViewMode(False)
+    if reader.ReadFile(path) != IFSelect_RetDone:
+        raise StepReadError(source, "the STEP kernel could not parse the file")
+    lengths, angles, solid_angles = (TColStd_SequenceOfAsciiString() for _ in range(3))
+    reader.Reader().FileUnits(lengths, angles, solid_angles)
+    units = [lengths.Value(i).ToCString() for i in range(1, lengths.Length() + 1)]
+    if not reader.Transfer(doc):
+        raise StepReadError(source, "the STEP kernel could not transfer the file's geometry")
+
+    shape_tool = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
+    free = TDF_LabelSequence()
+    shape_tool.GetFreeShapes(free)
+    sha = hashlib.sha256(data).hexdigest()
+    stem = os.path.splitext(os.path.basename(source))[0] or "part"
+    instances: list[StepInstance] = []
+    for i in range(1, free.Length() + 1):
+        _walk(free.Value(i), None, str(i - 1), "", stem, instances)
+    if not instances:
+        raise NoSolidError(source)
+    _disambiguate_names(instances)
+    return StepDocument(sha, _unit_name(units[0]) if units else "mm", instances)
+
+
+def _walk(label, location, path: str, instance_name: str, stem: str, out: list[StepInstance]) -> None:
+    """Flatten the assembly tree below `label`, composing locations."""
+    from OCP.TDF import TDF_Label, TDF_LabelSequence
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.XCAFDoc import XCAFDoc_ShapeTool
+
+    location = location if location is not None else TopLoc_Location()
+    if XCAFDoc_ShapeTool.IsAssembly_s(label):
+        components = TDF_LabelSequence()
+        XCAFDoc_ShapeTool.GetComponents_s(label, components, False)
+        for k in range(1, components.Length() + 1):
+            comp = components.Value(k)
+            ref = TDF_Label()
+            XCAFDoc_ShapeTool.GetReferredShape_s(comp, ref)
+            loc = location.Multiplied(XCAFDoc_ShapeTool.GetLocation_s(comp))
+            _walk(ref, loc, f"{path}/{k - 1}", _label_name(comp) or _label_name(ref), stem, out)
+        return
+    shape = XCAFDoc_ShapeTool.GetShape_s(label)
+    product = _label_name(label) or stem
+    # The label's own shape may carry a location of its own: keep the geometry in the product's
+    # frame and move that location into the placement.
+    own = shape.Location()
+    placement_loc = location.Multiplied(own)
+    proto = shape.Located(TopLoc_Location())
+    solids = _solids(proto)
+    if not solids:
+        return
+    if instance_name or len(solids) == 1:
+        out.append(StepInstance(path, instance_name or product, product, _location_pose(placement_loc),
+                                proto, _shape_key(proto)))
+        return
+    # A lone shape made of several solids: one part per solid.
+    for s, solid in enumerate(solids):
+        out.append(StepInstance(f"{path}:{s}", f"{product}#{s}", product, _location_pose(placement_loc),
+                                solid, _shape_key(solid)))
+
+
+def _shape_key(shape) -> int:
+    """Identity of the underlying geometry, so that repeated instances of a product share extraction."""
+    return shape.TShape().__hash__()
+
+
+def _disambiguate_names(instances: list[StepInstance]) -> None:
+    seen: dict[str, int] = {}
+    for inst in instances:
+        seen[inst.name] = seen.get(inst.name, 0) + 1
+    for inst in instances:
+        if seen[inst.name] > 1:
+            inst.name = f"{inst.name}@{inst.path}"

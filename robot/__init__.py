@@ -1,0 +1,1 @@
+"""cadloc.robot — see the issues for what lands here."""
