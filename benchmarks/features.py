@@ -1,0 +1,79 @@
+"""Feature extraction time against the bare kernel read of the same STEP file.
+
+For every NIST file: the bare read (the same XDE reader and settings our import uses: ReadFile and
+Transfer, nothing else), our full feature extraction (read included, mesh excluded), and the mesh
+alone, each the best of --repeat runs in this process. The target: extraction adds at most 25% to the
+bare read on the largest files, i.e. bare / ours >= 0.8.
+
+    .venv/bin/python benchmarks/features.py [--repeat 3] [--dir ../shared/data/nist]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from cadloc.cad.features import ExtractOptions, extract_step_bytes
+from cadloc.cad.mesh import tessellate
+from cadloc.cad.step_import import _init_kernel_units, quiet_stdout, read_step_bytes
+
+TARGET = 1 / 1.25
+
+
+def bare_read(path: Path) -> None:
+    from OCP.STEPCAFControl import STEPCAFControl_Reader
+    from OCP.TCollection import TCollection_ExtendedString
+    from OCP.TDocStd import TDocStd_Document
+
+    _init_kernel_units()
+    doc = TDocStd_Document(TCollection_ExtendedString("XmlOcaf"))
+    reader = STEPCAFControl_Reader()
+    reader.SetNameMode(True)
+    for off in (reader.SetColorMode, reader.SetLayerMode, reader.SetPropsMode, reader.SetGDTMode,
+                reader.SetMatMode, reader.SetViewMode):
+        off(False)
+    reader.ReadFile(str(path))
+    reader.Transfer(doc)
+
+
+def best(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dir", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "nist"))
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    files = sorted(Path(args.dir).glob("*.stp"))
+    rows = []
+    with quiet_stdout():
+        for f in files:
+            data = f.read_bytes()
+            bare = best(lambda: bare_read(f), args.repeat)
+            ours = best(lambda: extract_step_bytes(data, f.name, ExtractOptions(mesh=False)), args.repeat)
+            shape = read_step_bytes(data, f.name).instances[0].shape
+            mesh = best(lambda: tessellate(shape), 1)
+            rows.append((f.name, len(data), bare, ours, mesh))
+    print(f"{'file':<28}{'bytes':>9}{'bare s':>9}{'ours s':>9}{'added':>8}{'mesh s':>9}")
+    for name, size, bare, ours, mesh in rows:
+        print(f"{name:<28}{size:>9}{bare:>9.3f}{ours:>9.3f}{(ours - bare) / bare:>8.0%}{mesh:>9.3f}")
+    largest = sorted(rows, key=lambda r: -r[1])[:2]
+    bare = sum(r[2] for r in largest)
+    ours = sum(r[3] for r in largest)
+    print(f"largest two files ({', '.join(r[0] for r in largest)}): bare {bare:.3f} s, ours {ours:.3f} s, "
+          f"extraction adds {(ours - bare) / bare:.0%} (target at most 25%)")
+    print(json.dumps({"benchmark": "features", "ours": round(ours, 4), "baseline": round(bare, 4),
+                      "baseline_name": "bare XDE read and transfer (STEPCAFControl_Reader), same files",
+                      "unit": "s", "ratio": round(bare / ours, 4), "target": TARGET}))
+
+
+if __name__ == "__main__":
+    main()
