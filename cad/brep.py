@@ -344,19 +344,30 @@ def _inside_loops(xy: np.ndarray, loops: list[np.ndarray]) -> bool:
 class SegmentProbe:
     """Does a short segment cross the part's boundary? (points in metres)
 
-    Planar faces are tested in numpy against their sampled outlines; a segment that meets a curved
-    face's bounding box falls back to the kernel's point classification of its two ends.
+    Candidate faces come from bounding boxes. Planar faces are tested in numpy against their
+    sampled outlines; a segment along a surface of revolution's own axis meets it only at a cone's
+    apex; any other curved face is intersected exactly by the kernel, one face at a time.
     """
 
     def __init__(self, shape, rec: "BrepRecords") -> None:
+        from OCP.TopAbs import TopAbs_FACE
+        from OCP.TopExp import TopExp_Explorer
+        from OCP.TopoDS import TopoDS
+
         self._shape = shape
         self._rec = rec
         self._classifier = None
+        self._faces = []
+        exp = TopExp_Explorer(shape, TopAbs_FACE)
+        while exp.More():
+            self._faces.append(TopoDS.Face_s(exp.Current()))
+            exp.Next()
         bounds = [f.boundary for f in rec.faces]
         pad = 1e-6
         self._lo = np.array([b.min(axis=0) if len(b) else np.full(3, np.inf) for b in bounds]) - pad
         self._hi = np.array([b.max(axis=0) if len(b) else np.full(3, -np.inf) for b in bounds]) + pad
         self._planar_loops: dict[int, tuple] = {}
+        self._intersectors: dict[int, object] = {}
 
     def _loops2d(self, f: FaceRec) -> tuple:
         cached = self._planar_loops.get(f.index)
@@ -369,42 +380,54 @@ class SegmentProbe:
             self._planar_loops[f.index] = cached
         return cached
 
+    def _kernel_hits(self, index: int, start: np.ndarray, direction: np.ndarray, length: float) -> int:
+        from OCP.gp import gp_Dir, gp_Lin, gp_Pnt
+        from OCP.IntCurvesFace import IntCurvesFace_Intersector
+
+        inter = self._intersectors.get(index)
+        if inter is None:
+            inter = IntCurvesFace_Intersector(self._faces[index], 1e-7)
+            self._intersectors[index] = inter
+        inter.Perform(gp_Lin(gp_Pnt(*(start / MM)), gp_Dir(*direction)), 0.0, length / MM)
+        return inter.NbPnt() if inter.IsDone() else 0
+
+    def _plane_hit(self, f: FaceRec, start: np.ndarray, end: np.ndarray) -> bool:
+        n = f.normal
+        off = float(n @ f.centroid)
+        a, b = float(n @ start) - off, float(n @ end) - off
+        if a * b > 0 or a == b:
+            return False
+        x = start + (a / (a - b)) * (end - start)
+        u, v, loops = self._loops2d(f)
+        return _inside_loops(np.array([x @ u, x @ v]), loops)
+
     def crosses(self, start: np.ndarray, end: np.ndarray) -> bool:
+        """True when the segment from `start` to `end` crosses the boundary an odd number of times."""
         lo, hi = np.minimum(start, end), np.maximum(start, end)
         hit = np.flatnonzero(np.all((self._lo <= hi) & (self._hi >= lo), axis=1))
-        curved = False
         seg = end - start
         seg_len = float(np.linalg.norm(seg))
         seg_dir = seg / seg_len
+        count = 0
+        apexes: list[np.ndarray] = []  # a drill point split into several cone faces is one crossing
         for i in hit:
             f = self._rec.faces[i]
-            if f.kind != "plane":
-                if f.axis_dir is not None and f.kind in ("cylinder", "cone", "torus", "revolution") \
-                        and np.linalg.norm(np.cross(f.axis_dir, seg_dir)) < 1e-6:
-                    r = start - f.axis_point
-                    if np.linalg.norm(r - (r @ f.axis_dir) * f.axis_dir) < 1e-6:
-                        # A segment along a surface of revolution's own axis meets it only at a
-                        # cone's apex (a drill point).
-                        if f.kind == "cone":
-                            s_apex = float((f.apex - start) @ seg_dir)
-                            if -1e-9 <= s_apex <= seg_len + 1e-9:
-                                return True
-                        continue
-                curved = True
+            if f.kind == "plane":
+                count += self._plane_hit(f, start, end)
                 continue
-            n = f.normal
-            off = float(n @ f.centroid)
-            a, b = float(n @ start) - off, float(n @ end) - off
-            if a * b > 0 or a == b:
-                continue
-            x = start + (a / (a - b)) * (end - start)
-            u, v, loops = self._loops2d(f)
-            if _inside_loops(np.array([x @ u, x @ v]), loops):
-                return True
-        if curved:
-            inside = self.inside(np.array([start, end]))
-            return bool(inside[0] != inside[1])
-        return False
+            if f.axis_dir is not None and f.kind in ("cylinder", "cone", "torus", "revolution") \
+                    and np.linalg.norm(np.cross(f.axis_dir, seg_dir)) < 1e-6:
+                r = start - f.axis_point
+                if np.linalg.norm(r - (r @ f.axis_dir) * f.axis_dir) < 1e-6:
+                    if f.kind == "cone":
+                        s_apex = float((f.apex - start) @ seg_dir)
+                        if -1e-9 <= s_apex <= seg_len + 1e-9:
+                            apexes.append(f.apex)
+                    continue
+            count += self._kernel_hits(i, start, seg_dir, seg_len)
+        if apexes:
+            count += len(np.unique(np.round(np.array(apexes) / 1e-7).astype(np.int64), axis=0))
+        return count % 2 == 1
 
     def inside(self, points: np.ndarray) -> np.ndarray:
         """(n, 3) points in metres -> (n,) bool, True where the point is in the material."""
