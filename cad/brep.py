@@ -354,9 +354,7 @@ class SegmentProbe:
         from OCP.TopExp import TopExp_Explorer
         from OCP.TopoDS import TopoDS
 
-        self._shape = shape
         self._rec = rec
-        self._classifier = None
         self._faces = []
         exp = TopExp_Explorer(shape, TopAbs_FACE)
         while exp.More():
@@ -428,17 +426,3 @@ class SegmentProbe:
         if apexes:
             count += len(np.unique(np.round(np.array(apexes) / 1e-7).astype(np.int64), axis=0))
         return count % 2 == 1
-
-    def inside(self, points: np.ndarray) -> np.ndarray:
-        """(n, 3) points in metres -> (n,) bool, True where the point is in the material."""
-        from OCP.BRepClass3d import BRepClass3d_SolidClassifier
-        from OCP.gp import gp_Pnt
-        from OCP.TopAbs import TopAbs_IN
-
-        if self._classifier is None:
-            self._classifier = BRepClass3d_SolidClassifier(self._shape)
-        out = np.zeros(len(points), dtype=bool)
-        for i, p in enumerate(np.asarray(points, dtype=float) / MM):
-            self._classifier.Perform(gp_Pnt(*p), 1e-6)
-            out[i] = self._classifier.State() == TopAbs_IN
-        return out

@@ -140,7 +140,7 @@ def face_plate(dims: CranfieldDims = CranfieldDims()):
 
 def _stack(sections):
     """Stack prisms along +z: each section is (sketch builder, length)."""
-    from build123d import BuildPart, BuildSketch, Locations, extrude, Plane as BPlane
+    from build123d import BuildPart, BuildSketch, extrude, Plane as BPlane
 
     with BuildPart() as bp:
         z = 0.0
@@ -213,8 +213,7 @@ def pendulum(dims: CranfieldDims = CranfieldDims()):
 
 
 def pendulum_head(dims: CranfieldDims = CranfieldDims()):
-    from build123d import BuildPart, Cylinder, Locations, Mode, Align, chamfer
-    from build123d import Axis as BAxis
+    from build123d import Align, BuildPart, Cylinder, Mode, chamfer
 
     with BuildPart() as bp:
         Cylinder(dims.head_diameter / 2, dims.head_thickness, align=(Align.CENTER, Align.CENTER, Align.MIN))

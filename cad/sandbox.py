@@ -15,7 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .errors import (ERROR_TYPES, CadError, FeatureExtractionError, KernelCrash, KernelMemoryError,
+from .errors import (ERROR_TYPES, FeatureExtractionError, KernelCrash, KernelMemoryError,
                      KernelTimeout, StepFileNotFound)
 from .features import ExtractOptions
 from .model import PartFeatures
@@ -74,5 +74,3 @@ def extract_file(path: str | Path, options: ExtractOptions = ExtractOptions(),
         raise StepFileNotFound(str(path), "no such readable file") from None
     return extract_sandboxed(data, str(path), options, timeout, memory_mb)
 
-
-__all__ = ["extract_sandboxed", "extract_file", "CadError"]

@@ -26,7 +26,7 @@ def test_a_cube_has_24_rotations(tmp_path):
 
 
 def test_a_tall_thin_wedge_cannot_stand_on_its_small_end(tmp_path):
-    from build123d import Box, BuildPart, Locations, Mode
+    from build123d import Box, BuildPart, Locations
 
     # an L: a 60 x 10 foot with a 10 x 10 x 80 post at one end; standing on the post's top, the
     # centre of mass (over the foot) is outside the post's 10 x 10 top face
