@@ -30,7 +30,9 @@ fi
 stamp=.venv/.cadloc-installed
 want=$(sha256sum pyproject.toml | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || ! .venv/bin/python -c 'import cadloc.cad' 2>/dev/null; then
-  .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -e ".[test]"
+  log=.venv/install.log
+  echo "bootstrap: installing cadloc and its dependencies into .venv (log: $log)" >&2
+  { .venv/bin/python -m pip install -q --upgrade pip && .venv/bin/python -m pip install -q -e ".[test]"; } \
+    >"$log" 2>&1 || { tail -40 "$log" >&2; exit 1; }
   echo "$want" > "$stamp"
 fi
