@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .model import Pose
+from .model import PartFeatures, Pose
 
 
 @dataclass(frozen=True)
@@ -247,17 +247,9 @@ def _pose(x: float, y: float, z: float, rot: Rotation | None = None) -> Pose:
     return Pose(np.array([x, y, z]) * 1e-3, q)
 
 
-def cranfield_assembly(dims: CranfieldDims = CranfieldDims()) -> CranfieldAssembly:
-    """Build every part and place it as designed."""
-    products = {
-        "face_plate": face_plate(dims).wrapped,
-        "round_peg": round_peg(dims).wrapped,
-        "square_peg": square_peg(dims).wrapped,
-        "shaft": shaft(dims).wrapped,
-        "separator": separator(dims).wrapped,
-        "pendulum": pendulum(dims).wrapped,
-        "pendulum_head": pendulum_head(dims).wrapped,
-    }
+def cranfield_layout(dims: CranfieldDims = CranfieldDims()) -> tuple[list[tuple[str, str, Pose]], list[tuple[str, tuple[str, ...]]]]:
+    """The designed instances (name, product, placement in m) and the assembly sequence (part onto
+    targets), without building any geometry (no kernel)."""
     t = dims.thickness
     cx, cy = dims.shaft_hole_at
     rx, ry = dims.round_holes_at
@@ -287,6 +279,21 @@ def cranfield_assembly(dims: CranfieldDims = CranfieldDims()) -> CranfieldAssemb
         ("plate_top", ("shaft", "round_peg_left", "round_peg_right", "square_peg_left", "square_peg_right")),
         ("pendulum_head", ("pendulum",)),
     ]
+    return instances, sequence
+
+
+def cranfield_assembly(dims: CranfieldDims = CranfieldDims()) -> CranfieldAssembly:
+    """Build every part and place it as designed."""
+    products = {
+        "face_plate": face_plate(dims).wrapped,
+        "round_peg": round_peg(dims).wrapped,
+        "square_peg": square_peg(dims).wrapped,
+        "shaft": shaft(dims).wrapped,
+        "separator": separator(dims).wrapped,
+        "pendulum": pendulum(dims).wrapped,
+        "pendulum_head": pendulum_head(dims).wrapped,
+    }
+    instances, sequence = cranfield_layout(dims)
     return CranfieldAssembly(products, instances, sequence, "plate_bottom", dims)
 
 
@@ -304,3 +311,27 @@ def write_cranfield(out_dir: str | Path, dims: CranfieldDims = CranfieldDims()) 
     for name, shape in asm.products.items():
         paths[name] = write_step(out / f"{name}.step", {name: shape})
     return paths
+
+
+def cranfield_features(dims: CranfieldDims = CranfieldDims(), timeout: float = 300.0) -> dict[str, PartFeatures]:
+    """Features (with meshes) of every Cranfield product, read back from the STEP files they are
+    written to, by product name. The kernel runs in a child process (`sandbox`)."""
+    from .sandbox import run_in_child
+
+    return run_in_child({"task": "cranfield", "dims": dims}, "cranfield", timeout)
+
+
+def _cranfield_task(dims: CranfieldDims) -> dict:
+    """Child-process side of `cranfield_features`."""
+    import tempfile
+
+    from .features import ExtractOptions, extract_step_bytes
+
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = write_cranfield(tmp, dims)
+        out = {}
+        for name, path in paths.items():
+            if name != "assembly":
+                [pf] = extract_step_bytes(path.read_bytes(), path.name, ExtractOptions(mesh=True))
+                out[name] = pf
+    return out

@@ -38,7 +38,14 @@ def _limit_memory(memory_mb: int):
 def extract_sandboxed(data: bytes, source: str = "<bytes>", options: ExtractOptions = ExtractOptions(),
                       timeout: float = DEFAULT_TIMEOUT, memory_mb: int = DEFAULT_MEMORY_MB) -> list[PartFeatures]:
     """`features.extract_step_bytes` in a child process; the same result or the same `CadError`."""
-    request = pickle.dumps({"data": data, "source": source, "options": options})
+    request = {"data": data, "source": source, "options": options}
+    return run_in_child(request, source, timeout, memory_mb)
+
+
+def run_in_child(request: dict, source: str, timeout: float = DEFAULT_TIMEOUT,
+                 memory_mb: int = DEFAULT_MEMORY_MB):
+    """Run one worker request (see `worker.main`) in a fresh, limited child process."""
+    request = pickle.dumps(request)
     try:
         proc = subprocess.run([sys.executable, "-m", "cadloc.cad.worker"], input=request,
                               capture_output=True, timeout=timeout,

@@ -19,7 +19,12 @@ def main() -> int:
     from .features import extract_step_bytes
 
     try:
-        result = ("ok", extract_step_bytes(request["data"], request["source"], request["options"]))
+        if request.get("task") == "cranfield":
+            from .cranfield import _cranfield_task
+
+            result = ("ok", _cranfield_task(request["dims"]))
+        else:
+            result = ("ok", extract_step_bytes(request["data"], request["source"], request["options"]))
     except CadError as exc:
         result = ("error", (type(exc).__name__, exc.detail))
     except MemoryError:

@@ -1,0 +1,50 @@
+"""How far a corrected pose is from the truth, as the contract judges it: relative to the part's
+target, modulo the part's symmetry, and outside its free degrees of freedom (a free spin is turned
+to the truth before measuring). Positions are compared at the centre of mass (m), angles are geodesic
+(rad); roll, pitch, yaw are the xyz Euler angles of the remaining rotation error."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from cadloc.cad.model import Pose
+
+from .frames import spin, twist_angle
+from .parts import PartGeometry
+
+
+@dataclass(frozen=True)
+class PoseError:
+    position: float
+    angle: float
+    rpy: np.ndarray
+
+
+def pose_error(est: Pose, true: Pose, geom: PartGeometry,
+               spin_axes: list[tuple[np.ndarray, np.ndarray]] = ()) -> PoseError:
+    """Error of `est` against `true` (both in one frame); `spin_axes` (point, direction) in that frame
+    are free spins of the estimate, turned in order to the truth. The part's continuous symmetry axis
+    is always free."""
+    rt, pt = true.rotation, true.position
+    com_t = rt.apply(geom.com) + pt
+    c = geom.sym_center
+    best = None
+    for i in range(len(geom.sym_rotations)):
+        r = est.rotation * geom.sym_rotations[i]
+        p = est.position + est.rotation.apply(c) - r.apply(c)
+        lines = list(spin_axes)
+        if geom.sym_axis is not None:
+            lines.append(None)
+        for line in lines:
+            q, u = line if line is not None else (r.apply(c) + p, r.apply(geom.sym_axis))
+            rr, pp = spin(r, p, q, u, twist_angle(rt * r.inv(), u))
+            r, p = rr[0], pp[0]
+        err = r * rt.inv()
+        ang = float(err.magnitude())
+        pos = float(np.linalg.norm(r.apply(geom.com) + p - com_t))
+        if best is None or (ang, pos) < (best.angle, best.position):
+            best = PoseError(pos, ang, err.as_euler("xyz"))
+    return best

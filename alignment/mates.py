@@ -1,0 +1,267 @@
+"""Which features of a part mate with which features of its targets, for a given world pose.
+
+A mate is a plane contact (normals opposite, planes coincident, regions overlapping), a flush pair
+(normals equal, planes coincident, regions adjacent), or an axis mate: a peg in a hole or a hole over a
+hole, coaxial, of compatible section (round or polygonal, within the radial clearance) and overlapping
+(or, for two holes, meeting) along the axis. All positions in metres, world frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .parts import AxisFeature, PartGeometry
+
+ANGLE_TOL = 1e-4          # rad: normals / axes parallel
+PLANE_TOL = 1e-5          # m: planes coincident
+AXIAL_TOL = 1e-4          # m: segments overlap / holes meet
+FLUSH_GAP = 5e-3          # m: flush faces must be this close in their plane
+MIN_OVERLAP_SAMPLES = 2   # region samples of the smaller face that must lie on the other
+
+
+@dataclass(frozen=True)
+class Placed:
+    """A part at a world pose: its geometry, rotation, position, and the world line (point, direction)
+    about which its pose is still free, if any."""
+
+    name: str
+    geom: PartGeometry
+    rotation: Rotation
+    position: np.ndarray
+    spin_axis: tuple[np.ndarray, np.ndarray] | None = None
+
+    def to_world(self, x: np.ndarray) -> np.ndarray:
+        return self.rotation.apply(x) + self.position
+
+    def to_local(self, x: np.ndarray) -> np.ndarray:
+        return self.rotation.inv().apply(np.asarray(x) - self.position)
+
+    @cached_property
+    def world_normals(self) -> np.ndarray:
+        return self.rotation.apply(self.geom.normals) if len(self.geom.normals) else np.zeros((0, 3))
+
+    @cached_property
+    def world_offsets(self) -> np.ndarray:
+        if not len(self.geom.normals):
+            return np.zeros(0)
+        return np.einsum("ij,ij->i", self.world_normals, self.to_world(self.geom.points))
+
+    @cached_property
+    def world_axes(self) -> tuple[np.ndarray, np.ndarray]:
+        """(k, 3) points and (k, 3) directions of the axis features in the world."""
+        ax = self.geom.axes
+        if not ax:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        return (self.to_world(np.array([a.point for a in ax])),
+                self.rotation.apply(np.array([a.direction for a in ax])))
+
+
+@dataclass(frozen=True)
+class AxisPair:
+    """How a part axis feature can mate with a target axis feature: `kind` "hole" (round, spin free) or
+    "polygon" (orientation fixed modulo `step`), the radial `clearance` (m), and for polygons the angle
+    `offset` between the two x_dirs that makes the sections line up (0, or pi/2 for swapped sides)."""
+
+    kind: str
+    clearance: float
+    step: float = 0.0
+    offsets: tuple[float, ...] = (0.0,)
+
+
+def axis_pair(f: AxisFeature, g: AxisFeature, max_clearance: float) -> AxisPair | None:
+    """Whether part feature f can be coaxial with target feature g (None if not)."""
+    if f.role == "peg" and g.role == "peg":
+        return None
+    if f.role == "hole" and g.role == "hole":
+        if f.shape == g.shape == "round" and abs(f.radius - g.radius) <= max_clearance:
+            return AxisPair("hole", abs(f.radius - g.radius) + AXIAL_TOL)
+        if f.shape == g.shape == "polygon":
+            return _polygon_pair(f, g, max_clearance, either=True)
+        return None
+    peg, hole = (f, g) if f.role == "peg" else (g, f)
+    if peg.shape == hole.shape == "polygon":
+        return _polygon_pair(peg, hole, max_clearance)
+    if hole.shape == "round":
+        c = hole.radius - peg.circumscribed
+    else:
+        c = hole.inscribed - peg.radius if peg.shape == "round" else -1.0
+    return AxisPair("hole", c) if 0.0 <= c <= max_clearance else None
+
+
+def _polygon_pair(peg: AxisFeature, hole: AxisFeature, max_clearance: float, either: bool = False):
+    if peg.sides != hole.sides or peg.sides < 3:
+        return None
+    square = abs(peg.width - peg.height) < 1e-6 and abs(hole.width - hole.height) < 1e-6
+    step = (2 * np.pi / peg.sides) if (square or peg.sides != 4) else np.pi
+    offsets, clear = [], []
+    for off, (w, h) in ((0.0, (peg.width, peg.height)), (np.pi / 2, (peg.height, peg.width))):
+        dw, dh = hole.width - w, hole.height - h
+        if either:
+            dw, dh = abs(dw), abs(dh)
+        if 0.0 <= dw <= 2 * max_clearance and 0.0 <= dh <= 2 * max_clearance:
+            offsets.append(off)
+            clear.append(0.5 * min(dw, dh))
+        if square:
+            break
+    if not offsets:
+        return None
+    return AxisPair("polygon", min(clear) + AXIAL_TOL * either, step, tuple(offsets))
+
+
+@dataclass(frozen=True)
+class Mate:
+    """One mate found at a pose. For axis mates, `line` is the world (point, direction) of the target
+    feature's axis and `clearance` the radial clearance; for plane contacts, `overlap` (m^2)."""
+
+    kind: str
+    feature: str
+    target: str
+    target_feature: str
+    line: tuple[np.ndarray, np.ndarray] | None = None
+    clearance: float = 0.0
+    overlap: float = 0.0
+    normal: np.ndarray | None = None
+
+
+def plane_mates(part: Placed, targets: list[Placed]) -> list[Mate]:
+    """Contacts and flush pairs between the part's planes and the targets' planes."""
+    g = part.geom
+    if not len(g.normals):
+        return []
+    n, off = part.world_normals, part.world_offsets
+    out = []
+    for t in targets:
+        tg = t.geom
+        if not len(tg.normals):
+            continue
+        m, toff = t.world_normals, t.world_offsets
+        dot = n @ m.T
+        contact = (dot < -np.cos(ANGLE_TOL)) & (np.abs(off[:, None] + toff[None]) < PLANE_TOL)
+        flush = (dot > np.cos(ANGLE_TOL)) & (np.abs(off[:, None] - toff[None]) < PLANE_TOL)
+        for a, b in zip(*np.nonzero(contact)):
+            ov = contact_overlap(part, a, t, b)
+            if ov > 0:
+                out.append(Mate("plane", g.plane_ids[a], t.name, tg.plane_ids[b], overlap=ov, normal=m[b]))
+        for a, b in zip(*np.nonzero(flush)):
+            if _region_gap(part, a, t, b) <= FLUSH_GAP:
+                out.append(Mate("flush", g.plane_ids[a], t.name, tg.plane_ids[b], normal=m[b]))
+    return out
+
+
+def contact_overlap(part: Placed, a: int, target: Placed, b: int) -> float:
+    """Area (m^2) where part plane a lies on target plane b, from the region samples of the smaller."""
+    pa, pb = part.geom.areas[a], target.geom.areas[b]
+    if pa <= pb:
+        src, i, dst, j = part, a, target, b
+    else:
+        src, i, dst, j = target, b, part, a
+    reg_s, reg_d = src.geom.regions[i], dst.geom.regions[j]
+    if not len(reg_s.samples):
+        return 0.0
+    local = dst.to_local(src.to_world(reg_s.samples))
+    xy = (local - dst.geom.points[j]) @ reg_d.basis.T
+    hits = int(reg_d.contains(xy).sum())
+    if hits < MIN_OVERLAP_SAMPLES:
+        return 0.0
+    return float(min(pa, pb) * hits / len(reg_s.samples))
+
+
+def _region_gap(part: Placed, a: int, target: Placed, b: int) -> float:
+    sa = part.geom.regions[a].samples
+    sb = target.geom.regions[b].samples
+    if not len(sa) or not len(sb):
+        return np.inf
+    wa, wb = part.to_world(sa), target.to_world(sb)
+    gap = np.maximum(0.0, np.maximum(wb.min(0) - wa.max(0), wa.min(0) - wb.max(0)))
+    return float(np.linalg.norm(gap))
+
+
+_PAIRS: dict[tuple, list] = {}
+
+
+def _pair_table(pg: PartGeometry, tg: PartGeometry, max_clearance: float) -> list:
+    """axis_pair for every (part feature, target feature), cached by part ids."""
+    key = (pg.id, tg.id, max_clearance)
+    table = _PAIRS.get(key)
+    if table is None:
+        table = _PAIRS[key] = [[axis_pair(f, g, max_clearance) for g in tg.axes] for f in pg.axes]
+    return table
+
+
+def axis_mates(part: Placed, targets: list[Placed], max_clearance: float, slack: float = 0.0) -> list[Mate]:
+    """Axis mates (peg in hole, hole over peg, hole over hole) coaxial at the part's pose, within each
+    pair's clearance (plus `slack`, m)."""
+    out = []
+    fp, fd = part.world_axes
+    if not len(fp):
+        return out
+    for t in targets:
+        if not t.geom.axes:
+            continue
+        table = _pair_table(part.geom, t.geom, max_clearance)
+        gp, gd = t.world_axes
+        dot = fd @ gd.T
+        off = fp[:, None] - gp[None]
+        along = np.einsum("ijk,jk->ij", off, gd)
+        dist = np.linalg.norm(off - along[..., None] * gd[None], axis=2)
+        for i, j in zip(*np.nonzero((np.abs(dot) > np.cos(ANGLE_TOL)) & (dist < max_clearance + slack + 1e-6))):
+            pair = table[i][j]
+            if pair is None or dist[i, j] > pair.clearance + slack + 1e-6:
+                continue
+            f, g = part.geom.axes[i], t.geom.axes[j]
+            if (pair.kind == "polygon" and not _spins_about(t, gp[j], gd[j])
+                    and not _sections_aligned(part, f, t, g, gd[j], pair)):
+                continue
+            a = np.sort(along[i, j] + np.array([f.lo, f.hi]) * dot[i, j])
+            b = np.sort(np.array([g.lo, g.hi]))
+            if f.role == "hole" and g.role == "hole":
+                if min(abs(a[0] - b[1]), abs(a[1] - b[0])) > AXIAL_TOL:
+                    continue
+            elif min(a[1], b[1]) - max(a[0], b[0]) <= AXIAL_TOL:
+                continue
+            out.append(Mate(pair.kind, f.id, t.name, g.id, (gp[j], gd[j]), pair.clearance))
+    return out
+
+
+def _spins_about(t: Placed, q: np.ndarray, u: np.ndarray) -> bool:
+    """Whether the target's pose is free to spin about the line (q, u): it then turns with the part."""
+    if t.spin_axis is None:
+        return False
+    q2, u2 = t.spin_axis
+    d = q - q2
+    return abs(u @ u2) > np.cos(ANGLE_TOL) and np.linalg.norm(d - (d @ u2) * u2) < 1e-6
+
+
+def _sections_aligned(part: Placed, f: AxisFeature, t: Placed, g: AxisFeature, gd: np.ndarray,
+                      pair: AxisPair, tol: float = np.deg2rad(2.0)) -> bool:
+    fx = part.rotation.apply(f.x_dir)
+    gx = t.rotation.apply(g.x_dir)
+    ang = np.arctan2(gd @ np.cross(fx, gx), fx @ gx)
+    for off in pair.offsets:
+        r = (ang - off) % pair.step
+        if min(r, pair.step - r) < tol:
+            return True
+    return False
+
+
+def free_dofs(mates: list[Mate], coupled: set[str] = frozenset()) -> tuple[tuple[str, ...], tuple | None]:
+    """The degrees of freedom the mates leave free and, for a free spin, its world line.
+
+    `coupled` names target instances whose own spin is free about the mated line: a polygon mate with
+    one of them turns that target with the part instead of fixing the part's spin."""
+    axes = [m for m in mates if m.line is not None]
+    if not axes:
+        return ("in_plane_x", "in_plane_y", "in_plane_rotation"), None
+    fixing = [m for m in axes if m.kind == "polygon" and m.target not in coupled]
+    if fixing:
+        return (), None
+    q, u = axes[0].line
+    for m in axes[1:]:
+        d = m.line[0] - q
+        if np.linalg.norm(d - (d @ u) * u) > 1e-6:
+            return (), None
+    return ("spin",), (q, u)

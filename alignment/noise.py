@@ -1,0 +1,137 @@
+"""The vision noise model: what the likelihood of a hypothesis is computed under.
+
+An observation of a part whose true world pose is (R, p) is
+    R_obs = E * R,   p_obs = p + n
+with E a world-frame rotation error and n a position error (metres). Two families:
+
+- `euler`: the seed paper's Table 1. E = Rotation.from_euler("xyz", angles), the three angles drawn from
+  three (mean, std) pairs assigned at random to x, y and z; n per world axis Gaussian.
+- `gaussian`: n and the rotation vector of E jointly Gaussian with a (6, 6) covariance (what a
+  per-observation covariance in a Poses document gives).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .errors import InvalidNoise
+
+_PERMS = np.array(list(itertools.permutations(range(3))))
+_WRAPS = np.array(list(itertools.product((-1, 0, 1), repeat=3)), dtype=float) * 2 * np.pi
+_LOG_2PI = np.log(2 * np.pi)
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """`position_mean`, `position_std` (3,) in m per world axis; `angle_pairs` (3, 2) of (mean, std) in
+    rad, assigned to the x, y, z Euler angles by a uniformly random permutation (`permute`) or in order."""
+
+    name: str
+    position_mean: np.ndarray
+    position_std: np.ndarray
+    angle_pairs: np.ndarray
+    permute: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_mean", np.asarray(self.position_mean, float).reshape(3))
+        object.__setattr__(self, "position_std", np.asarray(self.position_std, float).reshape(3))
+        object.__setattr__(self, "angle_pairs", np.asarray(self.angle_pairs, float).reshape(3, 2))
+        if (self.position_std <= 0).any() or (self.angle_pairs[:, 1] <= 0).any():
+            raise InvalidNoise(f"Noise model '{self.name}': every standard deviation must be positive.")
+
+    def zero_mean(self) -> "NoiseModel":
+        """The zero-mean model of the same spread: each std becomes the RMS sqrt(mean^2 + std^2)."""
+        ps = np.hypot(self.position_mean, self.position_std)
+        pairs = np.column_stack([np.zeros(3), np.hypot(self.angle_pairs[:, 0], self.angle_pairs[:, 1])])
+        return NoiseModel(f"{self.name}-zero-mean", np.zeros(3), ps, pairs, self.permute)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "position_mean": self.position_mean.tolist(),
+                "position_std": self.position_std.tolist(),
+                "angle_pairs": self.angle_pairs.tolist(), "permute": self.permute}
+
+    # ------------------------------------------------------------------------------------ sampling
+    def sample(self, rng: np.random.Generator, n: int) -> tuple[Rotation, np.ndarray]:
+        """n world-frame errors: rotations E (Rotation of length n) and position offsets (n, 3)."""
+        perms = _PERMS[rng.integers(0, 6, n)] if self.permute else np.tile(np.arange(3), (n, 1))
+        pairs = self.angle_pairs[perms]                      # (n, 3, 2): the pair assigned to x, y, z
+        angles = rng.normal(pairs[..., 0], pairs[..., 1])
+        dp = rng.normal(self.position_mean, self.position_std, (n, 3))
+        return Rotation.from_euler("xyz", angles), dp
+
+    # ---------------------------------------------------------------------------------- likelihood
+    def log_density(self, r_obs: Rotation, p_obs: np.ndarray, r_hyp: Rotation, p_hyp: np.ndarray) -> np.ndarray:
+        """Log density of the observation given each hypothesised true pose; (n,) for n hypotheses.
+
+        The rotation density is with respect to the Haar measure on SO(3): every Euler triple that gives
+        E (both xyz solutions, and 2 pi wraps) contributes p(angles) / |cos(middle angle)|."""
+        p_hyp = np.asarray(p_hyp, float).reshape(-1, 3)
+        dp = np.asarray(p_obs, float) - p_hyp
+        z = (dp - self.position_mean) / self.position_std
+        lp = -0.5 * (z ** 2).sum(-1) - np.log(self.position_std).sum() - 1.5 * _LOG_2PI
+        err = r_obs * r_hyp.inv()
+        return lp + _euler_log_density(err, self.angle_pairs, self.permute)
+
+
+def _euler_log_density(err: Rotation, pairs: np.ndarray, permute: bool) -> np.ndarray:
+    e = np.atleast_2d(err.as_euler("xyz"))                                        # (n, 3)
+    alt = np.column_stack([e[:, 0] + np.pi, np.pi - e[:, 1], e[:, 2] + np.pi])
+    alt = (alt + np.pi) % (2 * np.pi) - np.pi
+    sols = np.stack([e, alt], 1)[:, :, None, :] + _WRAPS[None, None]              # (n, 2, 27, 3)
+    sols = sols.reshape(len(e), -1, 3)                                            # (n, 54, 3)
+    perms = _PERMS if permute else _PERMS[:1]
+    mean = pairs[perms, 0]                                                        # (k, 3)
+    std = pairs[perms, 1]
+    z = (sols[:, :, None, :] - mean[None, None]) / std[None, None]                # (n, 54, k, 3)
+    lp = (-0.5 * z ** 2).sum(-1) - np.log(std).sum(-1)[None, None] - 1.5 * _LOG_2PI
+    lp = lp.reshape(len(e), -1)
+    m = lp.max(1, keepdims=True)
+    total = m[:, 0] + np.log(np.exp(lp - m).sum(1)) - np.log(len(perms))
+    jac = np.maximum(np.abs(np.cos(e[:, 1])), 1e-9)
+    return total - np.log(jac)
+
+
+@dataclass(frozen=True)
+class GaussianNoise:
+    """Zero-mean Gaussian noise on (position, rotation vector of E) with covariance `cov` (6, 6)."""
+
+    cov: np.ndarray
+    name: str = "gaussian"
+
+    def log_density(self, r_obs: Rotation, p_obs: np.ndarray, r_hyp: Rotation, p_hyp: np.ndarray) -> np.ndarray:
+        p_hyp = np.asarray(p_hyp, float).reshape(-1, 3)
+        x = np.column_stack([np.asarray(p_obs, float) - p_hyp, np.atleast_2d((r_obs * r_hyp.inv()).as_rotvec())])
+        inv = np.linalg.inv(self.cov)
+        _, logdet = np.linalg.slogdet(self.cov)
+        return -0.5 * np.einsum("ni,ij,nj->n", x, inv, x) - 0.5 * logdet - 3 * _LOG_2PI
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "covariance": self.cov.tolist()}
+
+
+def _table1(scale: float = 1.0, name: str = "table1") -> NoiseModel:
+    deg = np.deg2rad
+    pairs = np.array([[deg(30), deg(30)], [deg(20), deg(20)], [deg(10), deg(10)]]) * scale
+    return NoiseModel(name, [-0.01] * 3, [0.01] * 3, pairs)
+
+
+LEVELS = {
+    "table1": lambda: _table1(),
+    "stress": lambda: _table1(2.0, "stress"),
+    "mild": lambda: _table1(0.5, "mild"),
+}
+
+
+def noise_model(name: str) -> NoiseModel:
+    """A named level: `table1` (the paper's Table 1), `stress` (orientation mean and std doubled),
+    `mild` (halved); a `-zero-mean` suffix gives the zero-mean model of the same spread."""
+    base, zero = (name[: -len("-zero-mean")], True) if name.endswith("-zero-mean") else (name, False)
+    if base not in LEVELS:
+        raise InvalidNoise(f"Unknown noise level '{name}'; known: "
+                           f"{', '.join(sorted(LEVELS))} (each also with -zero-mean).")
+    m = LEVELS[base]()
+    return m.zero_mean() if zero else m

@@ -1,0 +1,171 @@
+"""Per-part arrays the correction works on, precomputed once from `PartFeatures` (part frame, metres).
+
+- planes: normals, points, in-plane bases, face regions (for contact-overlap tests) and region samples;
+- axis features: every round or polygonal hole and peg as a segment on its axis with its section;
+- symmetry: the discrete rotations and the continuous axis, as scipy Rotations;
+- surface samples of the mesh (for penetration tests).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from matplotlib.path import Path
+from scipy.spatial.transform import Rotation
+
+from cadloc.cad.model import PartFeatures
+
+from .frames import in_plane_basis, unit
+
+REGION_SAMPLES = 400       # target number of samples over one plane's region
+SURFACE_SAMPLES = 3000     # mesh surface samples for penetration tests
+
+
+@dataclass(frozen=True)
+class AxisFeature:
+    """A hole or peg as a segment: points point + t * direction for t in [lo, hi] (part frame).
+
+    `role` "peg" or "hole"; `shape` "round" (radius) or "polygon" (sides, width along x_dir, height,
+    corner_radius). For a hole, direction points out of its first opening (t = 0) and the hole runs to
+    t = -depth; a peg is centred on t = 0."""
+
+    id: str
+    role: str
+    shape: str
+    point: np.ndarray
+    direction: np.ndarray
+    lo: float
+    hi: float
+    radius: float = 0.0
+    width: float = 0.0
+    height: float = 0.0
+    sides: int = 0
+    corner_radius: float = 0.0
+    x_dir: np.ndarray | None = None
+
+    @property
+    def inscribed(self) -> float:
+        """Radius of the largest circle inside the section."""
+        return self.radius if self.shape == "round" else 0.5 * min(self.width, self.height)
+
+    @property
+    def circumscribed(self) -> float:
+        """Radius of the smallest circle around the section (rounded corners taken off)."""
+        if self.shape == "round":
+            return self.radius
+        r = self.corner_radius
+        return 0.5 * np.hypot(self.width, self.height) - r * (np.sqrt(2) - 1)
+
+
+@dataclass(frozen=True)
+class PlaneRegion:
+    """One plane's faces in its 2D basis: a list of (outer Path, [inner Paths]), and region samples."""
+
+    basis: np.ndarray            # (2, 3)
+    faces: tuple
+    samples: np.ndarray          # (m, 3) part-frame points inside the region
+
+    def contains(self, xy: np.ndarray) -> np.ndarray:
+        """Which of the (n, 2) in-plane points lie inside the region."""
+        inside = np.zeros(len(xy), bool)
+        for outer, inners in self.faces:
+            hit = outer.contains_points(xy)
+            for inner in inners:
+                hit &= ~inner.contains_points(xy)
+            inside |= hit
+        return inside
+
+
+class PartGeometry:
+    """The arrays of one part, built lazily from its PartFeatures."""
+
+    def __init__(self, features: PartFeatures) -> None:
+        self.features = features
+        self.id = features.id
+        f = features
+        self.plane_ids = [p.id for p in f.planes]
+        self.normals = np.array([p.normal for p in f.planes]).reshape(-1, 3)
+        self.points = np.array([p.point for p in f.planes]).reshape(-1, 3)
+        self.areas = np.array([p.area for p in f.planes])
+        self.com = np.asarray(f.mass.center_of_mass, float)
+        self.axes = _axis_features(f)
+        sym = f.symmetry
+        self.sym_center = np.asarray(sym.center, float)
+        self.sym_rotations = Rotation.from_quat(sym.rotations) if len(sym.rotations) else Rotation.identity(1)
+        if self.sym_rotations.single:
+            self.sym_rotations = Rotation.concatenate([self.sym_rotations])
+        self.sym_axis = None if sym.continuous is None else unit(sym.continuous.direction)
+
+    @cached_property
+    def regions(self) -> list[PlaneRegion]:
+        return [_region(p) for p in self.features.planes]
+
+    @cached_property
+    def surface_samples(self) -> np.ndarray:
+        """(n, 3) points on the mesh surface: its vertices and area-weighted samples (seeded)."""
+        mesh = self.features.mesh
+        if mesh is None or len(mesh.triangles) == 0:
+            return np.zeros((0, 3))
+        v, t = mesh.vertices, mesh.triangles
+        tri = v[t]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        rng = np.random.default_rng(0)
+        idx = rng.choice(len(t), SURFACE_SAMPLES, p=area / area.sum())
+        u = rng.random((SURFACE_SAMPLES, 2))
+        flip = u.sum(1) > 1
+        u[flip] = 1 - u[flip]
+        s = tri[idx, 0] + u[:, :1] * (tri[idx, 1] - tri[idx, 0]) + u[:, 1:] * (tri[idx, 2] - tri[idx, 0])
+        return np.vstack([v, s])
+
+    @cached_property
+    def radius(self) -> float:
+        """Radius of a sphere about the centre of mass holding the whole part (m)."""
+        pts = self.features.mesh.vertices if self.features.mesh is not None else self.points
+        return float(np.linalg.norm(pts - self.com, axis=1).max()) if len(pts) else 0.0
+
+
+def _axis_features(f: PartFeatures) -> list[AxisFeature]:
+    out = []
+    for h in f.holes:
+        out.append(AxisFeature(h.id, "hole", "round", h.axis.point, h.axis.direction, -h.depth, 0.0,
+                               radius=h.radius))
+    for h in f.polygonal_holes:
+        out.append(AxisFeature(h.id, "hole", "polygon", h.axis.point, h.axis.direction, -h.depth, 0.0,
+                               width=h.width, height=h.height, sides=h.sides,
+                               corner_radius=h.corner_radius, x_dir=h.x_dir))
+    for g in f.pegs:
+        half = 0.5 * g.length
+        if g.shape == "round":
+            out.append(AxisFeature(g.id, "peg", "round", g.axis.point, g.axis.direction, -half, half,
+                                   radius=g.radius))
+        else:
+            out.append(AxisFeature(g.id, "peg", "polygon", g.axis.point, g.axis.direction, -half, half,
+                                   width=g.width, height=g.height, sides=g.sides or 4,
+                                   corner_radius=g.corner_radius or 0.0, x_dir=g.x_dir))
+    return out
+
+
+def _region(plane) -> PlaneRegion:
+    basis = in_plane_basis(plane.normal)
+    faces = []
+    i = 0
+    for count in plane.face_loops:
+        loops = plane.outline[i:i + count]
+        i += count
+        paths = [Path((np.asarray(loop) - plane.point) @ basis.T) for loop in loops if len(loop) >= 3]
+        if paths:
+            faces.append((paths[0], paths[1:]))
+    region = PlaneRegion(basis, tuple(faces), np.zeros((0, 3)))
+    if not faces:
+        return region
+    xy = np.vstack([f[0].vertices for f in faces])
+    lo, hi = xy.min(0), xy.max(0)
+    h = max(np.sqrt(max(plane.area, 1e-12) / REGION_SAMPLES), 1e-4)
+    gx = np.arange(lo[0] + h / 2, hi[0], h)
+    gy = np.arange(lo[1] + h / 2, hi[1], h)
+    grid = np.stack(np.meshgrid(gx, gy), -1).reshape(-1, 2)
+    grid = grid[region.contains(grid)] if len(grid) else grid
+    samples = plane.point + grid @ basis
+    return PlaneRegion(basis, tuple(faces), samples.reshape(-1, 3))
