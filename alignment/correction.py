@@ -43,7 +43,7 @@ class CorrectionOptions:
     seed paper's nearest-candidate snapping, without scores or feasibility)."""
 
     noise: NoiseModel = field(default_factory=lambda: noise_model("table1"))
-    max_clearance: float = 3e-3
+    max_clearance: float = 2e-3
     penetration: float = 5e-4
     min_confidence: float = 0.9
     gate_sigmas: float = 8.0

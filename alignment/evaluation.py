@@ -45,6 +45,6 @@ def pose_error(est: Pose, true: Pose, geom: PartGeometry,
         err = r * rt.inv()
         ang = float(err.magnitude())
         pos = float(np.linalg.norm(r.apply(geom.com) + p - com_t))
-        if best is None or (ang, pos) < (best.angle, best.position):
+        if best is None or pos / 1e-3 + ang / 1e-2 < best.position / 1e-3 + best.angle / 1e-2:
             best = PoseError(pos, ang, err.as_euler("xyz"))
     return best

@@ -108,16 +108,35 @@ def _judge(asm: Assembly, features, instances, obs, corr, cache) -> dict:
         if pc.pose is None or pc.relative_pose is None:
             rec.update(after=None, right=False)
         else:
-            # free spins (in the target's frame): the part's own, and the target's (what rides on a
-            # freely turning target is judged only in what the target's mates fix)
-            to_target = inverse(corr.parts[t0].pose)
-            axes = [a for a in (pc.spin_axis, corr.parts[t0].spin_axis) if a is not None]
-            axes = [(to_target.rotation.apply(q) + to_target.position, to_target.rotation.apply(u)) for q, u in axes]
-            after = pose_error(pc.relative_pose, true_rel, geom, axes)
+            after = relative_error(pc, corr.parts[t0], true_rel, geom, cache.get(features[asm.parts[t0]]))
             rec["after"] = (after.position, after.angle, after.rpy.tolist())
             rec["right"] = bool(after.position < RIGHT_POSITION and after.angle < RIGHT_ANGLE)
         out[name] = rec
     return out
+
+
+def relative_error(pc, target_pc, true_rel: Pose, geom, target_geom):
+    """The error of a part's pose relative to its target, modulo both parts' symmetries and free spins:
+    the target's frame may be any of its symmetric twins, and what rides on a freely turning target is
+    judged only in what the target's mates fix."""
+    best = None
+    c = target_geom.sym_center
+    for i in range(len(target_geom.sym_rotations)):
+        s = target_geom.sym_rotations[i]
+        frame = compose(target_pc.pose, Pose(c - s.apply(c), s.as_quat()))
+        to_target = inverse(frame)
+        axes = [a for a in (pc.spin_axis, target_pc.spin_axis) if a is not None]
+        if target_geom.sym_axis is not None:
+            axes.append((frame.rotation.apply(c) + frame.position, frame.rotation.apply(target_geom.sym_axis)))
+        axes = [(to_target.rotation.apply(q) + to_target.position, to_target.rotation.apply(u)) for q, u in axes]
+        err = pose_error(compose(to_target, pc.pose), true_rel, geom, axes)
+        if best is None or _size(err) < _size(best):
+            best = err
+    return best
+
+
+def _size(err) -> float:
+    return err.position / RIGHT_POSITION + err.angle / RIGHT_ANGLE
 
 
 def run_experiment(features: dict[str, PartFeatures], instances, sequence, config: ExperimentConfig,

@@ -16,6 +16,22 @@ class Collider:
 
     def __init__(self) -> None:
         self._scenes: dict[str, object] = {}
+        self._samples: dict[str, np.ndarray] = {}
+
+    def samples(self, geom: PartGeometry, depth: float = 1e-3) -> np.ndarray:
+        """Surface samples and interior points at least `depth` (m) inside the part (part frame): the
+        interior points catch a part lying exactly where another one is."""
+        pts = self._samples.get(geom.id)
+        if pts is None:
+            v = geom.features.mesh.vertices
+            lo, hi = v.min(0), v.max(0)
+            size = hi - lo
+            step = max(size.min() / 4, (np.prod(size) / 4000) ** (1 / 3))
+            axes = [np.arange(lo[i] + step / 2, hi[i], step) for i in range(3)]
+            grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+            inside = grid[self._signed(geom, grid) < -depth] if len(grid) else grid
+            pts = self._samples[geom.id] = np.vstack([geom.surface_samples, inside])
+        return pts
 
     def _scene(self, geom: PartGeometry):
         scene = self._scenes.get(geom.id)
@@ -53,7 +69,7 @@ class Collider:
             return 0.0
         worst = 0.0
         for x, y in ((a, b), (b, a)):
-            pts = y.to_local(x.to_world(x.geom.surface_samples))
+            pts = y.to_local(x.to_world(self.samples(x.geom)))
             # only points inside y's bounding sphere can be inside y
             near = np.linalg.norm(pts - y.geom.com, axis=1) <= y.geom.radius
             if near.any():
