@@ -285,7 +285,7 @@ def _distinct(geom, cands: list[Candidate]) -> list[Candidate]:
     for c in cands:
         com = c.rotation.apply(geom.com) + c.position
         key = tuple(np.floor(com / 1e-3).astype(int))
-        near = [i for d in _NEIGHBOURS for i in buckets.get(tuple(np.add(key, d)), [])]
+        near = buckets.get(key, [])   # an exact repeat lands in the same cell; _unique merges the rest
         if any(np.linalg.norm(out[i].position - c.position) < 1e-4
                and angle_between(out[i].rotation, c.rotation) < 1e-4 for i in near):
             continue
@@ -435,8 +435,8 @@ def _check(h: _Hypothesis, geom, inst, targets, others, gravity, options, cache)
     why = _collision(h.rotation, h.position, h, geom, inst, targets, others, options, cache)
     if why and h.spin_line is not None and not _round_about(geom, h):
         q, u = h.spin_line
-        step = np.deg2rad(5.0)
-        for k in range(1, 37):
+        step = np.deg2rad(10.0)
+        for k in range(1, 19):
             for sgn in (1.0, -1.0):
                 r, p = spin(h.rotation, h.position, q, u, sgn * k * step)
                 if _collision(r[0], p[0], h, geom, inst, targets, others, options, cache):

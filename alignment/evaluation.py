@@ -1,7 +1,7 @@
 """How far a corrected pose is from the truth, as the contract judges it: relative to the part's
 target, modulo the part's symmetry, and outside its free degrees of freedom (a free spin is turned
-to the truth before measuring). Positions are compared at the centre of mass (m), angles are geodesic
-(rad); roll, pitch, yaw are the xyz Euler angles of the remaining rotation error."""
+to the truth before measuring). Positions are those of the part's frame origin (of the symmetric twin
+that fits best), in m; angles are geodesic (rad); roll, pitch, yaw are the xyz Euler angles of the remaining rotation error."""
 
 from __future__ import annotations
 
@@ -29,7 +29,6 @@ def pose_error(est: Pose, true: Pose, geom: PartGeometry,
     are free spins of the estimate, turned in order to the truth. The part's continuous symmetry axis
     is always free."""
     rt, pt = true.rotation, true.position
-    com_t = rt.apply(geom.com) + pt
     c = geom.sym_center
     best = None
     for i in range(len(geom.sym_rotations)):
@@ -44,7 +43,7 @@ def pose_error(est: Pose, true: Pose, geom: PartGeometry,
             r, p = rr[0], pp[0]
         err = r * rt.inv()
         ang = float(err.magnitude())
-        pos = float(np.linalg.norm(r.apply(geom.com) + p - com_t))
+        pos = float(np.linalg.norm(p - pt))
         if best is None or pos / 1e-3 + ang / 1e-2 < best.position / 1e-3 + best.angle / 1e-2:
             best = PoseError(pos, ang, err.as_euler("xyz"))
     return best

@@ -26,7 +26,7 @@ class Collider:
             v = geom.features.mesh.vertices
             lo, hi = v.min(0), v.max(0)
             size = hi - lo
-            step = max(size.min() / 4, (np.prod(size) / 4000) ** (1 / 3))
+            step = max(size.min() / 4, (np.prod(size) / 2000) ** (1 / 3))
             axes = [np.arange(lo[i] + step / 2, hi[i], step) for i in range(3)]
             grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
             inside = grid[self._signed(geom, grid) < -depth] if len(grid) else grid
@@ -53,7 +53,7 @@ class Collider:
         if not len(local):
             return np.zeros(0)
         scene = self._scene(geom)
-        inside = scene.compute_occupancy(o3d.core.Tensor(local.astype(np.float32))).numpy() > 0.5
+        inside = scene.compute_occupancy(o3d.core.Tensor(local.astype(np.float32)), nsamples=3).numpy() > 0.5
         out = np.zeros(len(local))
         if inside.any():   # the (slower) closest-point distance only for the points inside
             pts = o3d.core.Tensor(local[inside].astype(np.float32))

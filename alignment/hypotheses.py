@@ -88,8 +88,10 @@ def generate(geom, r_obs: Rotation, p_obs: np.ndarray, targets: list[Placed], ma
                 dw = sign * gd
                 r1 = rotation_between(r_obs.apply(f.direction), dw) * r_obs
                 xf = r1.apply(f.point)
-                for p in _axial_positions(geom, r1, xf, gp, dw, planes[0], planes[1], p_obs, position_gate):
-                    for theta in _thetas(geom, f, g, t, pair, r1, p, gp, dw, t_axes, max_clearance):
+                positions = _axial_positions(geom, r1, xf, gp, dw, planes[0], planes[1], p_obs, position_gate)
+                thetas = _thetas(geom, f, g, t, pair, r1, gp, dw, t_axes, max_clearance) if positions else []
+                for p in positions:
+                    for theta in thetas:
                         r, pos = spin(r1, p, gp, dw, theta)
                         if np.linalg.norm(p_obs - pos[0]) <= position_gate:
                             out.append(Candidate(r[0], pos[0], f"{f.id}->{t.name}:{g.id}", turn))
@@ -117,8 +119,9 @@ def _axial_positions(geom, r1, xf, gp, dw, tn, tx, p_obs, gate):
     return [gp + si * dw - xf for si in s]
 
 
-def _thetas(geom, f, g, t, pair, r1, p, gp, dw, t_axes, max_clearance) -> list[float]:
-    """Rotations about the mated axis that line the part up (0 = as observed)."""
+def _thetas(geom, f, g, t, pair, r1, gp, dw, t_axes, max_clearance) -> list[float]:
+    """Rotations about the mated axis that line the part up (0 = as observed): the polygon branches,
+    and the turns that bring a second part axis onto a compatible target axis at the same distance."""
     thetas: list[float] = []
     coupled = t.spin_axis is not None and _on_line(gp, dw, t.spin_axis)
     if pair.kind == "polygon" and not coupled:
@@ -128,27 +131,25 @@ def _thetas(geom, f, g, t, pair, r1, p, gp, dw, t_axes, max_clearance) -> list[f
         k = int(round(2 * np.pi / pair.step))
         for off in pair.offsets:
             thetas.extend(base - off + i * pair.step for i in range(k))
-    fp = r1.apply(f.point) + p
-    for f2 in geom.axes:
-        if f2 is f:
-            continue
-        d2 = r1.apply(f2.direction)
-        if abs(d2 @ dw) < COS_PAR:
-            continue
-        vp = _perp(r1.apply(f2.point) + p - fp, dw)
-        lp = np.linalg.norm(vp)
-        if lp < 1e-4:
-            continue
-        for t2, g2, gd2, gp2 in t_axes:
-            if g2 is g and t2 is t or abs(gd2 @ dw) < COS_PAR:
+    others = [f2 for f2 in geom.axes if f2 is not f]
+    if others and len(t_axes) > 1:
+        fpts = r1.apply(np.array([f2.point for f2 in others]) - f.point)
+        fdir = r1.apply(np.array([f2.direction for f2 in others]))
+        vp = _perp(fpts, dw)
+        lp = np.linalg.norm(vp, axis=1)
+        ok_f = (np.abs(fdir @ dw) >= COS_PAR) & (lp >= 1e-4)
+        tp = np.array([a[3] for a in t_axes]) - gp
+        td = np.array([a[2] for a in t_axes])
+        vt = _perp(tp, dw)
+        lt = np.linalg.norm(vt, axis=1)
+        ok_t = np.abs(td @ dw) >= COS_PAR
+        ok_t &= ~np.array([a[1] is g and a[0] is t for a in t_axes])
+        close = ok_f[:, None] & ok_t[None] & (np.abs(lp[:, None] - lt[None]) <= pair.clearance + max_clearance + 1e-6)
+        for i, j in zip(*np.nonzero(close)):
+            pair2 = axis_pair(others[i], t_axes[j][1], max_clearance)
+            if pair2 is None or abs(lp[i] - lt[j]) > pair.clearance + pair2.clearance + 1e-6:
                 continue
-            pair2 = axis_pair(f2, g2, max_clearance)
-            if pair2 is None:
-                continue
-            vt = _perp(gp2 - gp, dw)
-            if abs(np.linalg.norm(vt) - lp) > pair.clearance + pair2.clearance + 1e-6:
-                continue
-            thetas.append(float(np.arctan2(dw @ np.cross(vp, vt), vp @ vt)))
+            thetas.append(float(np.arctan2(dw @ np.cross(vp[i], vt[j]), vp[i] @ vt[j])))
     if not thetas:
         thetas = [0.0]
     th = np.unique(np.round((np.asarray(thetas) + np.pi) % (2 * np.pi) - np.pi, 7))

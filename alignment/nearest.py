@@ -67,7 +67,7 @@ def nearest_pose(geom, r_obs: Rotation, p_obs: np.ndarray, targets: list[Placed]
     _, f, t, g, pair, off, gp = best
     p = p + off
     t_axes = [(tt, gg, tt.rotation.apply(gg.direction), tt.to_world(gg.point)) for tt in targets for gg in tt.geom.axes]
-    thetas = np.asarray(_thetas(geom, f, g, t, pair, r, p, gp, m, t_axes, max_clearance))
+    thetas = np.asarray(_thetas(geom, f, g, t, pair, r, gp, m, t_axes, max_clearance))
     k = int(np.argmin(np.abs((thetas + np.pi) % (2 * np.pi) - np.pi)))
     rr, pp = spin(r, p, gp, m, thetas[k])
     return rr[0], pp[0]

@@ -20,7 +20,7 @@ from cadloc.cad.model import PartFeatures
 from .frames import in_plane_basis, unit
 
 REGION_SAMPLES = 400       # target number of samples over one plane's region
-SURFACE_SAMPLES = 3000     # mesh surface samples for penetration tests
+SURFACE_SAMPLES = 1500     # mesh surface samples for penetration tests
 
 
 @dataclass(frozen=True)
