@@ -5,6 +5,7 @@ that fits best), in m; angles are geodesic (rad); roll, pitch, yaw are the xyz E
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,5 +46,7 @@ def pose_error(est: Pose, true: Pose, geom: PartGeometry,
         ang = float(err.magnitude())
         pos = float(np.linalg.norm(p - pt))
         if best is None or pos / 1e-3 + ang / 1e-2 < best.position / 1e-3 + best.angle / 1e-2:
-            best = PoseError(pos, ang, err.as_euler("xyz"))
+            with warnings.catch_warnings():   # gimbal lock in a near-zero error is harmless here
+                warnings.simplefilter("ignore", UserWarning)
+                best = PoseError(pos, ang, err.as_euler("xyz"))
     return best

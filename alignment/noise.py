@@ -57,11 +57,16 @@ class NoiseModel:
     # ------------------------------------------------------------------------------------ sampling
     def sample(self, rng: np.random.Generator, n: int) -> tuple[Rotation, np.ndarray]:
         """n world-frame errors: rotations E (Rotation of length n) and position offsets (n, 3)."""
+        angles, dp = self.sample_angles(rng, n)
+        return Rotation.from_euler("xyz", angles), dp
+
+    def sample_angles(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The drawn x, y, z Euler angles (n, 3) in rad and position offsets (n, 3) in m."""
         perms = _PERMS[rng.integers(0, 6, n)] if self.permute else np.tile(np.arange(3), (n, 1))
         pairs = self.angle_pairs[perms]                      # (n, 3, 2): the pair assigned to x, y, z
         angles = rng.normal(pairs[..., 0], pairs[..., 1])
         dp = rng.normal(self.position_mean, self.position_std, (n, 3))
-        return Rotation.from_euler("xyz", angles), dp
+        return angles, dp
 
     # ---------------------------------------------------------------------------------- likelihood
     def log_density(self, r_obs: Rotation, p_obs: np.ndarray, r_hyp: Rotation, p_hyp: np.ndarray) -> np.ndarray:
