@@ -11,6 +11,7 @@ import sys
 
 from cadloc.alignment.errors import AlignmentError
 from cadloc.cad.errors import CadError
+from cadloc.robot.errors import RobotError
 
 
 class UsageError(Exception):
@@ -200,6 +201,127 @@ def _assembly(args: argparse.Namespace) -> int:
     return 0
 
 
+def _read_log(path: str) -> list[tuple[int, object]]:
+    """(line number, parsed object) of a JSONL log; a line that is not JSON is named."""
+    try:
+        fh = open(path, encoding="utf-8")
+    except FileNotFoundError:
+        raise UsageError(f"{path}: no such log file") from None
+    out = []
+    with fh:
+        for i, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            try:
+                out.append((i, json.loads(line)))
+            except json.JSONDecodeError as exc:
+                raise UsageError(f"{path}: line {i}: not valid JSON ({exc.msg})") from None
+    return out
+
+
+def replay_log(lines: list[tuple[int, object]], config_doc=None):
+    """Run the localizer over a parsed log (its first line may be the config); returns the localizer."""
+    from cadloc.robot.config import parse_config
+    from cadloc.robot.errors import InvalidConfig
+    from cadloc.robot.localizer import Localizer
+
+    if lines and isinstance(lines[0][1], dict) and lines[0][1].get("type") == "config":
+        config_doc = config_doc or lines[0][1]
+        lines = lines[1:]
+    if config_doc is None:
+        raise InvalidConfig("The log has no config line and no --config was given.")
+    loc = Localizer(parse_config(config_doc, default_id="robot"))
+    for n, m in lines:
+        loc.push(m, line=n)
+    loc.flush()
+    return loc
+
+
+def _robot_replay(args: argparse.Namespace) -> int:
+    config = _read_json(args.config, "config") if args.config else None
+    loc = replay_log(_read_log(args.log), config)
+    if args.json:
+        json.dump({"trajectory": loc.trajectory, "gates": {"accepted": loc.ekf.stats.accepted,
+                                                           "rejected": loc.ekf.stats.rejected}}, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        import math
+
+        print(f"{'t s':>10} {'x m':>10} {'y m':>10} {'yaw deg':>9} {'sd x mm':>8} {'sd y mm':>8} {'sd yaw deg':>10}")
+        step = max(1, len(loc.trajectory) // 40)
+        for e in loc.trajectory[::step] + ([loc.trajectory[-1]] if loc.trajectory else []):
+            c = e["covariance"]
+            print(f"{e['t']:10.3f} {e['x']:10.4f} {e['y']:10.4f} {math.degrees(e['yaw']):9.2f} "
+                  f"{1e3 * math.sqrt(c[0][0]):8.1f} {1e3 * math.sqrt(c[1][1]):8.1f} {math.degrees(math.sqrt(c[2][2])):10.3f}")
+        print(f"fixes accepted {loc.ekf.stats.accepted}, rejected by the gates {loc.ekf.stats.rejected}")
+    return 0
+
+
+def _robot_evaluate(args: argparse.Namespace) -> int:
+    from cadloc.robot.evaluate import evaluate
+
+    loc = replay_log(_read_log(args.log), _read_json(args.config, "config") if args.config else None)
+    truth = [m for _, m in _read_log(args.truth)]
+    res = evaluate(loc.trajectory, truth, interval=args.interval)
+    if args.json:
+        json.dump(res, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        n = res.get("nees", {})
+        print(f"ATE {res['ate'] * 1e3:.1f} mm, RPE over {args.interval:g} s {res['rpe'] * 1e3:.1f} mm, "
+              f"final error {res['final_error'] * 1e3:.1f} mm, {res['samples']} samples")
+        if n:
+            print(f"NEES mean {n['mean']:.2f} (3 dof; 95% band for the mean {n['bounds_95'][0]:.2f} .. "
+                  f"{n['bounds_95'][1]:.2f}), {n['inside_95']:.1%} of samples under their 95% bound")
+    return 0
+
+
+def _robot_simulate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from cadloc.robot.simulate import SimConfig, simulate
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    config, log, truth = simulate(args.seed, SimConfig(duration=args.duration))
+    with open(out / "log.jsonl", "w") as fh:
+        for m in [config, *log]:
+            fh.write(json.dumps(m) + "\n")
+    with open(out / "truth.jsonl", "w") as fh:
+        for m in truth:
+            fh.write(json.dumps(m) + "\n")
+    print(f"{out / 'log.jsonl'}\t{len(log)} measurements\n{out / 'truth.jsonl'}\t{len(truth)} poses")
+    return 0
+
+
+def _experiment_rf(args: argparse.Namespace) -> int:
+    from cadloc.robot.rf_experiment import ANGLES_DEG, DELAYS_PX, run_rf_experiment, write_plot
+
+    if args.runs < 1:
+        raise UsageError("--runs must be at least 1")
+    bar = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(ANGLES_DEG) * len(DELAYS_PX), unit="point", desc="rf", file=sys.stderr)
+    res = run_rf_experiment(args.runs, args.seed, progress=bar.update if bar else None)
+    if bar:
+        bar.close()
+    if args.plot:
+        write_plot(res, args.plot)
+    if args.json:
+        json.dump(res, sys.stdout)
+        sys.stdout.write("\n")
+        return 0
+    print(f"RF single-receiver method: {res['runs']} runs per point, seed {res['seed']}, 270 x 270 px maps")
+    print(f"{'angle deg':>9} {'delay px':>8} {'sigma_r/R':>10} {'bound':>9} {'median':>9} {'IQR':>19} {'kept':>6}")
+    for p in res["points"]:
+        iqr = p["iqr_abs"] or [float("nan")] * 2
+        print(f"{p['angle_sigma_deg']:9.2f} {p['delay_sigma_px']:8.2f} {p['sigma_r_over_R']:10.5f} "
+              f"{p['bound']:9.5f} {p['median_abs']:9.5f} [{iqr[0]:8.5f}, {iqr[1]:8.5f}] {p['kept'] / p['runs']:6.1%}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cadloc", description="CAD-driven assembly localization.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -229,6 +351,12 @@ def build_parser() -> argparse.ArgumentParser:
     ec.add_argument("--workers", type=int, default=0, help="processes (default: up to 4, one per core)")
     ec.add_argument("--runs-data", action="store_true", help="with --json: include every run's errors")
     ec.set_defaults(func=_experiment)
+    er = exp_sub.add_parser("rf", help="the single-receiver RF method's error against noise (Figure 4)")
+    er.add_argument("--runs", type=int, default=10000, help="geometries per noise point (default 10000)")
+    er.add_argument("--seed", type=int, default=0)
+    er.add_argument("--plot", metavar="PNG", help="write the figure here")
+    er.add_argument("--json", action="store_true")
+    er.set_defaults(func=_experiment_rf)
 
     cor = sub.add_parser("correct", help="correct observed poses of an assembly's parts")
     cor.add_argument("--assembly", required=True, help="Assembly JSON, or an assembly STEP to seed it from")
@@ -242,6 +370,26 @@ def build_parser() -> argparse.ArgumentParser:
     asm.add_argument("--base", help="the base instance (default: the largest part)")
     asm.add_argument("--json", action="store_true", help="compact JSON")
     asm.set_defaults(func=_assembly)
+
+    rob = sub.add_parser("robot", help="mobile-robot localization")
+    rob_sub = rob.add_subparsers(dest="robot", required=True)
+    rp = rob_sub.add_parser("replay", help="run the localization filter over a measurement log (JSONL)")
+    rp.add_argument("log", metavar="LOG.jsonl")
+    rp.add_argument("--config", help="RobotConfig JSON (if the log has no config line)")
+    rp.add_argument("--json", action="store_true")
+    rp.set_defaults(func=_robot_replay)
+    re_ = rob_sub.add_parser("evaluate", help="ATE, RPE and NEES of the replayed log against ground truth")
+    re_.add_argument("log", metavar="LOG.jsonl")
+    re_.add_argument("--truth", required=True, metavar="TRUTH.jsonl", help='lines {"t", "x", "y", "yaw"}')
+    re_.add_argument("--config")
+    re_.add_argument("--interval", type=float, default=1.0, help="RPE interval in s (default 1)")
+    re_.add_argument("--json", action="store_true")
+    re_.set_defaults(func=_robot_evaluate)
+    rs = rob_sub.add_parser("simulate", help="write a simulated log and its ground truth")
+    rs.add_argument("--out", required=True)
+    rs.add_argument("--seed", type=int, default=0)
+    rs.add_argument("--duration", type=float, default=60.0)
+    rs.set_defaults(func=_robot_simulate)
     return parser
 
 
@@ -254,6 +402,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"cadloc: {exc}", file=sys.stderr)
         return 2
     except AlignmentError as exc:
+        print(f"cadloc: {exc.detail}", file=sys.stderr)
+        return 2
+    except RobotError as exc:
         print(f"cadloc: {exc.detail}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

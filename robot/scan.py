@@ -1,0 +1,98 @@
+"""LiDAR scans against an occupancy-grid map: a correlative scan matcher on the likelihood field.
+
+Around a prior pose (or, with `global_search`, over the whole free map) the matcher scores a grid of
+candidate poses by the summed likelihood field at the scan's end points, refines the best, and returns
+the pose with a covariance from the spread of the candidates' probabilities (Olson's correlative
+matching). The scan is in the robot frame (or a sensor frame with its extrinsics), angles from +x.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .grid import Grid
+from .kinematics import wrap
+
+
+@dataclass(frozen=True)
+class ScanMatch:
+    pose: np.ndarray          # (x, y, yaw)
+    covariance: np.ndarray    # (3, 3)
+    score: float              # mean likelihood of the end points, 0..1
+
+
+def scan_points(angle_min: float, angle_increment: float, ranges, range_max: float,
+                sensor=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """End points (n, 2) in the robot frame of the valid returns (finite, under range_max)."""
+    r = np.asarray(ranges, float)
+    a = angle_min + angle_increment * np.arange(len(r))
+    ok = np.isfinite(r) & (r > 0) & (r < range_max)
+    sx, sy, syaw = sensor
+    pts = np.column_stack([r[ok] * np.cos(a[ok] + syaw), r[ok] * np.sin(a[ok] + syaw)])
+    return pts + [sx, sy]
+
+
+def _transform(pts: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """(k, n, 2) world end points for k poses."""
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    x = c[:, None] * pts[None, :, 0] - s[:, None] * pts[None, :, 1] + poses[:, None, 0]
+    y = s[:, None] * pts[None, :, 0] + c[:, None] * pts[None, :, 1] + poses[:, None, 1]
+    return np.stack([x, y], -1)
+
+
+def match(grid: Grid, pts: np.ndarray, prior: np.ndarray, window=(0.3, 0.3), sigma: float = 0.05,
+          step: float | None = None, yaw_step: float = np.deg2rad(1.0)) -> ScanMatch:
+    """Correlative search in +-window (m, rad) about the prior, then a finer one about the best."""
+    if len(pts) < 5:
+        raise ValueError("too few valid returns in the scan")
+    step = step or grid.res
+    best = np.asarray(prior, float)
+    for scale in (1.0, 0.25):
+        lin = np.arange(-window[0], window[0] + 1e-12, step) * scale
+        ang = np.arange(-window[1], window[1] + 1e-12, yaw_step * 2) * scale
+        g = np.stack(np.meshgrid(lin, lin, ang, indexing="ij"), -1).reshape(-1, 3) + best
+        scores = _scores(grid, pts, g, sigma)
+        best = g[np.argmax(scores)]
+    # covariance from the probabilities over a local grid at the final resolution
+    lin = np.arange(-3, 4) * step * 0.5
+    ang = np.arange(-3, 4) * yaw_step * 0.5
+    g = np.stack(np.meshgrid(lin, lin, ang, indexing="ij"), -1).reshape(-1, 3) + best
+    s = _scores(grid, pts, g, sigma)
+    k = len(pts) * 2.0                          # sharpness: one unit of mean score per point
+    p = np.exp(k * (s - s.max()))
+    p /= p.sum()
+    mean = best.copy()
+    d = g - best
+    d[:, 2] = wrap(d[:, 2])
+    cov = (d * p[:, None]).T @ d + np.diag([(step / 2) ** 2 / 3, (step / 2) ** 2 / 3, (yaw_step / 2) ** 2 / 3])
+    best_score = float(_scores(grid, pts, best[None], sigma)[0])
+    mean[2] = wrap(mean[2])
+    return ScanMatch(mean, 0.5 * (cov + cov.T), best_score)
+
+
+def global_search(grid: Grid, pts: np.ndarray, yaw_steps: int = 72, stride: int = 2, sigma: float = 0.05) -> ScanMatch:
+    """Where a scan fits best anywhere in the free map (an unknown start), refined locally."""
+    rows, cols = np.nonzero(~grid.occ[::stride, ::stride])
+    xy = np.column_stack([grid.x0 + (cols * stride + 0.5) * grid.res,
+                          grid.y0 + (grid.h - 1 - rows * stride + 0.5) * grid.res])
+    free = grid.distance[rows * stride, cols * stride] > grid.res
+    xy = xy[free]
+    best, best_s = None, -1.0
+    sub = pts[:: max(1, len(pts) // 60)]
+    for yaw in np.linspace(-np.pi, np.pi, yaw_steps, endpoint=False):
+        poses = np.column_stack([xy, np.full(len(xy), yaw)])
+        s = _scores(grid, sub, poses, 2 * sigma)
+        i = int(np.argmax(s))
+        if s[i] > best_s:
+            best, best_s = poses[i], s[i]
+    return match(grid, pts, best, window=(stride * grid.res * 2, np.pi / yaw_steps * 2), sigma=sigma)
+
+
+def _scores(grid: Grid, pts: np.ndarray, poses: np.ndarray, sigma: float, chunk: int = 4096) -> np.ndarray:
+    out = np.empty(len(poses))
+    for i in range(0, len(poses), chunk):
+        w = _transform(pts, poses[i:i + chunk])
+        out[i:i + chunk] = grid.field(w.reshape(-1, 2), sigma).reshape(w.shape[:2]).mean(1)
+    return out
