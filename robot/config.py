@@ -106,8 +106,12 @@ def parse_config(d: Any, default_id: str | None = None) -> RobotConfig:
     if bits is not None and (isinstance(bits, bool) or not isinstance(bits, int) or not 2 <= bits <= 64):
         raise InvalidConfig(f"{where}: 'encoder_bits' must be an integer from 2 to 64, not {bits!r}.")
     cov = d.get("initial_covariance")
+    # no initial pose: with a map the start is unknown (the first scan is matched over the whole map);
+    # without one the robot starts at the origin of its odometry frame
+    unknown_start = d.get("initial_pose") is None and d.get("map") is not None
     if cov is None:
-        cov = np.diag([1e-4, 1e-4, 1e-4])
+        # an unknown start: anywhere on the map, any heading (the first scan is matched globally)
+        cov = np.diag([1e4, 1e4, np.pi ** 2]) if unknown_start else np.diag([1e-4, 1e-4, 1e-4])
     else:
         cov = np.asarray(cov, dtype=float) if isinstance(cov, list) else np.zeros(0)
         if cov.shape != (3, 3) or not np.isfinite(cov).all() or np.linalg.eigvalsh(0.5 * (cov + cov.T)).min() <= 0:
@@ -119,7 +123,7 @@ def parse_config(d: Any, default_id: str | None = None) -> RobotConfig:
         wheel_radius=_num(d, "wheel_radius", where, positive=True),
         wheel_base=_num(d, "wheel_base", where, positive=True),
         ticks_per_rev=ticks,
-        initial_pose=_pose2(d.get("initial_pose", {"x": 0, "y": 0, "yaw": 0}), f"{where}: initial_pose"),
+        initial_pose=_pose2(d.get("initial_pose") or {"x": 0, "y": 0, "yaw": 0}, f"{where}: initial_pose"),
         markers=markers,
         wheel_radius_left=_num(d, "wheel_radius_left", where, positive=True, required=False),
         wheel_radius_right=_num(d, "wheel_radius_right", where, positive=True, required=False),

@@ -144,6 +144,13 @@ class PlanarEKF:
         H = np.array([[0.0, 0.0, 0.0, 1.0]])
         return self._update("stationary", np.array([gyro_z]), self.x[3:4].copy(), H, np.array([[var]]))
 
+    def reset(self, pose: np.ndarray, cov3: np.ndarray) -> None:
+        """Re-initialise the pose (a global fix), keeping the gyro bias and its variance."""
+        P = np.zeros((4, 4))
+        P[:3, :3] = cov3
+        P[3, 3] = self.P[3, 3]
+        self._commit(np.array([*pose, self.x[3]], float), P)
+
     def _commit(self, x: np.ndarray, P: np.ndarray) -> bool:
         P = 0.5 * (P + P.T)
         if not (np.isfinite(x).all() and np.isfinite(P).all()):

@@ -23,7 +23,8 @@ from .odometry import WheelOdometry
 
 TYPES = ("wheel_ticks", "imu", "marker", "pose_fix", "position_fix", "scan", "rf")
 DEFAULT_MARKER_COV = np.diag([0.02 ** 2, 0.02 ** 2, np.deg2rad(2.0) ** 2])
-GYRO_VAR = 1e-4   # (rad/s)^2: one gyro reading's variance, for the bias while stationary
+GYRO_VAR = 1e-4
+GLOBAL_SEARCH_VARIANCE = 1.0   # m^2: a position prior this vague sends the next scan to a global search   # (rad/s)^2: one gyro reading's variance, for the bias while stationary
 
 
 def _finite(v: Any, what: str, line: int | None) -> float:
@@ -213,12 +214,17 @@ class Localizer:
             cov = _cov(m.get("covariance"), 3, "covariance", line, DEFAULT_MARKER_COV)
             self.ekf.update_marker([m["x"], m["y"], m["yaw"]], cov, mk.array())
         elif kind == "scan":
-            from .scan import match, scan_points
+            from .scan import global_search, match, scan_points
 
             sensor = self.config.sensors.get("lidar")
             pts = scan_points(m["angle_min"], m["angle_increment"], m["ranges"], m["range_max"],
                               sensor.array() if sensor else (0.0, 0.0, 0.0))
             try:
+                if self.ekf.P[0, 0] + self.ekf.P[1, 1] > GLOBAL_SEARCH_VARIANCE:   # lost or unknown start
+                    res = global_search(self._map_grid(), pts)
+                    self.ekf.reset(res.pose, res.covariance + np.diag([1e-4, 1e-4, 1e-4]))
+                    self.ekf.stats.count("scan_global", True)
+                    return
                 res = match(self._map_grid(), pts, self.ekf.x[:3])
             except ValueError:
                 self.ekf.stats.count("scan", False)

@@ -125,3 +125,20 @@ def test_markov_maps_and_the_rf_experiment_without_noise_is_exact():
     assert zero["max_abs"] < 1e-9 and zero["kept"] >= 0.95 * zero["runs"]
     noisy = res["points"][-1]
     assert noisy["sigma_r_over_R"] > 0 and noisy["bound"] > 0
+
+
+def test_scans_in_the_log_localize_a_robot_with_an_unknown_start():
+    from cadloc.robot.config import encode_map_image, parse_config
+    from cadloc.robot.localizer import Localizer
+
+    grid = _room()
+    cfg = parse_config({"id": "lidar-bot", "wheel_radius": 0.05, "wheel_base": 0.3, "ticks_per_rev": 1000,
+                        "map": {"image": encode_map_image(grid.occ), "resolution": 0.05, "origin": [0, 0, 0]}})
+    loc = Localizer(cfg)
+    true = np.array([5.2, 3.7, -1.1])
+    loc.push({"t": 0.0, "type": "scan", **_scan(grid, true)})
+    loc.push({"t": 1.0, "type": "scan", **_scan(grid, true)})
+    loc.flush()
+    assert loc.ekf.stats.accepted.get("scan_global") == 1 and loc.ekf.stats.accepted.get("scan") == 1
+    assert np.linalg.norm(loc.ekf.x[:2] - true[:2]) < 0.05 and abs(loc.ekf.x[2] - true[2]) < math.radians(2)
+    assert loc.ekf.P[0, 0] < 1e-2
