@@ -60,7 +60,8 @@ class PlanarEKF:
         """Move by `dc` (m) along the arc; turn by the gyro's integral minus bias * gyro_dt when given,
         else by the wheels' `dyaw_wheels`."""
         new, F, Q = self.motion(dc, dyaw_wheels, gyro_integral, gyro_dt)
-        self._commit(new, F @ self.P @ F.T + Q)
+        # F P F^T + Q (Q positive semi-definite) stays positive definite: the full check is for updates
+        self._commit(new, F @ self.P @ F.T + Q, check=False)
 
     def motion(self, dc: float, dyaw_wheels: float, gyro_integral: float | None, gyro_dt: float):
         """The motion model at the current state: the new state, its Jacobian F and the process noise Q."""
@@ -151,15 +152,16 @@ class PlanarEKF:
         P[3, 3] = self.P[3, 3]
         self._commit(np.array([*pose, self.x[3]], float), P)
 
-    def _commit(self, x: np.ndarray, P: np.ndarray) -> bool:
+    def _commit(self, x: np.ndarray, P: np.ndarray, check: bool = True) -> bool:
         P = 0.5 * (P + P.T)
         if not (np.isfinite(x).all() and np.isfinite(P).all()):
             return False
-        try:
-            np.linalg.cholesky(P)
-        except np.linalg.LinAlgError:   # lost definiteness to round-off: clamp the eigenvalues
-            w, v = np.linalg.eigh(P)
-            P = (v * np.maximum(w, 1e-15)) @ v.T
+        if check:
+            try:
+                np.linalg.cholesky(P)
+            except np.linalg.LinAlgError:   # lost definiteness to round-off: clamp the eigenvalues
+                w, v = np.linalg.eigh(P)
+                P = (v * np.maximum(w, 1e-15)) @ v.T
         self.x, self.P = x, P
         return True
 
