@@ -321,6 +321,20 @@ def cranfield_features(dims: CranfieldDims = CranfieldDims(), timeout: float = 3
     return run_in_child({"task": "cranfield", "dims": dims}, "cranfield", timeout)
 
 
+def cranfield_step_files(dims: CranfieldDims = CranfieldDims(), timeout: float = 300.0) -> dict[str, bytes]:
+    """The STEP bytes of every Cranfield product (and "assembly"), written in a child process."""
+    from .sandbox import run_in_child
+
+    return run_in_child({"task": "cranfield_files", "dims": dims}, "cranfield", timeout)
+
+
+def _cranfield_files_task(dims: CranfieldDims) -> dict:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return {name: path.read_bytes() for name, path in write_cranfield(tmp, dims).items()}
+
+
 def _cranfield_task(dims: CranfieldDims) -> dict:
     """Child-process side of `cranfield_features`."""
     import tempfile

@@ -23,6 +23,10 @@ def main() -> int:
             from .cranfield import _cranfield_task
 
             result = ("ok", _cranfield_task(request["dims"]))
+        elif request.get("task") == "cranfield_files":
+            from .cranfield import _cranfield_files_task
+
+            result = ("ok", _cranfield_files_task(request["dims"]))
         else:
             result = ("ok", extract_step_bytes(request["data"], request["source"], request["options"]))
     except CadError as exc:

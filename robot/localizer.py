@@ -89,6 +89,13 @@ class Localizer:
         self.trajectory: list[dict] = []
 
     # --------------------------------------------------------------------------------- intake
+    def check(self, m: Any, line: int | None = None) -> None:
+        """Raise what `push` would raise for this measurement, without changing anything."""
+        self._validate(m, line)
+        if float(m["t"]) < self._done_t:
+            raise OutOfOrder(f"measurement at t = {float(m['t']):g} s is older than the last processed one "
+                             f"({self._done_t:g} s) by more than the {self.buffer:g} s buffer.", line)
+
     def push(self, m: Any, line: int | None = None) -> None:
         self._validate(m, line)
         t = float(m["t"])

@@ -322,6 +322,24 @@ def _experiment_rf(args: argparse.Namespace) -> int:
     return 0
 
 
+def _serve(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import uvicorn
+
+    from cadloc.service.app import create_app
+    from cadloc.service.settings import Settings
+
+    kw = {"host": args.host, "port": args.port}
+    if args.data:
+        kw["data_dir"] = Path(args.data)
+    settings = Settings(**kw)
+    print(f"cadloc: serving on http://{settings.host}:{settings.port} (docs at /docs), data in {settings.data_dir}",
+          file=sys.stderr)
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cadloc", description="CAD-driven assembly localization.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -336,6 +354,12 @@ def build_parser() -> argparse.ArgumentParser:
     cran = sub.add_parser("cranfield", help="write the Cranfield benchmark's STEP files")
     cran.add_argument("--out", default="out/cranfield", help="directory for the STEP files")
     cran.set_defaults(func=_cranfield)
+
+    srv = sub.add_parser("serve", help="run the HTTP service (SQLite in --data, Cranfield preloaded)")
+    srv.add_argument("--host", default="127.0.0.1")
+    srv.add_argument("--port", type=int, default=8000)
+    srv.add_argument("--data", help="data directory (default ~/.local/share/cadloc or CADLOC_DATA_DIR)")
+    srv.set_defaults(func=_serve)
 
     exp = sub.add_parser("experiment", help="run an experiment of the seed paper")
     exp_sub = exp.add_subparsers(dest="experiment", required=True)

@@ -1,0 +1,29 @@
+"""POST /v1/assemblies, GET /v1/assemblies/{id}, POST /v1/assemblies/{id}/corrections."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Body, Depends
+from fastapi.concurrency import run_in_threadpool
+
+from ..deps import get_store
+from ..storage import Store
+
+router = APIRouter(prefix="/v1/assemblies", tags=["assemblies"])
+
+
+@router.post("", status_code=201, summary="Create an Assembly (parts by part id), validated")
+def create_assembly(doc: dict[str, Any] = Body(...), store: Store = Depends(get_store)) -> dict:
+    return store.create_assembly(doc)
+
+
+@router.get("/{assembly_id}", summary="An assembly")
+def get_assembly(assembly_id: str, store: Store = Depends(get_store)) -> dict:
+    return store.assembly(assembly_id)
+
+
+@router.post("/{assembly_id}/corrections", summary="Correct observed Poses; returns a Correction")
+async def create_correction(assembly_id: str, poses: dict[str, Any] = Body(...),
+                            store: Store = Depends(get_store)) -> dict:
+    return await run_in_threadpool(store.correct, assembly_id, poses)

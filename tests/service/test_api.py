@@ -1,0 +1,141 @@
+"""The HTTP API through httpx (FastAPI's TestClient): every endpoint, success and failure."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from cadloc.service.app import create_app
+from cadloc.service.settings import Settings
+from tests.alignment.builders import base_plate, collared_pin
+from tests.cad.builders import to_step
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    data = tmp_path_factory.mktemp("data")
+    app = create_app(Settings(data_dir=data, database_url=None))
+    with TestClient(app) as c:
+        c.data_dir = data
+        yield c
+
+
+@pytest.fixture(scope="module")
+def step_files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("steps")
+    return {"plate": to_step(d, base_plate(round_holes=[(-30, 0), (30, 0)]), name="plate").read_bytes(),
+            "pin": to_step(d, collared_pin(), name="pin").read_bytes()}
+
+
+def test_health_and_docs(client):
+    assert client.get("/health").json() == {"status": "ok"}
+    spec = client.get("/openapi.json").json()
+    assert "/v1/assemblies/{assembly_id}/corrections" in spec["paths"]
+
+
+def test_the_cranfield_assembly_is_preloaded_and_corrects(client):
+    from cadloc.alignment.experiment import draw_observations
+    from cadloc.cad.cranfield import cranfield_layout
+
+    asm = client.app.state.cranfield
+    got = client.get(f"/v1/assemblies/{asm['id']}").json()
+    assert got["name"] == "cranfield" and len(got["parts"]) == 10
+    instances, _ = cranfield_layout()
+    obs = draw_observations(instances, "plate_bottom", "table1", 2, 1)[0]
+    poses = {"poses": {n: o.pose.to_dict() for n, o in obs.items()}}
+    r = client.post(f"/v1/assemblies/{asm['id']}/corrections", json=poses)
+    assert r.status_code == 200, r.text
+    parts = r.json()["parts"]
+    truth = {n: p for n, _, p in instances}
+    for name in ("separator", "plate_top", "square_peg_left"):
+        assert np.allclose(parts[name]["pose"]["position"], truth[name].position, atol=1e-9)
+
+
+def test_upload_is_content_addressed_and_parts_read_back(client, step_files):
+    r = client.post("/v1/parts", files=[("files", ("plate.step", step_files["plate"])),
+                                        ("files", ("pin.step", step_files["pin"]))])
+    assert r.status_code == 201, r.text
+    parts = r.json()["parts"]
+    assert len(parts) == 2 and all(p["features"]["units"] == "m" for p in parts)
+    again = client.post("/v1/parts", files=[("files", ("other-name.stp", step_files["plate"]))]).json()["parts"]
+    assert again[0]["id"] == parts[0]["id"]
+    assert client.get(f"/v1/parts/{parts[1]['id']}").json()["features"]["pegs"]
+
+
+@pytest.mark.parametrize("content, status, words", [
+    (b"", 422, "empty"),
+    (b"\x00\xff" * 300, 422, "not a step file"),
+    (b"ISO-10303-21;\nHEADER;\nFILE_DESCRIPTION((''),'2;1');\n", 422, "truncated"),
+])
+def test_bad_uploads_are_4xx_with_a_sentence(client, content, status, words):
+    r = client.post("/v1/parts", files=[("files", ("bad.step", content))])
+    assert r.status_code == status and words in r.json()["detail"].lower(), r.text
+    assert client.get("/health").status_code == 200
+
+
+def test_assembly_validation_and_corrections(client, step_files):
+    ids = {p["name"]: p["id"] for p in client.post("/v1/parts", files=[
+        ("files", ("plate.step", step_files["plate"])), ("files", ("pin.step", step_files["pin"]))]).json()["parts"]}
+    doc = {"name": "pins", "parts": {"plate": ids["plate"], "a": ids["pin"]}, "base": "plate",
+           "sequence": [{"part": "a", "onto": "plate"}]}
+    r = client.post("/v1/assemblies", json=doc)
+    assert r.status_code == 201, r.text
+    aid = r.json()["id"]
+    obs = {"poses": {"a": {"position": [-0.034, 0.004, -0.006], "orientation": [0, 0, 0.1, 0.99498743710662]}}}
+    c = client.post(f"/v1/assemblies/{aid}/corrections", json=obs)
+    assert c.status_code == 200 and np.allclose(c.json()["parts"]["a"]["pose"]["position"], [-0.03, 0, 0], atol=1e-9)
+    cyclic = {**doc, "parts": {**doc["parts"], "b": ids["pin"]},
+              "sequence": [{"part": "a", "onto": "b"}, {"part": "b", "onto": "a"}]}
+    for bad, words in ((cyclic, "cycle"), ({**doc, "parts": {"plate": "nope", "a": ids["pin"]}}, "nope"),
+                       ({"parts": {}}, "no 'base'")):
+        r = client.post("/v1/assemblies", json=bad)
+        assert r.status_code == 422 and words in r.json()["detail"], r.text
+    nan = {"poses": {"a": {"position": [float("nan"), 0, 0], "orientation": [0, 0, 0, 1]}}}
+    r = client.post(f"/v1/assemblies/{aid}/corrections", content=__import__("json").dumps(nan),
+                    headers={"content-type": "application/json"})
+    assert r.status_code == 422 and "NaN" in r.json()["detail"]
+    assert client.get("/v1/assemblies/nope").status_code == 404
+    assert client.post("/v1/assemblies/nope/corrections", json=obs).status_code == 404
+    assert client.get("/v1/parts/nope").status_code == 404
+
+
+def test_robots_measurements_pose_and_restart(client, tmp_path):
+    from cadloc.robot.simulate import SimConfig, simulate
+
+    config, log, truth = simulate(4, SimConfig(duration=8))
+    cfg = {k: v for k, v in config.items() if k != "type"}
+    cfg["id"] = "agv-1"
+    assert client.post("/v1/robots", json=cfg).status_code == 201
+    assert client.post("/v1/robots", json=cfg).status_code == 409
+    r = client.post("/v1/robots/agv-1/measurements", json={"measurements": log[:500]})
+    assert r.status_code == 200, r.text
+    bad = log[500:520] + [{"t": 99.0, "type": "warp"}]
+    r = client.post("/v1/robots/agv-1/measurements", json={"measurements": bad})
+    assert r.status_code == 422 and "line 21" in r.json()["detail"]
+    before = client.get("/v1/robots/agv-1/pose").json()
+    assert client.post("/v1/robots/agv-1/measurements", json={"measurements": log[500:]}).status_code == 200
+    pose = client.get("/v1/robots/agv-1/pose").json()
+    assert pose["t"] > before["t"] and np.hypot(pose["x"] - truth[-1]["x"], pose["y"] - truth[-1]["y"]) < 0.1
+    assert np.array(pose["covariance"]).shape == (3, 3)
+    # a restart resumes where it was: a new app on the same data rebuilds the filter
+    app2 = create_app(Settings(data_dir=client.data_dir, preload_cranfield=False))
+    with TestClient(app2) as c2:
+        p2 = c2.get("/v1/robots/agv-1/pose").json()
+        assert abs(p2["x"] - pose["x"]) < 1e-9 and abs(p2["yaw"] - pose["yaw"]) < 1e-9
+    assert client.get("/v1/robots/ghost/pose").status_code == 404
+    assert client.post("/v1/robots", json={**cfg, "id": "z", "wheel_base": 0}).status_code == 422
+
+
+def test_rf_localize(client):
+    walls = [[[-5.0, 4.0], [20.0, 4.0]]]
+    b = np.arctan2(8.0, 10.0)
+    d = 4.0 / np.sin(b)
+    p = d * np.array([np.cos(b), np.sin(b)])
+    dr = float(np.linalg.norm(np.array([10.0, 0.0]) - p) + d - 10.0)
+    r = client.post("/v1/rf/localize", json={"receiver": [0, 0], "los_bearing": 0.0,
+                                             "paths": [{"bearing": float(b), "path_difference": dr}],
+                                             "reflectors": walls})
+    assert r.status_code == 200 and np.allclose(r.json()["position"], [10, 0], atol=1e-6)
+    r = client.post("/v1/rf/localize", json={"receiver": [0, 0], "los_bearing": 0.0, "paths": [], "reflectors": walls})
+    assert r.status_code == 422 and "paths" in r.json()["detail"]

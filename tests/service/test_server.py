@@ -1,0 +1,39 @@
+"""The real server, started as the README's main job does (`cadloc serve`), over a socket."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_cadloc_serve_answers_over_http(tmp_path):
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "cadloc.service.cli", "serve", "--port", str(port),
+                             "--data", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.time() + 180
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=2) as r:
+                    assert json.load(r) == {"status": "ok"}
+                break
+            except OSError:
+                assert proc.poll() is None, proc.stdout.read().decode()
+                assert time.time() < deadline, "the server did not come up"
+                time.sleep(0.5)
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/docs", timeout=5) as r:
+            assert b"swagger" in r.read().lower()
+        assert (tmp_path / "cadloc.sqlite3").exists()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
