@@ -12,7 +12,8 @@ from cadloc.alignment.errors import AlignmentError
 from cadloc.cad.errors import CadError
 from cadloc.robot.errors import RobotError
 
-from .routers import assemblies, parts, robots
+from .jobs import JobRunner
+from .routers import assemblies, batches, parts, robots
 from .settings import Settings
 from .storage import Conflict, NotFound, Store
 
@@ -24,9 +25,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="cadloc", version="1", summary="CAD-driven assembly localization and robot localization",
                   description="SI units on the wire: metres, radians, seconds; quaternions x, y, z, w.")
     app.state.store = Store(settings)
+    app.state.jobs = JobRunner(app.state.store, settings.batch_workers)
     if settings.preload_cranfield:
         app.state.cranfield = app.state.store.preload_cranfield()
-    for r in (parts.router, assemblies.router, robots.router):
+    resumed = app.state.jobs.resume()
+    if resumed:
+        log.info("resumed %d batch job(s) left by a stop", resumed)
+    for r in (parts.router, assemblies.router, robots.router, batches.router):
         app.include_router(r)
 
     @app.get("/health", tags=["health"])

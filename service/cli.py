@@ -322,6 +322,26 @@ def _experiment_rf(args: argparse.Namespace) -> int:
     return 0
 
 
+def _keys_exist(settings) -> bool:
+    from cadloc.service.keys import all_keys
+    from cadloc.service.storage import Store
+
+    return bool(all_keys(Store(settings)))
+
+
+def _keys(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from cadloc.service.keys import create_key
+    from cadloc.service.settings import Settings
+    from cadloc.service.storage import Store
+
+    settings = Settings(**({"data_dir": Path(args.data)} if args.data else {}))
+    print(create_key(Store(settings), args.scope))
+    print("cadloc: the key is shown once; only its hash is stored", file=sys.stderr)
+    return 0
+
+
 def _serve(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -334,6 +354,11 @@ def _serve(args: argparse.Namespace) -> int:
     if args.data:
         kw["data_dir"] = Path(args.data)
     settings = Settings(**kw)
+    if not _keys_exist(settings) and settings.host not in ("127.0.0.1", "localhost", "::1"):
+        raise UsageError(f"refusing to serve on {settings.host} without API keys: create one with "
+                         "'cadloc keys create --scope write' or set CADLOC_API_KEYS")
+    if not _keys_exist(settings):
+        print("cadloc: warning: no API keys configured; the service is open to this machine", file=sys.stderr)
     print(f"cadloc: serving on http://{settings.host}:{settings.port} (docs at /docs), data in {settings.data_dir}",
           file=sys.stderr)
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
@@ -360,6 +385,13 @@ def build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--port", type=int, default=8000)
     srv.add_argument("--data", help="data directory (default ~/.local/share/cadloc or CADLOC_DATA_DIR)")
     srv.set_defaults(func=_serve)
+
+    keys = sub.add_parser("keys", help="API keys of the service")
+    keys_sub = keys.add_subparsers(dest="keys", required=True)
+    kc = keys_sub.add_parser("create", help="create a key (printed once, stored as a hash)")
+    kc.add_argument("--scope", choices=["read", "write"], required=True)
+    kc.add_argument("--data", help="the service's data directory")
+    kc.set_defaults(func=_keys)
 
     exp = sub.add_parser("experiment", help="run an experiment of the seed paper")
     exp_sub = exp.add_subparsers(dest="experiment", required=True)

@@ -59,6 +59,23 @@ class MeasurementRow(Base):
     document: Mapped[str] = mapped_column(Text)
 
 
+class JobRow(Base):
+    __tablename__ = "jobs"
+    id: Mapped[str] = mapped_column(String(36), primary_key=True)
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    files: Mapped[str] = mapped_column(Text)          # [{"name", "sha256"}] in upload order
+    results: Mapped[str] = mapped_column(Text, default="[]")
+    errors: Mapped[str] = mapped_column(Text, default="[]")
+    created: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
+class ApiKeyRow(Base):
+    __tablename__ = "api_keys"
+    hash: Mapped[str] = mapped_column(String(64), primary_key=True)
+    scope: Mapped[str] = mapped_column(String(8))
+    created: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=_now)
+
+
 def make_sessionmaker(url: str):
     """An engine and session factory; the schema is created if missing."""
     kw = {"connect_args": {"check_same_thread": False}} if url.startswith("sqlite") else {"pool_pre_ping": True}

@@ -25,6 +25,9 @@ class Settings(BaseSettings):
     extract_timeout: float = 120.0
     extract_memory_mb: int = 4096
     preload_cranfield: bool = True
+    batch_workers: int = 2
+    # keys provisioned as hashes: "read:<sha256 hex>,write:<sha256 hex>" (a container has no shell)
+    api_keys: str = ""
 
     def url(self) -> str:
         if self.database_url:

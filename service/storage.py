@@ -51,6 +51,20 @@ class Store:
         self._robots: dict[str, Localizer] = {}
         self._lock = threading.RLock()
 
+    # -------------------------------------------------------------------------------------- blobs
+    def put_blob(self, data: bytes) -> str:
+        """Keep the bytes under their SHA-256 (atomically); returns the hash."""
+        sha = hashlib.sha256(data).hexdigest()
+        blob = self.blobs / f"{sha}.step"
+        if not blob.exists():
+            tmp = self.blobs / f"{sha}.{uuid.uuid4().hex}.tmp"
+            tmp.write_bytes(data)
+            tmp.replace(blob)
+        return sha
+
+    def get_blob(self, sha: str) -> bytes:
+        return (self.blobs / f"{sha}.step").read_bytes()
+
     # -------------------------------------------------------------------------------------- parts
     def ingest(self, data: bytes, filename: str) -> list[dict]:
         """Extract (in a limited child process) and store the parts of one STEP file. The same bytes
@@ -62,11 +76,7 @@ class Store:
                 return [self._part_doc(r) for r in sorted(rows, key=lambda r: r.id)]
         parts = extract_sandboxed(data, filename, ExtractOptions(mesh=True), timeout=self.settings.extract_timeout,
                                   memory_mb=self.settings.extract_memory_mb)
-        blob = self.blobs / f"{sha}.step"
-        if not blob.exists():
-            tmp = blob.with_suffix(".tmp")
-            tmp.write_bytes(data)
-            tmp.replace(blob)
+        self.put_blob(data)
         with self.session.begin() as s:
             for p in parts:
                 if s.get(PartRow, p.id) is None:

@@ -8,22 +8,23 @@ from fastapi import APIRouter, Body, Depends
 from fastapi.concurrency import run_in_threadpool
 
 from ..deps import get_store
+from ..keys import require
 from ..storage import Store
 
 router = APIRouter(prefix="/v1/assemblies", tags=["assemblies"])
 
 
-@router.post("", status_code=201, summary="Create an Assembly (parts by part id), validated")
+@router.post("", status_code=201, dependencies=[Depends(require("write"))], summary="Create an Assembly (parts by part id), validated")
 def create_assembly(doc: dict[str, Any] = Body(...), store: Store = Depends(get_store)) -> dict:
     return store.create_assembly(doc)
 
 
-@router.get("/{assembly_id}", summary="An assembly")
+@router.get("/{assembly_id}", dependencies=[Depends(require("read"))], summary="An assembly")
 def get_assembly(assembly_id: str, store: Store = Depends(get_store)) -> dict:
     return store.assembly(assembly_id)
 
 
-@router.post("/{assembly_id}/corrections", summary="Correct observed Poses; returns a Correction")
+@router.post("/{assembly_id}/corrections", dependencies=[Depends(require("write"))], summary="Correct observed Poses; returns a Correction")
 async def create_correction(assembly_id: str, poses: dict[str, Any] = Body(...),
                             store: Store = Depends(get_store)) -> dict:
     return await run_in_threadpool(store.correct, assembly_id, poses)

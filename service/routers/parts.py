@@ -6,12 +6,13 @@ from fastapi import APIRouter, Depends, HTTPException, UploadFile
 from fastapi.concurrency import run_in_threadpool
 
 from ..deps import get_store
+from ..keys import require
 from ..storage import Store
 
 router = APIRouter(prefix="/v1/parts", tags=["parts"])
 
 
-@router.post("", status_code=201, summary="Upload STEP files; one entry per part they hold")
+@router.post("", status_code=201, dependencies=[Depends(require("write"))], summary="Upload STEP files; one entry per part they hold")
 async def upload_parts(files: list[UploadFile], store: Store = Depends(get_store)) -> dict:
     limit = store.settings.max_upload_bytes
     if len(files) > store.settings.max_files_per_request:
@@ -25,6 +26,6 @@ async def upload_parts(files: list[UploadFile], store: Store = Depends(get_store
     return {"parts": out}
 
 
-@router.get("/{part_id}", summary="A part with its features")
+@router.get("/{part_id}", dependencies=[Depends(require("read"))], summary="A part with its features")
 def get_part(part_id: str, store: Store = Depends(get_store)) -> dict:
     return store.part(part_id)

@@ -139,3 +139,48 @@ def test_rf_localize(client):
     assert r.status_code == 200 and np.allclose(r.json()["position"], [10, 0], atol=1e-6)
     r = client.post("/v1/rf/localize", json={"receiver": [0, 0], "los_bearing": 0.0, "paths": [], "reflectors": walls})
     assert r.status_code == 422 and "paths" in r.json()["detail"]
+
+
+def test_batches_give_one_result_or_error_per_file(client, step_files):
+    import time
+
+    r = client.post("/v1/batches", files=[("files", ("plate.step", step_files["plate"])),
+                                          ("files", ("junk.step", b"not a step file at all")),
+                                          ("files", ("pin.step", step_files["pin"]))])
+    assert r.status_code == 202
+    jid = r.json()["job"]
+    for _ in range(240):
+        job = client.get(f"/v1/jobs/{jid}").json()
+        if job["status"] in ("done", "failed"):
+            break
+        time.sleep(0.5)
+    assert job["status"] == "done"
+    assert sorted(x["file"] for x in job["results"]) == ["pin.step", "plate.step"]
+    assert [e["file"] for e in job["errors"]] == ["junk.step"] and "not a STEP file" in job["errors"][0]["detail"]
+    assert client.get("/v1/jobs/nope").status_code == 404
+
+
+def test_api_keys_scopes(tmp_path):
+    from cadloc.service.keys import create_key, key_hash
+
+    settings = Settings(data_dir=tmp_path, preload_cranfield=False)
+    app = create_app(settings)
+    with TestClient(app) as c:
+        assert c.get("/v1/parts/x").status_code == 404            # no keys: open
+        write = create_key(app.state.store, "write")
+        read = create_key(app.state.store, "read")
+        assert c.get("/v1/parts/x").status_code == 401
+        assert c.get("/v1/parts/x", headers={"Authorization": "Bearer wrong"}).status_code == 401
+        assert c.get("/v1/parts/x", headers={"Authorization": f"Bearer {read}"}).status_code == 404
+        r = c.post("/v1/robots", json={"id": "q"}, headers={"Authorization": f"Bearer {read}"})
+        assert r.status_code == 403 and "read" in r.json()["detail"]
+        r = c.post("/v1/robots", json={"id": "q"}, headers={"Authorization": f"Bearer {write}"})
+        assert r.status_code == 422                                # authorised, then validated
+        assert c.get("/health").status_code == 200
+    # keys provisioned as hashes through the environment
+    env_key = "cl_provisioned"
+    app2 = create_app(Settings(data_dir=tmp_path / "b", preload_cranfield=False,
+                               api_keys=f"read:{key_hash(env_key)}"))
+    with TestClient(app2) as c:
+        assert c.get("/v1/parts/x", headers={"Authorization": f"Bearer {env_key}"}).status_code == 404
+        assert c.get("/v1/parts/x").status_code == 401

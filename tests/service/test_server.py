@@ -37,3 +37,16 @@ def test_cadloc_serve_answers_over_http(tmp_path):
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+
+
+def test_keys_create_and_serve_refuses_an_open_public_bind(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "cadloc.service.cli", "serve", "--host", "0.0.0.0", "--data",
+                        str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "without API keys" in r.stderr
+    k = subprocess.run([sys.executable, "-m", "cadloc.service.cli", "keys", "create", "--scope", "read",
+                        "--data", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert k.returncode == 0 and k.stdout.startswith("cl_") and "shown once" in k.stderr
+    import sqlite3
+
+    rows = sqlite3.connect(tmp_path / "cadloc.sqlite3").execute("select hash, scope from api_keys").fetchall()
+    assert rows and rows[0][1] == "read" and k.stdout.strip() not in rows[0][0]
