@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import uuid
+
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -12,12 +15,38 @@ from tests.alignment.builders import base_plate, collared_pin
 from tests.cad.builders import to_step
 
 
+BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.skipif(
+    not os.environ.get("CADLOC_TEST_POSTGRES_URL"),
+    reason="CADLOC_TEST_POSTGRES_URL is not set: the API suite runs on SQLite only"))]
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def database_url(request):
+    """None (SQLite in the data dir) or a fresh schema on the PostgreSQL server, dropped afterwards."""
+    if request.param == "sqlite":
+        yield None
+        return
+    import sqlalchemy as sa
+
+    base = os.environ["CADLOC_TEST_POSTGRES_URL"]
+    schema = f"cadloc_test_{uuid.uuid4().hex[:12]}"
+    admin = sa.create_engine(base)
+    with admin.begin() as c:
+        c.execute(sa.text(f"create schema {schema}"))
+    sep = "&" if "?" in base else "?"
+    yield f"{base}{sep}options=-csearch_path%3D{schema}"
+    with admin.begin() as c:
+        c.execute(sa.text(f"drop schema {schema} cascade"))
+    admin.dispose()
+
+
 @pytest.fixture(scope="module")
-def client(tmp_path_factory):
+def client(tmp_path_factory, database_url):
     data = tmp_path_factory.mktemp("data")
-    app = create_app(Settings(data_dir=data, database_url=None))
+    app = create_app(Settings(data_dir=data, database_url=database_url))
     with TestClient(app) as c:
         c.data_dir = data
+        c.database_url = database_url
         yield c
 
 
@@ -119,7 +148,7 @@ def test_robots_measurements_pose_and_restart(client, tmp_path):
     assert pose["t"] > before["t"] and np.hypot(pose["x"] - truth[-1]["x"], pose["y"] - truth[-1]["y"]) < 0.1
     assert np.array(pose["covariance"]).shape == (3, 3)
     # a restart resumes where it was: a new app on the same data rebuilds the filter
-    app2 = create_app(Settings(data_dir=client.data_dir, preload_cranfield=False))
+    app2 = create_app(Settings(data_dir=client.data_dir, database_url=client.database_url, preload_cranfield=False))
     with TestClient(app2) as c2:
         p2 = c2.get("/v1/robots/agv-1/pose").json()
         assert abs(p2["x"] - pose["x"]) < 1e-9 and abs(p2["yaw"] - pose["yaw"]) < 1e-9
