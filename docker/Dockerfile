@@ -8,7 +8,7 @@ COPY cad cad
 COPY alignment alignment
 COPY robot robot
 COPY service service
-RUN pip install --no-cache-dir .
+RUN pip install --no-cache-dir . "dask[distributed]"
 ENV CADLOC_DATA_DIR=/data
 VOLUME /data
 EXPOSE 8000
