@@ -15,7 +15,7 @@ from cadloc.robot.errors import RobotError
 from .jobs import JobRunner
 from .routers import assemblies, batches, parts, robots
 from .settings import Settings
-from .storage import Conflict, NotFound, Store
+from .storage import Conflict, NotFound, Store, TooLarge
 
 log = logging.getLogger("cadloc.service")
 
@@ -34,6 +34,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for r in (parts.router, assemblies.router, robots.router, batches.router):
         app.include_router(r)
 
+    @app.middleware("http")
+    async def limit_json(request: Request, call_next):
+        length = request.headers.get("content-length")
+        if (length and length.isdigit() and request.headers.get("content-type", "").startswith("application/json")
+                and int(length) > settings.max_json_bytes):
+            return JSONResponse({"detail": f"The request body is larger than the {settings.max_json_bytes} "
+                                           "byte limit for JSON."}, status_code=413)
+        return await call_next(request)
+
     @app.get("/health", tags=["health"])
     def health() -> dict:
         return {"status": "ok"}
@@ -45,6 +54,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.add_exception_handler(NotFound, handler(404))
     app.add_exception_handler(Conflict, handler(409))
+    app.add_exception_handler(TooLarge, handler(413))
     app.add_exception_handler(AlignmentError, handler(422))
     app.add_exception_handler(RobotError, handler(422))
 

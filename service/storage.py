@@ -33,6 +33,14 @@ class NotFound(LookupError):
         self.detail = detail
 
 
+class TooLarge(ValueError):
+    """A request over a count limit (413)."""
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(detail)
+        self.detail = detail
+
+
 class Conflict(ValueError):
     def __init__(self, detail: str) -> None:
         super().__init__(detail)
@@ -103,7 +111,13 @@ class Store:
         return f
 
     # --------------------------------------------------------------------------------- assemblies
+    def _count(self, n: int, what: str, limit: int) -> None:
+        if n > limit:
+            raise TooLarge(f"{n} {what} is more than the limit of {limit}.")
+
     def create_assembly(self, doc: dict) -> dict:
+        if isinstance(doc, dict) and isinstance(doc.get("parts"), dict):
+            self._count(len(doc["parts"]), "instances", self.settings.max_instances)
         asm = Assembly.from_dict(doc)
         placement_order(asm)
         for inst, ref in asm.parts.items():
@@ -132,6 +146,8 @@ class Store:
     def correct(self, aid: str, poses_doc: dict) -> dict:
         doc = self.assembly(aid)
         asm = Assembly.from_dict(doc)
+        if isinstance(poses_doc, dict) and isinstance(poses_doc.get("poses"), dict):
+            self._count(len(poses_doc["poses"]), "poses", self.settings.max_instances)
         obs = parse_poses(poses_doc, asm)
         parts = {ref: self.features(ref) for ref in set(asm.parts.values())}
         result = correct(asm, parts, obs, cache=self.geometry).to_dict()
@@ -169,6 +185,7 @@ class Store:
             return loc
 
     def add_measurements(self, rid: str, measurements: list) -> dict:
+        self._count(len(measurements), "measurements", self.settings.max_measurements)
         with self._lock:
             loc = self._robot(rid)
             for i, m in enumerate(measurements):

@@ -213,3 +213,15 @@ def test_api_keys_scopes(tmp_path):
     with TestClient(app2) as c:
         assert c.get("/v1/parts/x", headers={"Authorization": f"Bearer {env_key}"}).status_code == 404
         assert c.get("/v1/parts/x").status_code == 401
+
+
+def test_limits_are_413_with_a_sentence(tmp_path):
+    app = create_app(Settings(data_dir=tmp_path, preload_cranfield=False, max_json_bytes=2000, max_instances=3,
+                              max_upload_bytes=100))
+    with TestClient(app) as c:
+        r = c.post("/v1/assemblies", json={"name": "x" * 3000})
+        assert r.status_code == 413 and "byte limit" in r.json()["detail"]
+        r = c.post("/v1/assemblies", json={"parts": {f"i{k}": "p" for k in range(5)}, "base": "i0", "sequence": []})
+        assert r.status_code == 413 and "5 instances" in r.json()["detail"]
+        r = c.post("/v1/parts", files=[("files", ("big.step", b"x" * 500))])
+        assert r.status_code == 413 and "upload limit" in r.json()["detail"]
