@@ -87,5 +87,23 @@ def make_sessionmaker(url: str):
             cur.execute("PRAGMA journal_mode=WAL")
             cur.execute("PRAGMA foreign_keys=ON")
             cur.close()
-    Base.metadata.create_all(engine)
+    migrate(engine)
     return engine, sessionmaker(engine, expire_on_commit=False)
+
+
+def migrate(engine) -> None:
+    """Bring the schema to the newest Alembic revision (at every start; a no-op when current)."""
+    from pathlib import Path
+
+    from alembic import command
+    from alembic.config import Config
+    from sqlalchemy import inspect
+
+    cfg = Config()
+    cfg.set_main_option("script_location", str(Path(__file__).with_name("migrations")))
+    with engine.begin() as conn:
+        cfg.attributes["connection"] = conn
+        tables = set(inspect(conn).get_table_names())
+        if "parts" in tables and "alembic_version" not in tables:
+            command.stamp(cfg, "0001")      # a database made before migrations existed
+        command.upgrade(cfg, "head")

@@ -225,3 +225,13 @@ def test_limits_are_413_with_a_sentence(tmp_path):
         assert r.status_code == 413 and "5 instances" in r.json()["detail"]
         r = c.post("/v1/parts", files=[("files", ("big.step", b"x" * 500))])
         assert r.status_code == 413 and "upload limit" in r.json()["detail"]
+
+
+def test_migrations_are_applied_at_start(client):
+    import sqlalchemy as sa
+
+    engine = client.app.state.store.engine
+    with engine.connect() as c:
+        assert c.execute(sa.text("select version_num from alembic_version")).scalar() == "0001"
+        tables = set(sa.inspect(c).get_table_names())
+    assert {"parts", "assemblies", "corrections", "robots", "measurements", "jobs", "api_keys"} <= tables
