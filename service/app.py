@@ -25,7 +25,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="cadloc", version="1", summary="CAD-driven assembly localization and robot localization",
                   description="SI units on the wire: metres, radians, seconds; quaternions x, y, z, w.")
     app.state.store = Store(settings)
-    app.state.jobs = JobRunner(app.state.store, settings.batch_workers)
+    app.state.jobs = JobRunner(app.state.store, settings.batch_workers, settings.dask_scheduler)
     if settings.preload_cranfield:
         app.state.cranfield = app.state.store.preload_cranfield()
     resumed = app.state.jobs.resume()

@@ -18,10 +18,38 @@ from .db import JobRow
 log = logging.getLogger("cadloc.service.jobs")
 
 
+def _extract_remote(data: bytes, filename: str, timeout: float, memory_mb: int):
+    """Runs on a Dask worker: the kernel in a limited subprocess there (nanny workers are daemonic and
+    may not fork multiprocessing children; a subprocess is fine)."""
+    from cadloc.cad.features import ExtractOptions
+    from cadloc.cad.sandbox import extract_sandboxed
+
+    return extract_sandboxed(data, filename, ExtractOptions(mesh=True), timeout=timeout, memory_mb=memory_mb)
+
+
 class JobRunner:
-    def __init__(self, store, workers: int = 2) -> None:
+    """Runs batch jobs on a local thread pool (each file's kernel in its own child process) or, when
+    `dask_scheduler` is set, sends each file's extraction to that Dask cluster: the same code path."""
+
+    def __init__(self, store, workers: int = 2, dask_scheduler: str | None = None) -> None:
         self.store = store
         self.pool = ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="cadloc-job")
+        self.dask = None
+        if dask_scheduler:
+            from distributed import Client
+
+            self.dask = Client(dask_scheduler, timeout=30)
+
+    def _extractor(self):
+        if self.dask is None:
+            return None
+        s = self.store.settings
+
+        def extract(data: bytes, filename: str):
+            fut = self.dask.submit(_extract_remote, data, filename, s.extract_timeout, s.extract_memory_mb, pure=False)
+            return fut.result()
+
+        return extract
 
     def submit(self, files: list[tuple[str, bytes]]) -> str:
         entries = []
@@ -61,7 +89,7 @@ class JobRunner:
                 if i in done:
                     continue                     # finished before a restart
                 try:
-                    parts = self.store.ingest(self.store.get_blob(f["sha256"]), f["name"])
+                    parts = self.store.ingest(self.store.get_blob(f["sha256"]), f["name"], self._extractor())
                     results.append({"index": i, "file": f["name"],
                                     "parts": [{"id": p["id"], "name": p["name"], "sha256": p["sha256"]} for p in parts]})
                 except CadError as exc:
@@ -80,3 +108,5 @@ class JobRunner:
 
     def shutdown(self) -> None:
         self.pool.shutdown(wait=False, cancel_futures=True)
+        if self.dask is not None:
+            self.dask.close()

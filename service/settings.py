@@ -29,6 +29,7 @@ class Settings(BaseSettings):
     extract_memory_mb: int = 4096
     preload_cranfield: bool = True
     batch_workers: int = 2
+    dask_scheduler: str | None = None                # e.g. tcp://10.0.0.5:8786: batches run there
     # keys provisioned as hashes: "read:<sha256 hex>,write:<sha256 hex>" (a container has no shell)
     api_keys: str = ""
 

@@ -74,16 +74,22 @@ class Store:
         return (self.blobs / f"{sha}.step").read_bytes()
 
     # -------------------------------------------------------------------------------------- parts
-    def ingest(self, data: bytes, filename: str) -> list[dict]:
-        """Extract (in a limited child process) and store the parts of one STEP file. The same bytes
-        give the same ids; the bytes are kept under their SHA-256 (the name is data, not a path)."""
+    def known(self, data: bytes) -> list[dict] | None:
+        """The stored parts of these exact bytes, if they were uploaded before."""
         sha = hashlib.sha256(data).hexdigest()
         with self.session() as s:
             rows = s.scalars(select(PartRow).where(PartRow.sha256 == sha)).all()
-            if rows:
-                return [self._part_doc(r) for r in sorted(rows, key=lambda r: r.id)]
-        parts = extract_sandboxed(data, filename, ExtractOptions(mesh=True), timeout=self.settings.extract_timeout,
-                                  memory_mb=self.settings.extract_memory_mb)
+            return [self._part_doc(r) for r in sorted(rows, key=lambda r: r.id)] if rows else None
+
+    def ingest(self, data: bytes, filename: str, extract=None) -> list[dict]:
+        """Extract (in a limited child process, or by `extract(data, filename)` elsewhere) and store the
+        parts of one STEP file. The same bytes give the same ids; the bytes are kept under their SHA-256
+        (the name is data, not a path)."""
+        sha = hashlib.sha256(data).hexdigest()
+        stored = self.known(data)
+        if stored is not None:
+            return stored
+        parts = (extract or self.extract)(data, filename)
         self.put_blob(data)
         with self.session.begin() as s:
             for p in parts:
@@ -93,6 +99,10 @@ class Store:
         for p in parts:
             self._features[p.id] = p
         return [{"id": p.id, "name": p.name, "sha256": sha, "features": p.to_dict(mesh=True)} for p in parts]
+
+    def extract(self, data: bytes, filename: str) -> list[PartFeatures]:
+        return extract_sandboxed(data, filename, ExtractOptions(mesh=True), timeout=self.settings.extract_timeout,
+                                 memory_mb=self.settings.extract_memory_mb)
 
     def _part_doc(self, r: PartRow) -> dict:
         return {"id": r.id, "name": r.name, "sha256": r.sha256, "features": json.loads(r.features)}
