@@ -165,6 +165,15 @@ class Store:
             s.add(CorrectionRow(assembly_id=aid, request=json.dumps(poses_doc), result=json.dumps(result)))
         return result
 
+    def corrections(self, aid: str, limit: int = 100) -> list[dict]:
+        """The assembly's correction history, newest first: every request and its result."""
+        self.assembly(aid)
+        with self.session() as s:
+            rows = s.scalars(select(CorrectionRow).where(CorrectionRow.assembly_id == aid)
+                             .order_by(CorrectionRow.id.desc()).limit(limit)).all()
+            return [{"id": r.id, "created": r.created.isoformat() if r.created else None,
+                     "request": json.loads(r.request), "result": json.loads(r.result)} for r in rows]
+
     # ------------------------------------------------------------------------------------- robots
     def create_robot(self, doc: dict) -> dict:
         cfg = parse_config(doc)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Body, Depends
+from fastapi import APIRouter, Body, Depends, Query
 from fastapi.concurrency import run_in_threadpool
 
 from ..deps import get_store
@@ -28,3 +28,10 @@ def get_assembly(assembly_id: str, store: Store = Depends(get_store)) -> dict:
 async def create_correction(assembly_id: str, poses: dict[str, Any] = Body(...),
                             store: Store = Depends(get_store)) -> dict:
     return await run_in_threadpool(store.correct, assembly_id, poses)
+
+
+@router.get("/{assembly_id}/corrections", dependencies=[Depends(require("read"))],
+            summary="The correction history (requests and results), newest first")
+def list_corrections(assembly_id: str, limit: int = Query(100, ge=1, le=1000),
+                     store: Store = Depends(get_store)) -> dict:
+    return {"corrections": store.corrections(assembly_id, limit)}

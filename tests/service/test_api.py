@@ -235,3 +235,35 @@ def test_migrations_are_applied_at_start(client):
         assert c.execute(sa.text("select version_num from alembic_version")).scalar() == "0001"
         tables = set(sa.inspect(c).get_table_names())
     assert {"parts", "assemblies", "corrections", "robots", "measurements", "jobs", "api_keys"} <= tables
+
+
+def test_correction_history_is_kept(client):
+    aid = client.app.state.cranfield["id"]
+    obs = {"poses": {"shaft": {"position": [-0.01, 0.012, -0.008], "orientation": [0, 0, 0, 1]}}}
+    assert client.post(f"/v1/assemblies/{aid}/corrections", json=obs).status_code == 200
+    hist = client.get(f"/v1/assemblies/{aid}/corrections").json()["corrections"]
+    assert hist and set(hist[0]) >= {"request", "result"} and "poses" in hist[0]["request"]
+    assert client.get("/v1/assemblies/nope/corrections").status_code == 404
+
+
+def test_a_job_left_running_by_a_stop_resumes(tmp_path, step_files):
+    import json as _json
+    import time
+
+    from cadloc.service.db import JobRow
+
+    first = create_app(Settings(data_dir=tmp_path, preload_cranfield=False))
+    store = first.state.store
+    sha = store.put_blob(step_files["pin"])
+    with store.session.begin() as s:      # as a stop mid-job leaves it
+        s.add(JobRow(id="left-over", status="running", files=_json.dumps([{"name": "pin.step", "sha256": sha}]),
+                     results="[]", errors="[]"))
+    first.state.jobs.shutdown()
+    second = create_app(Settings(data_dir=tmp_path, preload_cranfield=False))
+    with TestClient(second) as c:
+        for _ in range(240):
+            job = c.get("/v1/jobs/left-over").json()
+            if job["status"] == "done":
+                break
+            time.sleep(0.5)
+        assert job["status"] == "done" and job["results"][0]["file"] == "pin.step"
