@@ -7,7 +7,6 @@ import hashlib
 import json
 import threading
 import uuid
-from pathlib import Path
 
 from sqlalchemy import select
 
