@@ -433,7 +433,10 @@ def _check(h: _Hypothesis, geom, inst, targets, others, gravity, options, cache)
         h.feasible, h.why = False, "it would not be supported: no upward contact and no horizontal pin"
         return
     why = _collision(h.rotation, h.position, h, geom, inst, targets, others, options, cache)
-    if why and h.spin_line is not None and not _round_about(geom, h):
+    # turn a free spin off a collision only with a part it does not mount on: against its own targets
+    # a collision means the mates are wrong, not that the spin needs moving
+    if (why and h.spin_line is not None and not _round_about(geom, h)
+            and h.why_part not in {t.name for t in targets}):
         q, u = h.spin_line
         step = np.deg2rad(10.0)
         for k in range(1, 19):
