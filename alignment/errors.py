@@ -41,3 +41,7 @@ class InvalidPose(AlignmentError):
 
 class InvalidNoise(AlignmentError):
     """An unknown noise level or a malformed covariance."""
+
+
+class PartsUnavailable(AlignmentError):
+    """The parts' STEP files cannot be found or do not hold one part each."""

@@ -26,3 +26,7 @@ class OutOfOrder(RobotError):
 
 class RFGeometryError(RobotError):
     """An RF request the single-receiver method cannot solve (no usable reflected path)."""
+
+
+class LogNotFound(RobotError):
+    """A measurement log file that does not exist."""

@@ -54,7 +54,7 @@ class JobRunner:
     def submit(self, files: list[tuple[str, bytes]]) -> str:
         entries = []
         for name, data in files:
-            sha = self.store.put_blob(data)
+            sha = self.store.blobs.put(data)
             entries.append({"name": name, "sha256": sha})
         jid = str(uuid.uuid4())
         with self.store.session.begin() as s:
@@ -87,11 +87,16 @@ class JobRunner:
             done = {e["index"] for e in results + errors}
             for i, f in enumerate(files):
                 if i in done:
-                    continue                     # finished before a restart
+                    continue  # finished before a restart
                 try:
-                    parts = self.store.ingest(self.store.get_blob(f["sha256"]), f["name"], self._extractor())
-                    results.append({"index": i, "file": f["name"],
-                                    "parts": [{"id": p["id"], "name": p["name"], "sha256": p["sha256"]} for p in parts]})
+                    parts = self.store.parts.ingest(self.store.blobs.get(f["sha256"]), f["name"], self._extractor())
+                    results.append(
+                        {
+                            "index": i,
+                            "file": f["name"],
+                            "parts": [{"id": p["id"], "name": p["name"], "sha256": p["sha256"]} for p in parts],
+                        }
+                    )
                 except CadError as exc:
                     errors.append({"index": i, "file": f["name"], "detail": str(exc)})
                 with self.store.session.begin() as s:
@@ -99,7 +104,7 @@ class JobRunner:
                     r.results, r.errors = json.dumps(results), json.dumps(errors)
             with self.store.session.begin() as s:
                 s.get(JobRow, jid).status = "done"
-        except Exception:                        # a bug: the job says so, the service goes on
+        except Exception:  # a bug: the job says so, the service goes on
             log.exception("job %s failed", jid)
             with self.store.session.begin() as s:
                 r = s.get(JobRow, jid)

@@ -14,24 +14,38 @@ from ..storage import Store
 router = APIRouter(prefix="/v1/assemblies", tags=["assemblies"])
 
 
-@router.post("", status_code=201, dependencies=[Depends(require("write"))], summary="Create an Assembly (parts by part id), validated")
+@router.post(
+    "",
+    status_code=201,
+    dependencies=[Depends(require("write"))],
+    summary="Create an Assembly (parts by part id), validated",
+)
 def create_assembly(doc: dict[str, Any] = Body(...), store: Store = Depends(get_store)) -> dict:
-    return store.create_assembly(doc)
+    return store.assemblies.create(doc)
 
 
 @router.get("/{assembly_id}", dependencies=[Depends(require("read"))], summary="An assembly")
 def get_assembly(assembly_id: str, store: Store = Depends(get_store)) -> dict:
-    return store.assembly(assembly_id)
+    return store.assemblies.get(assembly_id)
 
 
-@router.post("/{assembly_id}/corrections", dependencies=[Depends(require("write"))], summary="Correct observed Poses; returns a Correction")
-async def create_correction(assembly_id: str, poses: dict[str, Any] = Body(...),
-                            store: Store = Depends(get_store)) -> dict:
-    return await run_in_threadpool(store.correct, assembly_id, poses)
+@router.post(
+    "/{assembly_id}/corrections",
+    dependencies=[Depends(require("write"))],
+    summary="Correct observed Poses; returns a Correction",
+)
+async def create_correction(
+    assembly_id: str, poses: dict[str, Any] = Body(...), store: Store = Depends(get_store)
+) -> dict:
+    return await run_in_threadpool(store.assemblies.correct, assembly_id, poses)
 
 
-@router.get("/{assembly_id}/corrections", dependencies=[Depends(require("read"))],
-            summary="The correction history (requests and results), newest first")
-def list_corrections(assembly_id: str, limit: int = Query(100, ge=1, le=1000),
-                     store: Store = Depends(get_store)) -> dict:
-    return {"corrections": store.corrections(assembly_id, limit)}
+@router.get(
+    "/{assembly_id}/corrections",
+    dependencies=[Depends(require("read"))],
+    summary="The correction history (requests and results), newest first",
+)
+def list_corrections(
+    assembly_id: str, limit: int = Query(100, ge=1, le=1000), store: Store = Depends(get_store)
+) -> dict:
+    return {"corrections": store.assemblies.corrections(assembly_id, limit)}

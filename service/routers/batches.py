@@ -10,8 +10,12 @@ from ..storage import NotFound
 router = APIRouter(tags=["batches"])
 
 
-@router.post("/v1/batches", status_code=202, dependencies=[Depends(require("write"))],
-             summary="Queue STEP files for extraction; one result or error per file")
+@router.post(
+    "/v1/batches",
+    status_code=202,
+    dependencies=[Depends(require("write"))],
+    summary="Queue STEP files for extraction; one result or error per file",
+)
 async def create_batch(files: list[UploadFile], request: Request) -> dict:
     store = request.app.state.store
     limit = store.settings.max_upload_bytes

@@ -14,10 +14,16 @@ from cadloc.service.settings import Settings
 from tests.alignment.builders import base_plate, collared_pin
 from tests.cad.builders import to_step
 
-
-BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.skipif(
-    not os.environ.get("CADLOC_TEST_POSTGRES_URL"),
-    reason="CADLOC_TEST_POSTGRES_URL is not set: the API suite runs on SQLite only"))]
+BACKENDS = [
+    "sqlite",
+    pytest.param(
+        "postgres",
+        marks=pytest.mark.skipif(
+            not os.environ.get("CADLOC_TEST_POSTGRES_URL"),
+            reason="CADLOC_TEST_POSTGRES_URL is not set: the API suite runs on SQLite only",
+        ),
+    ),
+]
 
 
 @pytest.fixture(scope="module", params=BACKENDS)
@@ -53,8 +59,10 @@ def client(tmp_path_factory, database_url):
 @pytest.fixture(scope="module")
 def step_files(tmp_path_factory):
     d = tmp_path_factory.mktemp("steps")
-    return {"plate": to_step(d, base_plate(round_holes=[(-30, 0), (30, 0)]), name="plate").read_bytes(),
-            "pin": to_step(d, collared_pin(), name="pin").read_bytes()}
+    return {
+        "plate": to_step(d, base_plate(round_holes=[(-30, 0), (30, 0)]), name="plate").read_bytes(),
+        "pin": to_step(d, collared_pin(), name="pin").read_bytes(),
+    }
 
 
 def test_health_and_docs(client):
@@ -82,8 +90,9 @@ def test_the_cranfield_assembly_is_preloaded_and_corrects(client):
 
 
 def test_upload_is_content_addressed_and_parts_read_back(client, step_files):
-    r = client.post("/v1/parts", files=[("files", ("plate.step", step_files["plate"])),
-                                        ("files", ("pin.step", step_files["pin"]))])
+    r = client.post(
+        "/v1/parts", files=[("files", ("plate.step", step_files["plate"])), ("files", ("pin.step", step_files["pin"]))]
+    )
     assert r.status_code == 201, r.text
     parts = r.json()["parts"]
     assert len(parts) == 2 and all(p["features"]["units"] == "m" for p in parts)
@@ -92,11 +101,14 @@ def test_upload_is_content_addressed_and_parts_read_back(client, step_files):
     assert client.get(f"/v1/parts/{parts[1]['id']}").json()["features"]["pegs"]
 
 
-@pytest.mark.parametrize("content, status, words", [
-    (b"", 422, "empty"),
-    (b"\x00\xff" * 300, 422, "not a step file"),
-    (b"ISO-10303-21;\nHEADER;\nFILE_DESCRIPTION((''),'2;1');\n", 422, "truncated"),
-])
+@pytest.mark.parametrize(
+    "content, status, words",
+    [
+        (b"", 422, "empty"),
+        (b"\x00\xff" * 300, 422, "not a step file"),
+        (b"ISO-10303-21;\nHEADER;\nFILE_DESCRIPTION((''),'2;1');\n", 422, "truncated"),
+    ],
+)
 def test_bad_uploads_are_4xx_with_a_sentence(client, content, status, words):
     r = client.post("/v1/parts", files=[("files", ("bad.step", content))])
     assert r.status_code == status and words in r.json()["detail"].lower(), r.text
@@ -104,25 +116,43 @@ def test_bad_uploads_are_4xx_with_a_sentence(client, content, status, words):
 
 
 def test_assembly_validation_and_corrections(client, step_files):
-    ids = {p["name"]: p["id"] for p in client.post("/v1/parts", files=[
-        ("files", ("plate.step", step_files["plate"])), ("files", ("pin.step", step_files["pin"]))]).json()["parts"]}
-    doc = {"name": "pins", "parts": {"plate": ids["plate"], "a": ids["pin"]}, "base": "plate",
-           "sequence": [{"part": "a", "onto": "plate"}]}
+    ids = {
+        p["name"]: p["id"]
+        for p in client.post(
+            "/v1/parts",
+            files=[("files", ("plate.step", step_files["plate"])), ("files", ("pin.step", step_files["pin"]))],
+        ).json()["parts"]
+    }
+    doc = {
+        "name": "pins",
+        "parts": {"plate": ids["plate"], "a": ids["pin"]},
+        "base": "plate",
+        "sequence": [{"part": "a", "onto": "plate"}],
+    }
     r = client.post("/v1/assemblies", json=doc)
     assert r.status_code == 201, r.text
     aid = r.json()["id"]
     obs = {"poses": {"a": {"position": [-0.034, 0.004, -0.006], "orientation": [0, 0, 0.1, 0.99498743710662]}}}
     c = client.post(f"/v1/assemblies/{aid}/corrections", json=obs)
     assert c.status_code == 200 and np.allclose(c.json()["parts"]["a"]["pose"]["position"], [-0.03, 0, 0], atol=1e-9)
-    cyclic = {**doc, "parts": {**doc["parts"], "b": ids["pin"]},
-              "sequence": [{"part": "a", "onto": "b"}, {"part": "b", "onto": "a"}]}
-    for bad, words in ((cyclic, "cycle"), ({**doc, "parts": {"plate": "nope", "a": ids["pin"]}}, "nope"),
-                       ({"parts": {}}, "no 'base'")):
+    cyclic = {
+        **doc,
+        "parts": {**doc["parts"], "b": ids["pin"]},
+        "sequence": [{"part": "a", "onto": "b"}, {"part": "b", "onto": "a"}],
+    }
+    for bad, words in (
+        (cyclic, "cycle"),
+        ({**doc, "parts": {"plate": "nope", "a": ids["pin"]}}, "nope"),
+        ({"parts": {}}, "no 'base'"),
+    ):
         r = client.post("/v1/assemblies", json=bad)
         assert r.status_code == 422 and words in r.json()["detail"], r.text
     nan = {"poses": {"a": {"position": [float("nan"), 0, 0], "orientation": [0, 0, 0, 1]}}}
-    r = client.post(f"/v1/assemblies/{aid}/corrections", content=__import__("json").dumps(nan),
-                    headers={"content-type": "application/json"})
+    r = client.post(
+        f"/v1/assemblies/{aid}/corrections",
+        content=__import__("json").dumps(nan),
+        headers={"content-type": "application/json"},
+    )
     assert r.status_code == 422 and "NaN" in r.json()["detail"]
     assert client.get("/v1/assemblies/nope").status_code == 404
     assert client.post("/v1/assemblies/nope/corrections", json=obs).status_code == 404
@@ -162,9 +192,15 @@ def test_rf_localize(client):
     d = 4.0 / np.sin(b)
     p = d * np.array([np.cos(b), np.sin(b)])
     dr = float(np.linalg.norm(np.array([10.0, 0.0]) - p) + d - 10.0)
-    r = client.post("/v1/rf/localize", json={"receiver": [0, 0], "los_bearing": 0.0,
-                                             "paths": [{"bearing": float(b), "path_difference": dr}],
-                                             "reflectors": walls})
+    r = client.post(
+        "/v1/rf/localize",
+        json={
+            "receiver": [0, 0],
+            "los_bearing": 0.0,
+            "paths": [{"bearing": float(b), "path_difference": dr}],
+            "reflectors": walls,
+        },
+    )
     assert r.status_code == 200 and np.allclose(r.json()["position"], [10, 0], atol=1e-6)
     r = client.post("/v1/rf/localize", json={"receiver": [0, 0], "los_bearing": 0.0, "paths": [], "reflectors": walls})
     assert r.status_code == 422 and "paths" in r.json()["detail"]
@@ -173,9 +209,14 @@ def test_rf_localize(client):
 def test_batches_give_one_result_or_error_per_file(client, step_files):
     import time
 
-    r = client.post("/v1/batches", files=[("files", ("plate.step", step_files["plate"])),
-                                          ("files", ("junk.step", b"not a step file at all")),
-                                          ("files", ("pin.step", step_files["pin"]))])
+    r = client.post(
+        "/v1/batches",
+        files=[
+            ("files", ("plate.step", step_files["plate"])),
+            ("files", ("junk.step", b"not a step file at all")),
+            ("files", ("pin.step", step_files["pin"])),
+        ],
+    )
     assert r.status_code == 202
     jid = r.json()["job"]
     for _ in range(240):
@@ -195,7 +236,7 @@ def test_api_keys_scopes(tmp_path):
     settings = Settings(data_dir=tmp_path, preload_cranfield=False)
     app = create_app(settings)
     with TestClient(app) as c:
-        assert c.get("/v1/parts/x").status_code == 404            # no keys: open
+        assert c.get("/v1/parts/x").status_code == 404  # no keys: open
         write = create_key(app.state.store, "write")
         read = create_key(app.state.store, "read")
         assert c.get("/v1/parts/x").status_code == 401
@@ -204,20 +245,20 @@ def test_api_keys_scopes(tmp_path):
         r = c.post("/v1/robots", json={"id": "q"}, headers={"Authorization": f"Bearer {read}"})
         assert r.status_code == 403 and "read" in r.json()["detail"]
         r = c.post("/v1/robots", json={"id": "q"}, headers={"Authorization": f"Bearer {write}"})
-        assert r.status_code == 422                                # authorised, then validated
+        assert r.status_code == 422  # authorised, then validated
         assert c.get("/health").status_code == 200
     # keys provisioned as hashes through the environment
     env_key = "cl_provisioned"
-    app2 = create_app(Settings(data_dir=tmp_path / "b", preload_cranfield=False,
-                               api_keys=f"read:{key_hash(env_key)}"))
+    app2 = create_app(Settings(data_dir=tmp_path / "b", preload_cranfield=False, api_keys=f"read:{key_hash(env_key)}"))
     with TestClient(app2) as c:
         assert c.get("/v1/parts/x", headers={"Authorization": f"Bearer {env_key}"}).status_code == 404
         assert c.get("/v1/parts/x").status_code == 401
 
 
 def test_limits_are_413_with_a_sentence(tmp_path):
-    app = create_app(Settings(data_dir=tmp_path, preload_cranfield=False, max_json_bytes=2000, max_instances=3,
-                              max_upload_bytes=100))
+    app = create_app(
+        Settings(data_dir=tmp_path, preload_cranfield=False, max_json_bytes=2000, max_instances=3, max_upload_bytes=100)
+    )
     with TestClient(app) as c:
         r = c.post("/v1/assemblies", json={"name": "x" * 3000})
         assert r.status_code == 413 and "byte limit" in r.json()["detail"]
@@ -254,10 +295,17 @@ def test_a_job_left_running_by_a_stop_resumes(tmp_path, step_files):
 
     first = create_app(Settings(data_dir=tmp_path, preload_cranfield=False))
     store = first.state.store
-    sha = store.put_blob(step_files["pin"])
-    with store.session.begin() as s:      # as a stop mid-job leaves it
-        s.add(JobRow(id="left-over", status="running", files=_json.dumps([{"name": "pin.step", "sha256": sha}]),
-                     results="[]", errors="[]"))
+    sha = store.blobs.put(step_files["pin"])
+    with store.session.begin() as s:  # as a stop mid-job leaves it
+        s.add(
+            JobRow(
+                id="left-over",
+                status="running",
+                files=_json.dumps([{"name": "pin.step", "sha256": sha}]),
+                results="[]",
+                errors="[]",
+            )
+        )
     first.state.jobs.shutdown()
     second = create_app(Settings(data_dir=tmp_path, preload_cranfield=False))
     with TestClient(second) as c:
