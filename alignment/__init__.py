@@ -6,13 +6,37 @@ documents), `NoiseModel` (the vision noise the likelihood is built on).
 """
 
 from .correction import CorrectionOptions, correct
-from .errors import (AlignmentError, BaseMounted, CyclicSequence, InvalidAssembly, InvalidNoise,
-                     InvalidPose, NoPathToBase, UnknownInstance, UnknownPart)
+from .errors import (
+    AlignmentError,
+    BaseMounted,
+    CyclicSequence,
+    InvalidAssembly,
+    InvalidNoise,
+    InvalidPose,
+    NoPathToBase,
+    UnknownInstance,
+    UnknownPart,
+)
 from .model import Assembly, Correction, Observation, PartCorrection, parse_poses
 from .noise import NoiseModel, noise_model
 
 __all__ = [
-    "AlignmentError", "Assembly", "BaseMounted", "Correction", "CorrectionOptions", "CyclicSequence",
-    "InvalidAssembly", "InvalidNoise", "InvalidPose", "NoPathToBase", "NoiseModel", "Observation",
-    "PartCorrection", "UnknownInstance", "UnknownPart", "correct", "noise_model", "parse_poses",
+    "AlignmentError",
+    "Assembly",
+    "BaseMounted",
+    "Correction",
+    "CorrectionOptions",
+    "CyclicSequence",
+    "InvalidAssembly",
+    "InvalidNoise",
+    "InvalidPose",
+    "NoPathToBase",
+    "NoiseModel",
+    "Observation",
+    "PartCorrection",
+    "UnknownInstance",
+    "UnknownPart",
+    "correct",
+    "noise_model",
+    "parse_poses",
 ]

@@ -75,12 +75,12 @@ class _Hypothesis:
     mates: list[Mate]
     free: tuple[str, ...]
     spin_line: tuple | None
-    turn: tuple[str, float] | None = None   # a spinning target turned by this angle (rad) for it
+    turn: tuple[str, float] | None = None  # a spinning target turned by this angle (rad) for it
     log_likelihood: float = -np.inf
     feasible: bool | None = None
     why: str = ""
-    spin_pushed: bool = False   # the free spin was turned off its observed value to clear a collision
-    why_part: str = ""          # the part the last collision test hit
+    spin_pushed: bool = False  # the free spin was turned off its observed value to clear a collision
+    why_part: str = ""  # the part the last collision test hit
 
 
 class _Scene:
@@ -111,16 +111,36 @@ class _Scene:
             if spin_axis is not None:
                 r, p = spin(Rotation.identity(), spin_axis[0], *t.spin_axis, angle)
                 spin_axis = (p[0], r[0].apply(spin_axis[1]))
-            self.out[m] = PartCorrection(old.status, pose, old.relative_pose, _residual(self.obs.get(m), pose),
-                                         old.constraints, old.confidence, old.free, old.alternative,
-                                         spin_axis, old.hypotheses, old.reason)
-        for m in self.out:   # relative poses of everything placed on a turned part
+            self.out[m] = PartCorrection(
+                old.status,
+                pose,
+                old.relative_pose,
+                _residual(self.obs.get(m), pose),
+                old.constraints,
+                old.confidence,
+                old.free,
+                old.alternative,
+                spin_axis,
+                old.hypotheses,
+                old.reason,
+            )
+        for m in self.out:  # relative poses of everything placed on a turned part
             tg = targets_of(m)
             if tg and self.out[m].pose is not None and tg[0] in self.placed:
                 old = self.out[m]
-                self.out[m] = PartCorrection(old.status, old.pose, _relative(self.placed[tg[0]], old.pose),
-                                             old.residual, old.constraints, old.confidence, old.free,
-                                             old.alternative, old.spin_axis, old.hypotheses, old.reason)
+                self.out[m] = PartCorrection(
+                    old.status,
+                    old.pose,
+                    _relative(self.placed[tg[0]], old.pose),
+                    old.residual,
+                    old.constraints,
+                    old.confidence,
+                    old.free,
+                    old.alternative,
+                    old.spin_axis,
+                    old.hypotheses,
+                    old.reason,
+                )
 
     def join(self, name: str, group_of: str) -> None:
         g = self.groups.setdefault(group_of, [group_of])
@@ -132,8 +152,13 @@ class _Scene:
         self.placed[name] = Placed(p.name, p.geom, p.rotation, p.position, line)
 
 
-def correct(assembly: Assembly, parts: dict[str, PartFeatures], poses: dict[str, Observation],
-            options: CorrectionOptions = CorrectionOptions(), cache: GeometryCache | None = None) -> Correction:
+def correct(
+    assembly: Assembly,
+    parts: dict[str, PartFeatures],
+    poses: dict[str, Observation],
+    options: CorrectionOptions = CorrectionOptions(),
+    cache: GeometryCache | None = None,
+) -> Correction:
     """Correct the observed world poses of an assembly's instances.
 
     `parts` maps the assembly's part references (part ids or file names, as in `assembly.parts`) to
@@ -150,8 +175,9 @@ def correct(assembly: Assembly, parts: dict[str, PartFeatures], poses: dict[str,
     base_pose = base_obs.pose if base_obs else assembly.base_pose
     bg = cache.get(parts[assembly.parts[assembly.base]])
     scene.placed[assembly.base] = Placed(assembly.base, bg, base_pose.rotation, base_pose.position)
-    scene.out[assembly.base] = PartCorrection("corrected", base_pose, Pose.identity(),
-                                              _residual(base_obs, base_pose), (), 1.0, (), None)
+    scene.out[assembly.base] = PartCorrection(
+        "corrected", base_pose, Pose.identity(), _residual(base_obs, base_pose), (), 1.0, (), None
+    )
     for inst in order[1:]:
         geom = cache.get(parts[assembly.parts[inst]])
         onto = [t for t in assembly.targets(inst) if t in scene.placed]
@@ -175,7 +201,7 @@ def correct(assembly: Assembly, parts: dict[str, PartFeatures], poses: dict[str,
     return Correction({n: scene.out[n] for n in order if n in scene.out})
 
 
-def _commit_spins(inst: str, h: "_Hypothesis", pc: PartCorrection, scene: _Scene, assembly: Assembly) -> None:
+def _commit_spins(inst: str, h: _Hypothesis, pc: PartCorrection, scene: _Scene, assembly: Assembly) -> None:
     """Apply what the chosen hypothesis says about free spins: turn the group it sat on, turn a group it
     grips by a polygon, join that group, or start a group of its own about its free spin line."""
     if h.turn is not None:
@@ -196,15 +222,28 @@ def _commit_spins(inst: str, h: "_Hypothesis", pc: PartCorrection, scene: _Scene
     first = next(t for t in assembly.targets(inst) if t in scene.placed)
     rel = _relative(scene.placed[first], pc.pose)
     old = scene.out[inst]
-    scene.out[inst] = PartCorrection(old.status, old.pose, rel, old.residual, old.constraints, old.confidence,
-                                     old.free, old.alternative, old.spin_axis, old.hypotheses, old.reason)
+    scene.out[inst] = PartCorrection(
+        old.status,
+        old.pose,
+        rel,
+        old.residual,
+        old.constraints,
+        old.confidence,
+        old.free,
+        old.alternative,
+        old.spin_axis,
+        old.hypotheses,
+        old.reason,
+    )
 
 
 def _residual(obs: Observation | None, pose: Pose) -> dict | None:
     if obs is None:
         return None
-    return {"position": float(np.linalg.norm(obs.pose.position - pose.position)),
-            "angle": float(angle_between(obs.pose.rotation, pose.rotation))}
+    return {
+        "position": float(np.linalg.norm(obs.pose.position - pose.position)),
+        "angle": float(angle_between(obs.pose.rotation, pose.rotation)),
+    }
 
 
 def _unplaced(status: str, reason: str) -> PartCorrection:
@@ -216,8 +255,17 @@ def _unobserved(inst: str, target: Placed, assembly: Assembly) -> PartCorrection
     if rel is None:
         return _unplaced("unobserved", "no observation, and no designed pose to place it at")
     pose = compose(Pose(target.position, target.rotation.as_quat()), rel)
-    return PartCorrection("unobserved", pose, rel, None, (), 0.0, (), None,
-                          reason="no observation: placed at its designed pose on its target")
+    return PartCorrection(
+        "unobserved",
+        pose,
+        rel,
+        None,
+        (),
+        0.0,
+        (),
+        None,
+        reason="no observation: placed at its designed pose on its target",
+    )
 
 
 def _noise_for(obs: Observation, options: CorrectionOptions):
@@ -268,8 +316,18 @@ def _correct_part(inst, geom, obs, onto, others, scene: _Scene, assembly, option
             feasible.append(h)
     if not feasible:
         why = hyps[0].why if hyps else "no feature of it fits a feature of its targets"
-        return PartCorrection("infeasible", obs.pose, _relative(targets[0], obs.pose), _residual(obs, obs.pose),
-                              (), 0.0, (), None, hypotheses=len(hyps), reason=why), None
+        return PartCorrection(
+            "infeasible",
+            obs.pose,
+            _relative(targets[0], obs.pose),
+            _residual(obs, obs.pose),
+            (),
+            0.0,
+            (),
+            None,
+            hypotheses=len(hyps),
+            reason=why,
+        ), None
     ll = np.array([h.log_likelihood for h in feasible])
     w = np.exp(ll - ll.max())
     conf = float(w[0] / w.sum())
@@ -285,17 +343,18 @@ def _distinct(geom, cands: list[Candidate]) -> list[Candidate]:
     for c in cands:
         com = c.rotation.apply(geom.com) + c.position
         key = tuple(np.floor(com / 1e-3).astype(int))
-        near = buckets.get(key, [])   # an exact repeat lands in the same cell; _unique merges the rest
-        if any(np.linalg.norm(out[i].position - c.position) < 1e-4
-               and angle_between(out[i].rotation, c.rotation) < 1e-4 for i in near):
+        near = buckets.get(key, [])  # an exact repeat lands in the same cell; _unique merges the rest
+        if any(
+            np.linalg.norm(out[i].position - c.position) < 1e-4 and angle_between(out[i].rotation, c.rotation) < 1e-4
+            for i in near
+        ):
             continue
         buckets.setdefault(key, []).append(len(out))
         out.append(c)
     return out
 
 
-def _evaluate(geom, inst, c: Candidate, targets, options, refine: bool = True,
-              planes: bool = True) -> _Hypothesis:
+def _evaluate(geom, inst, c: Candidate, targets, options, refine: bool = True, planes: bool = True) -> _Hypothesis:
     """The candidate snapped onto its axis mates, with its mates (plane mates only if `planes`: they
     are added by `_check` otherwise) and free degrees of freedom."""
     part = Placed(inst, geom, c.rotation, c.position)
@@ -324,8 +383,9 @@ def _refine(part: Placed, mates: list[Mate]) -> Placed:
     theta = 0.0
     if np.linalg.norm(x - cx, axis=1).max() > 1e-4:
         a, b = x - cx, y - cy
-        theta = float(np.arctan2(np.einsum("ij,ij->", np.cross(a, b), np.tile(u, (len(a), 1))),
-                                 np.einsum("ij,ij->", a, b)))
+        theta = float(
+            np.arctan2(np.einsum("ij,ij->", np.cross(a, b), np.tile(u, (len(a), 1))), np.einsum("ij,ij->", a, b))
+        )
     r, p = spin(part.rotation, part.position, cx, u, theta)
     return Placed(part.name, part.geom, r[0], p[0] + (cy - cx))
 
@@ -363,7 +423,7 @@ def _unique(geom, hyps: list[_Hypothesis]) -> list[_Hypothesis]:
     buckets: dict[tuple, list[int]] = {}
     for h in hyps:
         com = h.rotation.apply(geom.com) + h.position
-        if h.spin_line is not None:   # spin-invariant: height along the line and distance from it
+        if h.spin_line is not None:  # spin-invariant: height along the line and distance from it
             q, u = h.spin_line
             r = com - q
             com = np.array([r @ u, np.linalg.norm(r - (r @ u) * u), 1.0])
@@ -435,8 +495,7 @@ def _check(h: _Hypothesis, geom, inst, targets, others, gravity, options, cache)
     why = _collision(h.rotation, h.position, h, geom, inst, targets, others, options, cache)
     # turn a free spin off a collision only with a part it does not mount on: against its own targets
     # a collision means the mates are wrong, not that the spin needs moving
-    if (why and h.spin_line is not None and not _round_about(geom, h)
-            and h.why_part not in {t.name for t in targets}):
+    if why and h.spin_line is not None and not _round_about(geom, h) and h.why_part not in {t.name for t in targets}:
         q, u = h.spin_line
         step = np.deg2rad(10.0)
         for k in range(1, 19):
@@ -444,7 +503,7 @@ def _check(h: _Hypothesis, geom, inst, targets, others, gravity, options, cache)
                 r, p = spin(h.rotation, h.position, q, u, sgn * k * step)
                 if _collision(r[0], p[0], h, geom, inst, targets, others, options, cache):
                     continue
-                lo, hi = (k - 1) * step, k * step      # refine towards the observed spin
+                lo, hi = (k - 1) * step, k * step  # refine towards the observed spin
                 for _ in range(6):
                     mid = 0.5 * (lo + hi)
                     rm, pm = spin(h.rotation, h.position, q, u, sgn * mid)
@@ -481,7 +540,7 @@ def _collision(rotation, position, h, geom, inst, targets, others, options, cach
     part = Placed(inst, geom, rotation, position)
     gripped = _turn_coupled(part, h.mates, {t.name: t for t in targets})
     objs = [gripped.get(t.name, t) for t in targets] + others
-    objs.sort(key=lambda o: o.name != h.why_part)   # the last part hit is the likeliest to be hit again
+    objs.sort(key=lambda o: o.name != h.why_part)  # the last part hit is the likeliest to be hit again
     for o in objs:
         d = cache.collider.depth(part, o)
         if d > options.penetration:
@@ -523,9 +582,13 @@ def _result(inst, h, feasible, targets, obs, options, conf, geom, probs=None, n_
     if len(feasible) > 1:
         a = feasible[1]
         ar, ap = _output_pose(geom, a, obs.pose.rotation)
-        alt = {"pose": Pose(ap, ar.as_quat()).to_dict(), "log_likelihood": a.log_likelihood,
-               "probability": float(probs[1]) if probs is not None else None,
-               "constraints": [c.to_dict() for c in _constraints(a)], "free": list(a.free)}
+        alt = {
+            "pose": Pose(ap, ar.as_quat()).to_dict(),
+            "log_likelihood": a.log_likelihood,
+            "probability": float(probs[1]) if probs is not None else None,
+            "constraints": [c.to_dict() for c in _constraints(a)],
+            "free": list(a.free),
+        }
     plane_only = "in_plane_x" in h.free
     status = "corrected" if conf >= options.min_confidence and not plane_only else "low_confidence"
     if options.method == "nearest":
@@ -533,8 +596,18 @@ def _result(inst, h, feasible, targets, obs, options, conf, geom, probs=None, n_
     spin_axis = None
     if h.spin_line is not None:
         spin_axis = (np.asarray(h.spin_line[0], float), np.asarray(h.spin_line[1], float))
-    return PartCorrection(status, pose, _relative(targets[0], pose), _residual(obs, pose), _constraints(h),
-                          conf, h.free, alt, spin_axis, n_hyp)
+    return PartCorrection(
+        status,
+        pose,
+        _relative(targets[0], pose),
+        _residual(obs, pose),
+        _constraints(h),
+        conf,
+        h.free,
+        alt,
+        spin_axis,
+        n_hyp,
+    )
 
 
 def _turn_coupled(part: Placed, mates: list[Mate], placed: dict[str, Placed]) -> dict[str, Placed]:

@@ -1,7 +1,8 @@
 """How far a corrected pose is from the truth, as the contract judges it: relative to the part's
 target, modulo the part's symmetry, and outside its free degrees of freedom (a free spin is turned
 to the truth before measuring). Positions are those of the part's frame origin (of the symmetric twin
-that fits best), in m; angles are geodesic (rad); roll, pitch, yaw are the xyz Euler angles of the remaining rotation error."""
+that fits best), in m; angles are geodesic (rad); roll, pitch, yaw are the xyz Euler angles of the
+remaining rotation error."""
 
 from __future__ import annotations
 
@@ -23,8 +24,9 @@ class PoseError:
     rpy: np.ndarray
 
 
-def pose_error(est: Pose, true: Pose, geom: PartGeometry,
-               spin_axes: list[tuple[np.ndarray, np.ndarray]] = ()) -> PoseError:
+def pose_error(
+    est: Pose, true: Pose, geom: PartGeometry, spin_axes: list[tuple[np.ndarray, np.ndarray]] = ()
+) -> PoseError:
     """Error of `est` against `true` (both in one frame); `spin_axes` (point, direction) in that frame
     are free spins of the estimate, turned in order to the truth. The part's continuous symmetry axis
     is always free."""
@@ -45,7 +47,7 @@ def pose_error(est: Pose, true: Pose, geom: PartGeometry,
         ang = float(err.magnitude())
         pos = float(np.linalg.norm(p - pt))
         if best is None or pos / 1e-3 + ang / 1e-2 < best.position / 1e-3 + best.angle / 1e-2:
-            with warnings.catch_warnings():   # gimbal lock in a near-zero error is harmless here
+            with warnings.catch_warnings():  # gimbal lock in a near-zero error is harmless here
                 warnings.simplefilter("ignore", UserWarning)
                 best = PoseError(pos, ang, err.as_euler("xyz"))
     return best

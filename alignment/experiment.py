@@ -8,6 +8,7 @@ depend only on the seed, so two methods run with one seed see the same observati
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -23,8 +24,8 @@ from .frames import compose, inverse
 from .model import Assembly, Observation
 from .noise import noise_model
 
-RIGHT_POSITION = 1e-3   # m: a placement within this (and RIGHT_ANGLE) of the truth used the right features
-RIGHT_ANGLE = 1e-2      # rad; wrong features are off by centimetres or tens of degrees
+RIGHT_POSITION = 1e-3  # m: a placement within this (and RIGHT_ANGLE) of the truth used the right features
+RIGHT_ANGLE = 1e-2  # rad; wrong features are off by centimetres or tens of degrees
 CONFIDENT = 0.9
 RELIABILITY_BINS = (0.0, 0.5, 0.7, 0.9, 0.99, 1.0000001)
 
@@ -81,8 +82,7 @@ _WORKER: dict = {}
 
 
 def _init_worker(features, instances, sequence, options):
-    _WORKER.update(features=features, instances=instances, sequence=sequence, options=options,
-                   cache=GeometryCache())
+    _WORKER.update(features=features, instances=instances, sequence=sequence, options=options, cache=GeometryCache())
 
 
 def _one_run(obs: dict[str, Observation]) -> dict:
@@ -103,8 +103,11 @@ def _judge(asm: Assembly, features, instances, obs, corr, cache) -> dict:
         true_rel = compose(inverse(truth[t0]), truth[name])
         before = pose_error(obs[name].pose, truth[name], geom)
         pc = corr.parts[name]
-        rec = {"before": (before.position, before.angle, before.rpy.tolist()), "confidence": pc.confidence,
-               "status": pc.status}
+        rec = {
+            "before": (before.position, before.angle, before.rpy.tolist()),
+            "confidence": pc.confidence,
+            "status": pc.status,
+        }
         if pc.pose is None or pc.relative_pose is None:
             rec.update(after=None, right=False)
         else:
@@ -139,8 +142,9 @@ def _size(err) -> float:
     return err.position / RIGHT_POSITION + err.angle / RIGHT_ANGLE
 
 
-def run_experiment(features: dict[str, PartFeatures], instances, sequence, config: ExperimentConfig,
-                   progress=None) -> dict:
+def run_experiment(
+    features: dict[str, PartFeatures], instances, sequence, config: ExperimentConfig, progress=None
+) -> dict:
     """Run the experiment; `features` by product name, `instances` (name, product, designed Pose),
     `sequence` (part, targets). Returns the contract's document plus per-run records under "runs_data"
     (left out of the JSON output by the CLI unless asked)."""
@@ -151,8 +155,9 @@ def run_experiment(features: dict[str, PartFeatures], instances, sequence, confi
     observations = draw_observations(instances, base, config.noise, config.seed, config.runs)
     records = []
     if config.workers > 1:
-        with ProcessPoolExecutor(config.workers, initializer=_init_worker,
-                                 initargs=(features, instances, sequence, options)) as pool:
+        with ProcessPoolExecutor(
+            config.workers, initializer=_init_worker, initargs=(features, instances, sequence, options)
+        ) as pool:
             for rec in pool.map(_one_run, observations, chunksize=max(1, config.runs // (8 * config.workers))):
                 records.append(rec)
                 if progress:
@@ -192,26 +197,29 @@ def summarise(records: list[dict], config: ExperimentConfig, model, told) -> dic
         rs = [r[name] for r in records]
         right = [r["right"] for r in rs]
         conf = [r["confidence"] for r in rs]
-        cw = [c >= CONFIDENT and not ok for c, ok in zip(conf, right)]
+        cw = [c >= CONFIDENT and not ok for c, ok in zip(conf, right, strict=True)]
         after = [r["after"] for r in rs if r["right"]]
         parts[name] = {
             "correct_rate": float(np.mean(right)),
             "confident_wrong_rate": float(np.mean(cw)),
             "correct_rate_95": wilson(sum(right), len(right)),
-            "before": {"position": _stats([r["before"][0] for r in rs]),
-                       "angle": _stats([r["before"][1] for r in rs])},
+            "before": {"position": _stats([r["before"][0] for r in rs]), "angle": _stats([r["before"][1] for r in rs])},
             "after": {"position": _stats([a[0] for a in after]), "angle": _stats([a[1] for a in after])},
         }
         all_right += right
         all_conf += conf
     n, k = len(all_right), int(sum(all_right))
-    cw = sum(c >= CONFIDENT and not ok for c, ok in zip(all_conf, all_right))
-    exact = [max(r[nm]["after"][0] for nm in names if r[nm]["right"]) for r in records
-             if any(r[nm]["right"] for nm in names)]
-    exact_a = [max(r[nm]["after"][1] for nm in names if r[nm]["right"]) for r in records
-               if any(r[nm]["right"] for nm in names)]
+    cw = sum(c >= CONFIDENT and not ok for c, ok in zip(all_conf, all_right, strict=True))
+    exact = [
+        max(r[nm]["after"][0] for nm in names if r[nm]["right"]) for r in records if any(r[nm]["right"] for nm in names)
+    ]
+    exact_a = [
+        max(r[nm]["after"][1] for nm in names if r[nm]["right"]) for r in records if any(r[nm]["right"] for nm in names)
+    ]
     return {
-        "runs": len(records), "seed": config.seed, "method": config.method,
+        "runs": len(records),
+        "seed": config.seed,
+        "method": config.method,
         "noise": {**model.to_dict(), "told": told.to_dict()},
         "parts": parts,
         "overall": {
@@ -231,13 +239,18 @@ def reliability(conf, right) -> list[dict]:
     """Of the placements given a confidence in each bin, how many were right."""
     conf, right = np.asarray(conf, float), np.asarray(right, bool)
     out = []
-    for lo, hi in zip(RELIABILITY_BINS[:-1], RELIABILITY_BINS[1:]):
+    for lo, hi in itertools.pairwise(RELIABILITY_BINS):
         sel = (conf >= lo) & (conf < hi)
         n = int(sel.sum())
-        out.append({"bin": [lo, min(hi, 1.0)], "placements": n,
-                    "mean_confidence": float(conf[sel].mean()) if n else None,
-                    "right_rate": float(right[sel].mean()) if n else None,
-                    "right_rate_95": wilson(int(right[sel].sum()), n) if n else None})
+        out.append(
+            {
+                "bin": [lo, min(hi, 1.0)],
+                "placements": n,
+                "mean_confidence": float(conf[sel].mean()) if n else None,
+                "right_rate": float(right[sel].mean()) if n else None,
+                "right_rate_95": wilson(int(right[sel].sum()), n) if n else None,
+            }
+        )
     return out
 
 

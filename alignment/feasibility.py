@@ -55,7 +55,7 @@ class Collider:
         scene = self._scene(geom)
         inside = scene.compute_occupancy(o3d.core.Tensor(local.astype(np.float32)), nsamples=3).numpy() > 0.5
         out = np.zeros(len(local))
-        if inside.any():   # the (slower) closest-point distance only for the points inside
+        if inside.any():  # the (slower) closest-point distance only for the points inside
             pts = o3d.core.Tensor(local[inside].astype(np.float32))
             out[inside] = -scene.compute_distance(pts).numpy()
         return out

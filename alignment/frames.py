@@ -33,8 +33,9 @@ def twist_angle(r: Rotation, axis: np.ndarray) -> float:
     return float((ang + np.pi) % (2 * np.pi) - np.pi)
 
 
-def spin(pose_r: Rotation, pose_p: np.ndarray, point: np.ndarray, axis: np.ndarray,
-         theta: np.ndarray | float) -> tuple[Rotation, np.ndarray]:
+def spin(
+    pose_r: Rotation, pose_p: np.ndarray, point: np.ndarray, axis: np.ndarray, theta: np.ndarray | float
+) -> tuple[Rotation, np.ndarray]:
     """Rotate the pose (R, p) about the world line (point, axis) by theta (scalar or (n,) array)."""
     theta = np.atleast_1d(np.asarray(theta, float))
     rot = Rotation.from_rotvec(np.outer(theta, axis))

@@ -19,8 +19,10 @@ def placement_order(assembly: Assembly) -> list[str]:
             if name not in assembly.parts:
                 raise UnknownInstance(f"The sequence names '{name}', which is not an instance of the assembly.")
         if part == assembly.base:
-            raise BaseMounted(f"The base '{part}' is held by the fixture and cannot be mounted onto "
-                              f"{', '.join(repr(o) for o in onto)}.")
+            raise BaseMounted(
+                f"The base '{part}' is held by the fixture and cannot be mounted onto "
+                f"{', '.join(repr(o) for o in onto)}."
+            )
         if part in seen:
             raise InvalidAssembly(f"'{part}' appears twice in the sequence; list all its targets in one entry.")
         if part in onto:

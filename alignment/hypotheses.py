@@ -54,8 +54,9 @@ def _planes_of(targets: list[Placed]) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack([t.world_normals for t in ts]), np.vstack([t.to_world(t.geom.points) for t in ts])
 
 
-def generate(geom, r_obs: Rotation, p_obs: np.ndarray, targets: list[Placed], max_clearance: float,
-             position_gate: float) -> list[Candidate]:
+def generate(
+    geom, r_obs: Rotation, p_obs: np.ndarray, targets: list[Placed], max_clearance: float, position_gate: float
+) -> list[Candidate]:
     """Candidates for a part (PartGeometry `geom`) observed at (r_obs, p_obs) on `targets`.
 
     `position_gate` (m): candidates whose origin is further than this from the observation along the
@@ -109,7 +110,7 @@ def _axial_positions(geom, r1, xf, gp, dw, tn, tx, p_obs, gate):
     pb = np.abs(tn @ dw) > COS_PAR
     if not pa.any() or not pb.any():
         return []
-    m, xb = tn[pb], tx[pb]                                   # (J, 3)
+    m, xb = tn[pb], tx[pb]  # (J, 3)
     # s such that m . (xa - xf + gp + s dw) = m . xb, for every (a, b)
     num = np.einsum("jk,jk->j", m, xb)[None] - (xa[pa] - xf + gp) @ m.T
     s = num / (m @ dw)[None]
@@ -145,7 +146,7 @@ def _thetas(geom, f, g, t, pair, r1, gp, dw, t_axes, max_clearance) -> list[floa
         ok_t = np.abs(td @ dw) >= COS_PAR
         ok_t &= ~np.array([a[1] is g and a[0] is t for a in t_axes])
         close = ok_f[:, None] & ok_t[None] & (np.abs(lp[:, None] - lt[None]) <= pair.clearance + max_clearance + 1e-6)
-        for i, j in zip(*np.nonzero(close)):
+        for i, j in zip(*np.nonzero(close), strict=True):
             pair2 = axis_pair(others[i], t_axes[j][1], max_clearance)
             if pair2 is None or abs(lp[i] - lt[j]) > pair.clearance + pair2.clearance + 1e-6:
                 continue

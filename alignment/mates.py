@@ -16,11 +16,11 @@ from scipy.spatial.transform import Rotation
 
 from .parts import AxisFeature, PartGeometry
 
-ANGLE_TOL = 1e-4          # rad: normals / axes parallel
-PLANE_TOL = 1e-5          # m: planes coincident
-AXIAL_TOL = 1e-4          # m: segments overlap / holes meet
-FLUSH_GAP = 5e-3          # m: flush faces must be this close in their plane
-MIN_OVERLAP_SAMPLES = 2   # region samples of the smaller face that must lie on the other
+ANGLE_TOL = 1e-4  # rad: normals / axes parallel
+PLANE_TOL = 1e-5  # m: planes coincident
+AXIAL_TOL = 1e-4  # m: segments overlap / holes meet
+FLUSH_GAP = 5e-3  # m: flush faces must be this close in their plane
+MIN_OVERLAP_SAMPLES = 2  # region samples of the smaller face that must lie on the other
 
 
 @dataclass(frozen=True)
@@ -56,8 +56,10 @@ class Placed:
         ax = self.geom.axes
         if not ax:
             return np.zeros((0, 3)), np.zeros((0, 3))
-        return (self.to_world(np.array([a.point for a in ax])),
-                self.rotation.apply(np.array([a.direction for a in ax])))
+        return (
+            self.to_world(np.array([a.point for a in ax])),
+            self.rotation.apply(np.array([a.direction for a in ax])),
+        )
 
 
 @dataclass(frozen=True)
@@ -142,11 +144,11 @@ def plane_mates(part: Placed, targets: list[Placed]) -> list[Mate]:
         dot = n @ m.T
         contact = (dot < -np.cos(ANGLE_TOL)) & (np.abs(off[:, None] + toff[None]) < PLANE_TOL)
         flush = (dot > np.cos(ANGLE_TOL)) & (np.abs(off[:, None] - toff[None]) < PLANE_TOL)
-        for a, b in zip(*np.nonzero(contact)):
+        for a, b in zip(*np.nonzero(contact), strict=True):
             ov = contact_overlap(part, a, t, b)
             if ov > 0:
                 out.append(Mate("plane", g.plane_ids[a], t.name, tg.plane_ids[b], overlap=ov, normal=m[b]))
-        for a, b in zip(*np.nonzero(flush)):
+        for a, b in zip(*np.nonzero(flush), strict=True):
             if _region_gap(part, a, t, b) <= FLUSH_GAP:
                 out.append(Mate("flush", g.plane_ids[a], t.name, tg.plane_ids[b], normal=m[b]))
     return out
@@ -208,13 +210,17 @@ def axis_mates(part: Placed, targets: list[Placed], max_clearance: float, slack:
         off = fp[:, None] - gp[None]
         along = np.einsum("ijk,jk->ij", off, gd)
         dist = np.linalg.norm(off - along[..., None] * gd[None], axis=2)
-        for i, j in zip(*np.nonzero((np.abs(dot) > np.cos(ANGLE_TOL)) & (dist < max_clearance + slack + 1e-6))):
+        close = (np.abs(dot) > np.cos(ANGLE_TOL)) & (dist < max_clearance + slack + 1e-6)
+        for i, j in zip(*np.nonzero(close), strict=True):
             pair = table[i][j]
             if pair is None or dist[i, j] > pair.clearance + slack + 1e-6:
                 continue
             f, g = part.geom.axes[i], t.geom.axes[j]
-            if (pair.kind == "polygon" and not _spins_about(t, gp[j], gd[j])
-                    and not _sections_aligned(part, f, t, g, gd[j], pair)):
+            if (
+                pair.kind == "polygon"
+                and not _spins_about(t, gp[j], gd[j])
+                and not _sections_aligned(part, f, t, g, gd[j], pair)
+            ):
                 continue
             a = np.sort(along[i, j] + np.array([f.lo, f.hi]) * dot[i, j])
             b = np.sort(np.array([g.lo, g.hi]))
@@ -236,8 +242,15 @@ def _spins_about(t: Placed, q: np.ndarray, u: np.ndarray) -> bool:
     return abs(u @ u2) > np.cos(ANGLE_TOL) and np.linalg.norm(d - (d @ u2) * u2) < 1e-6
 
 
-def _sections_aligned(part: Placed, f: AxisFeature, t: Placed, g: AxisFeature, gd: np.ndarray,
-                      pair: AxisPair, tol: float = np.deg2rad(2.0)) -> bool:
+def _sections_aligned(
+    part: Placed,
+    f: AxisFeature,
+    t: Placed,
+    g: AxisFeature,
+    gd: np.ndarray,
+    pair: AxisPair,
+    tol: float = np.deg2rad(2.0),
+) -> bool:
     fx = part.rotation.apply(f.x_dir)
     gx = t.rotation.apply(g.x_dir)
     ang = np.arctan2(gd @ np.cross(fx, gx), fx @ gx)

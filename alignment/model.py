@@ -34,8 +34,9 @@ def parse_pose(d: Any, where: str) -> Pose:
         raise InvalidPose(f"{where}: the pose contains NaN or infinite values.")
     n = float(np.linalg.norm(q))
     if abs(n - 1.0) > QUAT_NORM_TOLERANCE:
-        raise InvalidPose(f"{where}: the orientation quaternion has norm {n:.6g}, not 1 "
-                          f"(within {QUAT_NORM_TOLERANCE:g}).")
+        raise InvalidPose(
+            f"{where}: the orientation quaternion has norm {n:.6g}, not 1 (within {QUAT_NORM_TOLERANCE:g})."
+        )
     return Pose(p, q / n)
 
 
@@ -65,7 +66,7 @@ class Assembly:
         return ()
 
     @classmethod
-    def from_dict(cls, d: Any) -> "Assembly":
+    def from_dict(cls, d: Any) -> Assembly:
         """Parse and check the contract's Assembly document (graph checks are in `graph.order`)."""
         if not isinstance(d, dict):
             raise InvalidAssembly("The assembly must be a JSON object.")
@@ -73,22 +74,26 @@ class Assembly:
             if key not in d:
                 raise InvalidAssembly(f"The assembly has no '{key}'.")
         parts = d["parts"]
-        if not isinstance(parts, dict) or not parts or not all(
-                isinstance(k, str) and isinstance(v, str) for k, v in parts.items()):
+        if (
+            not isinstance(parts, dict)
+            or not parts
+            or not all(isinstance(k, str) and isinstance(v, str) for k, v in parts.items())
+        ):
             raise InvalidAssembly("'parts' must map instance names to part ids or STEP file names.")
         base = d["base"]
         if base not in parts:
             raise UnknownInstance(f"The base '{base}' is not one of the assembly's instances.")
         seq = []
         if not isinstance(d["sequence"], list):
-            raise InvalidAssembly("'sequence' must be a list of {\"part\", \"onto\"} entries.")
+            raise InvalidAssembly('\'sequence\' must be a list of {"part", "onto"} entries.')
         for i, e in enumerate(d["sequence"]):
             if not isinstance(e, dict) or "part" not in e or "onto" not in e:
                 raise InvalidAssembly(f"Sequence entry {i} needs 'part' and 'onto'.")
             onto = e["onto"] if isinstance(e["onto"], list) else [e["onto"]]
             if not onto or not all(isinstance(o, str) for o in onto) or not isinstance(e["part"], str):
-                raise InvalidAssembly(f"Sequence entry {i}: 'part' is an instance name and 'onto' one "
-                                      "or a non-empty list of them.")
+                raise InvalidAssembly(
+                    f"Sequence entry {i}: 'part' is an instance name and 'onto' one or a non-empty list of them."
+                )
             seq.append((e["part"], tuple(onto)))
         gravity = d.get("gravity", [0.0, 0.0, -1.0])
         g = np.asarray(gravity, dtype=float) if isinstance(gravity, list) else np.zeros(0)
@@ -99,9 +104,14 @@ class Assembly:
         return cls(str(d.get("name", "assembly")), dict(parts), base, tuple(seq), base_pose, g, designed)
 
     def to_dict(self) -> dict:
-        d = {"name": self.name, "parts": dict(self.parts), "base": self.base,
-             "base_pose": self.base_pose.to_dict(), "gravity": self.gravity.tolist(),
-             "sequence": [{"part": p, "onto": list(o) if len(o) > 1 else o[0]} for p, o in self.sequence]}
+        d = {
+            "name": self.name,
+            "parts": dict(self.parts),
+            "base": self.base,
+            "base_pose": self.base_pose.to_dict(),
+            "gravity": self.gravity.tolist(),
+            "sequence": [{"part": p, "onto": list(o) if len(o) > 1 else o[0]} for p, o in self.sequence],
+        }
         if self.designed:
             d["designed"] = {k: v.to_dict() for k, v in self.designed.items()}
         return d
@@ -119,7 +129,7 @@ class Observation:
 def parse_poses(d: Any, assembly: Assembly | None = None) -> dict[str, Observation]:
     """The contract's Poses document -> observations by instance (unknown instances rejected)."""
     if not isinstance(d, dict) or not isinstance(d.get("poses"), dict):
-        raise InvalidPose("The poses document must be {\"poses\": {\"<instance>\": Pose, ...}}.")
+        raise InvalidPose('The poses document must be {"poses": {"<instance>": Pose, ...}}.')
     out = {}
     for name, v in d["poses"].items():
         if assembly is not None and name not in assembly.parts:
@@ -154,8 +164,12 @@ class Constraint:
     target_feature: str
 
     def to_dict(self) -> dict:
-        return {"kind": self.kind, "feature": self.feature, "target_instance": self.target_instance,
-                "target_feature": self.target_feature}
+        return {
+            "kind": self.kind,
+            "feature": self.feature,
+            "target_instance": self.target_instance,
+            "target_feature": self.target_feature,
+        }
 
 
 @dataclass(frozen=True)

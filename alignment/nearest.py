@@ -17,11 +17,12 @@ from .frames import rotation_between, spin
 from .hypotheses import _thetas
 from .mates import Placed, axis_pair
 
-LEVEL_COS = np.cos(np.deg2rad(1.0))   # the gravity step rests parts on level target faces only
+LEVEL_COS = np.cos(np.deg2rad(1.0))  # the gravity step rests parts on level target faces only
 
 
-def nearest_pose(geom, r_obs: Rotation, p_obs: np.ndarray, targets: list[Placed], gravity: np.ndarray,
-                 max_clearance: float) -> tuple[Rotation, np.ndarray]:
+def nearest_pose(
+    geom, r_obs: Rotation, p_obs: np.ndarray, targets: list[Placed], gravity: np.ndarray, max_clearance: float
+) -> tuple[Rotation, np.ndarray]:
     """The nearest-snapped world pose (rotation, position); the observation where no step applies."""
     up = -np.asarray(gravity, float)
     tn = np.vstack([t.rotation.apply(t.geom.normals) for t in targets])
@@ -38,9 +39,9 @@ def nearest_pose(geom, r_obs: Rotation, p_obs: np.ndarray, targets: list[Placed]
     p = p_obs.copy()
     # 2. of the part planes with that normal and the target planes facing them, the nearest pair
     part_same = np.nonzero(geom.normals @ geom.normals[a] > np.cos(1e-3))[0]
-    xa = r.apply(geom.points[part_same]) + p                      # (k, 3)
+    xa = r.apply(geom.points[part_same]) + p  # (k, 3)
     same = np.nonzero(tn @ m > np.cos(1e-3))[0]
-    gaps = (tx[same] @ m)[None, :] - (xa @ m)[:, None]            # (k, J)
+    gaps = (tx[same] @ m)[None, :] - (xa @ m)[:, None]  # (k, J)
     i, k = np.unravel_index(np.argmin(np.abs(gaps)), gaps.shape)
     p = p + gaps[i, k] * m
     # 3. the nearest compatible axis pair along m

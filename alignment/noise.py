@@ -43,16 +43,20 @@ class NoiseModel:
         if (self.position_std <= 0).any() or (self.angle_pairs[:, 1] <= 0).any():
             raise InvalidNoise(f"Noise model '{self.name}': every standard deviation must be positive.")
 
-    def zero_mean(self) -> "NoiseModel":
+    def zero_mean(self) -> NoiseModel:
         """The zero-mean model of the same spread: each std becomes the RMS sqrt(mean^2 + std^2)."""
         ps = np.hypot(self.position_mean, self.position_std)
         pairs = np.column_stack([np.zeros(3), np.hypot(self.angle_pairs[:, 0], self.angle_pairs[:, 1])])
         return NoiseModel(f"{self.name}-zero-mean", np.zeros(3), ps, pairs, self.permute)
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "position_mean": self.position_mean.tolist(),
-                "position_std": self.position_std.tolist(),
-                "angle_pairs": self.angle_pairs.tolist(), "permute": self.permute}
+        return {
+            "name": self.name,
+            "position_mean": self.position_mean.tolist(),
+            "position_std": self.position_std.tolist(),
+            "angle_pairs": self.angle_pairs.tolist(),
+            "permute": self.permute,
+        }
 
     # ------------------------------------------------------------------------------------ sampling
     def sample(self, rng: np.random.Generator, n: int) -> tuple[Rotation, np.ndarray]:
@@ -63,7 +67,7 @@ class NoiseModel:
     def sample_angles(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
         """The drawn x, y, z Euler angles (n, 3) in rad and position offsets (n, 3) in m."""
         perms = _PERMS[rng.integers(0, 6, n)] if self.permute else np.tile(np.arange(3), (n, 1))
-        pairs = self.angle_pairs[perms]                      # (n, 3, 2): the pair assigned to x, y, z
+        pairs = self.angle_pairs[perms]  # (n, 3, 2): the pair assigned to x, y, z
         angles = rng.normal(pairs[..., 0], pairs[..., 1])
         dp = rng.normal(self.position_mean, self.position_std, (n, 3))
         return angles, dp
@@ -77,22 +81,22 @@ class NoiseModel:
         p_hyp = np.asarray(p_hyp, float).reshape(-1, 3)
         dp = np.asarray(p_obs, float) - p_hyp
         z = (dp - self.position_mean) / self.position_std
-        lp = -0.5 * (z ** 2).sum(-1) - np.log(self.position_std).sum() - 1.5 * _LOG_2PI
+        lp = -0.5 * (z**2).sum(-1) - np.log(self.position_std).sum() - 1.5 * _LOG_2PI
         err = r_obs * r_hyp.inv()
         return lp + _euler_log_density(err, self.angle_pairs, self.permute)
 
 
 def _euler_log_density(err: Rotation, pairs: np.ndarray, permute: bool) -> np.ndarray:
-    e = np.atleast_2d(err.as_euler("xyz"))                                        # (n, 3)
+    e = np.atleast_2d(err.as_euler("xyz"))  # (n, 3)
     alt = np.column_stack([e[:, 0] + np.pi, np.pi - e[:, 1], e[:, 2] + np.pi])
     alt = (alt + np.pi) % (2 * np.pi) - np.pi
-    sols = np.stack([e, alt], 1)[:, :, None, :] + _WRAPS[None, None]              # (n, 2, 27, 3)
-    sols = sols.reshape(len(e), -1, 3)                                            # (n, 54, 3)
+    sols = np.stack([e, alt], 1)[:, :, None, :] + _WRAPS[None, None]  # (n, 2, 27, 3)
+    sols = sols.reshape(len(e), -1, 3)  # (n, 54, 3)
     perms = _PERMS if permute else _PERMS[:1]
-    mean = pairs[perms, 0]                                                        # (k, 3)
+    mean = pairs[perms, 0]  # (k, 3)
     std = pairs[perms, 1]
-    z = (sols[:, :, None, :] - mean[None, None]) / std[None, None]                # (n, 54, k, 3)
-    lp = (-0.5 * z ** 2).sum(-1) - np.log(std).sum(-1)[None, None] - 1.5 * _LOG_2PI
+    z = (sols[:, :, None, :] - mean[None, None]) / std[None, None]  # (n, 54, k, 3)
+    lp = (-0.5 * z**2).sum(-1) - np.log(std).sum(-1)[None, None] - 1.5 * _LOG_2PI
     lp = lp.reshape(len(e), -1)
     m = lp.max(1, keepdims=True)
     total = m[:, 0] + np.log(np.exp(lp - m).sum(1)) - np.log(len(perms))
@@ -136,7 +140,8 @@ def noise_model(name: str) -> NoiseModel:
     `mild` (halved); a `-zero-mean` suffix gives the zero-mean model of the same spread."""
     base, zero = (name[: -len("-zero-mean")], True) if name.endswith("-zero-mean") else (name, False)
     if base not in LEVELS:
-        raise InvalidNoise(f"Unknown noise level '{name}'; known: "
-                           f"{', '.join(sorted(LEVELS))} (each also with -zero-mean).")
+        raise InvalidNoise(
+            f"Unknown noise level '{name}'; known: {', '.join(sorted(LEVELS))} (each also with -zero-mean)."
+        )
     m = LEVELS[base]()
     return m.zero_mean() if zero else m

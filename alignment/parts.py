@@ -12,15 +12,15 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from matplotlib.path import Path
 from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import PartFeatures
 
 from .frames import in_plane_basis, unit
+from .polygon import contains
 
-REGION_SAMPLES = 400       # target number of samples over one plane's region
-SURFACE_SAMPLES = 1500     # mesh surface samples for penetration tests
+REGION_SAMPLES = 400  # target number of samples over one plane's region
+SURFACE_SAMPLES = 1500  # mesh surface samples for penetration tests
 
 
 @dataclass(frozen=True)
@@ -61,19 +61,20 @@ class AxisFeature:
 
 @dataclass(frozen=True)
 class PlaneRegion:
-    """One plane's faces in its 2D basis: a list of (outer Path, [inner Paths]), and region samples."""
+    """One plane's faces in its 2D basis: a list of (outer loop, [inner loops]) as (k, 2) arrays, and region
+    samples."""
 
-    basis: np.ndarray            # (2, 3)
+    basis: np.ndarray  # (2, 3)
     faces: tuple
-    samples: np.ndarray          # (m, 3) part-frame points inside the region
+    samples: np.ndarray  # (m, 3) part-frame points inside the region
 
     def contains(self, xy: np.ndarray) -> np.ndarray:
         """Which of the (n, 2) in-plane points lie inside the region."""
         inside = np.zeros(len(xy), bool)
         for outer, inners in self.faces:
-            hit = outer.contains_points(xy)
+            hit = contains(outer, xy)
             for inner in inners:
-                hit &= ~inner.contains_points(xy)
+                hit &= ~contains(inner, xy)
             inside |= hit
         return inside
 
@@ -129,21 +130,45 @@ class PartGeometry:
 def _axis_features(f: PartFeatures) -> list[AxisFeature]:
     out = []
     for h in f.holes:
-        out.append(AxisFeature(h.id, "hole", "round", h.axis.point, h.axis.direction, -h.depth, 0.0,
-                               radius=h.radius))
+        out.append(AxisFeature(h.id, "hole", "round", h.axis.point, h.axis.direction, -h.depth, 0.0, radius=h.radius))
     for h in f.polygonal_holes:
-        out.append(AxisFeature(h.id, "hole", "polygon", h.axis.point, h.axis.direction, -h.depth, 0.0,
-                               width=h.width, height=h.height, sides=h.sides,
-                               corner_radius=h.corner_radius, x_dir=h.x_dir))
+        out.append(
+            AxisFeature(
+                h.id,
+                "hole",
+                "polygon",
+                h.axis.point,
+                h.axis.direction,
+                -h.depth,
+                0.0,
+                width=h.width,
+                height=h.height,
+                sides=h.sides,
+                corner_radius=h.corner_radius,
+                x_dir=h.x_dir,
+            )
+        )
     for g in f.pegs:
         half = 0.5 * g.length
         if g.shape == "round":
-            out.append(AxisFeature(g.id, "peg", "round", g.axis.point, g.axis.direction, -half, half,
-                                   radius=g.radius))
+            out.append(AxisFeature(g.id, "peg", "round", g.axis.point, g.axis.direction, -half, half, radius=g.radius))
         else:
-            out.append(AxisFeature(g.id, "peg", "polygon", g.axis.point, g.axis.direction, -half, half,
-                                   width=g.width, height=g.height, sides=g.sides or 4,
-                                   corner_radius=g.corner_radius or 0.0, x_dir=g.x_dir))
+            out.append(
+                AxisFeature(
+                    g.id,
+                    "peg",
+                    "polygon",
+                    g.axis.point,
+                    g.axis.direction,
+                    -half,
+                    half,
+                    width=g.width,
+                    height=g.height,
+                    sides=g.sides or 4,
+                    corner_radius=g.corner_radius or 0.0,
+                    x_dir=g.x_dir,
+                )
+            )
     return out
 
 
@@ -152,15 +177,15 @@ def _region(plane) -> PlaneRegion:
     faces = []
     i = 0
     for count in plane.face_loops:
-        loops = plane.outline[i:i + count]
+        loops = plane.outline[i : i + count]
         i += count
-        paths = [Path((np.asarray(loop) - plane.point) @ basis.T) for loop in loops if len(loop) >= 3]
+        paths = [(np.asarray(loop) - plane.point) @ basis.T for loop in loops if len(loop) >= 3]
         if paths:
             faces.append((paths[0], paths[1:]))
     region = PlaneRegion(basis, tuple(faces), np.zeros((0, 3)))
     if not faces:
         return region
-    xy = np.vstack([f[0].vertices for f in faces])
+    xy = np.vstack([f[0] for f in faces])
     lo, hi = xy.min(0), xy.max(0)
     h = max(np.sqrt(max(plane.area, 1e-12) / REGION_SAMPLES), 1e-4)
     gx = np.arange(lo[0] + h / 2, hi[0], h)

@@ -22,7 +22,7 @@ def write_plots(result: dict, out_dir: str | Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     runs = result["runs_data"]
     paths = []
-    for name in (runs[0] if runs else {}):
+    for name in runs[0] if runs else {}:
         recs = [r[name] for r in runs]
         idx = np.arange(len(recs))
         before_d = np.array([r["before"][0] for r in recs]) * 1e3
@@ -34,15 +34,18 @@ def write_plots(result: dict, out_dir: str | Path) -> list[Path]:
         fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
         series = [("distance error (mm)", before_d, after_d)] + [
             (f"relative {lbl} error (deg)", before_rpy[:, i], after_rpy[:, i])
-            for i, lbl in enumerate(("roll", "pitch", "yaw"))]
-        for ax, (label, b, a) in zip(axes, series):
+            for i, lbl in enumerate(("roll", "pitch", "yaw"))
+        ]
+        for ax, (label, b, a) in zip(axes, series, strict=True):
             ax.plot(idx, b, "x", color="tab:red", label="before", markersize=4)
             ax.plot(idx[ok], a[ok], ".", color="tab:blue", label="after")
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
         axes[0].legend(loc="upper right")
-        axes[0].set_title(f"{name}: {result['method']} on {result['noise']['name']} noise, "
-                          f"{result['parts'][name]['correct_rate']:.1%} right")
+        axes[0].set_title(
+            f"{name}: {result['method']} on {result['noise']['name']} noise, "
+            f"{result['parts'][name]['correct_rate']:.1%} right"
+        )
         axes[-1].set_xlabel("run")
         fig.tight_layout()
         path = out / f"{name}.png"

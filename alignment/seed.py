@@ -23,26 +23,34 @@ from .model import Assembly
 from .parts import PartGeometry
 
 
-def assembly_from_parts(parts: list[PartFeatures], base: str | None = None,
-                        sequence: list[tuple[str, tuple[str, ...]]] | None = None,
-                        gravity=(0.0, 0.0, -1.0), max_clearance: float = 2e-3, name: str = "assembly") -> Assembly:
+def assembly_from_parts(
+    parts: list[PartFeatures],
+    base: str | None = None,
+    sequence: list[tuple[str, tuple[str, ...]]] | None = None,
+    gravity=(0.0, 0.0, -1.0),
+    max_clearance: float = 2e-3,
+    name: str = "assembly",
+) -> Assembly:
     """The Assembly of the instances in `parts` (features with their placements), by instance name."""
     names = _unique_names(parts)
-    by_name = dict(zip(names, parts))
+    by_name = dict(zip(names, parts, strict=True))
     if base is not None and base not in by_name:
         raise UnknownInstance(f"The base '{base}' is not an instance of the assembly ({', '.join(names)}).")
     up = -np.asarray(gravity, float) / np.linalg.norm(gravity)
     placed = {n: Placed(n, PartGeometry(p), p.placement.rotation, p.placement.position) for n, p in by_name.items()}
     if base is None:
-        base = max(names, key=lambda n: (by_name[n].mass.volume,
-                                         -float(placed[n].to_world(by_name[n].mass.center_of_mass) @ up)))
+        base = max(
+            names,
+            key=lambda n: (by_name[n].mass.volume, -float(placed[n].to_world(by_name[n].mass.center_of_mass) @ up)),
+        )
     if sequence is None:
         sequence = _infer_sequence(placed, base, up, max_clearance)
     designed = {}
     for part, onto in sequence:
         designed[part] = compose(inverse(by_name[onto[0]].placement), by_name[part].placement)
-    return Assembly(name, {n: p.id for n, p in by_name.items()}, base, tuple(sequence),
-                    by_name[base].placement, -up, designed)
+    return Assembly(
+        name, {n: p.id for n, p in by_name.items()}, base, tuple(sequence), by_name[base].placement, -up, designed
+    )
 
 
 def _unique_names(parts: list[PartFeatures]) -> list[str]:
@@ -55,15 +63,15 @@ def _unique_names(parts: list[PartFeatures]) -> list[str]:
 
 
 def _infer_sequence(placed: dict[str, Placed], base: str, up: np.ndarray, max_clearance: float):
-    before: dict[str, dict[str, float]] = defaultdict(dict)   # part -> {target: weight}
+    before: dict[str, dict[str, float]] = defaultdict(dict)  # part -> {target: weight}
     names = list(placed)
     for i, a in enumerate(names):
-        for b in names[i + 1:]:
+        for b in names[i + 1 :]:
             pa, pb = placed[a], placed[b]
             for x, y in ((a, b), (b, a)):
                 for m in plane_mates(placed[x], [placed[y]]):
                     if m.kind == "plane" and m.normal @ up >= SUPPORT_COS:
-                        before[x][y] = before[x].get(y, 0.0) + 1.0 + m.overlap   # y supports x
+                        before[x][y] = before[x].get(y, 0.0) + 1.0 + m.overlap  # y supports x
             if b in before[a] or a in before[b]:
                 continue
             for m in axis_mates(pa, [pb], max_clearance):
@@ -73,7 +81,7 @@ def _infer_sequence(placed: dict[str, Placed], base: str, up: np.ndarray, max_cl
                     before[a][b] = 0.5
                 elif fb.role == "hole" and fa.role == "peg":
                     before[b][a] = 0.5
-                else:   # two holes lined up: the lower part first
+                else:  # two holes lined up: the lower part first
                     ha = float(pa.to_world(pa.geom.com) @ up)
                     hb = float(pb.to_world(pb.geom.com) @ up)
                     before[a if ha > hb else b][b if ha > hb else a] = 0.5
@@ -82,8 +90,10 @@ def _infer_sequence(placed: dict[str, Placed], base: str, up: np.ndarray, max_cl
     try:
         order = list(TopologicalSorter(graph).static_order())
     except CycleError as e:
-        raise CyclicSequence("The mates at the designed placements form a cycle "
-                             f"({' -> '.join(e.args[1])}); give the sequence explicitly.") from None
+        raise CyclicSequence(
+            "The mates at the designed placements form a cycle "
+            f"({' -> '.join(e.args[1])}); give the sequence explicitly."
+        ) from None
     seq = []
     reached = {base}
     for n in order:
@@ -91,8 +101,10 @@ def _infer_sequence(placed: dict[str, Placed], base: str, up: np.ndarray, max_cl
             continue
         onto = sorted(before.get(n, {}), key=lambda t: -before[n][t])
         if not onto or not set(onto) <= reached:
-            raise NoPathToBase(f"'{n}' touches nothing that leads to the base '{base}' at its designed "
-                               "placement; give the sequence explicitly.")
+            raise NoPathToBase(
+                f"'{n}' touches nothing that leads to the base '{base}' at its designed "
+                "placement; give the sequence explicitly."
+            )
         reached.add(n)
         seq.append((n, tuple(onto)))
     return seq

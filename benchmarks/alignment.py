@@ -28,17 +28,21 @@ from cadloc.cad.model import Pose
 
 TARGET = 50.0
 # the free spin of each part (an axis through its origin, part frame), as the design leaves it
-FREE = {"round_peg_left": (0, 0, 1), "round_peg_right": (0, 0, 1), "shaft": (0, 0, 1), "pendulum": (0, 0, 1),
-        "pendulum_head": (0, 0, 1)}
+FREE = {
+    "round_peg_left": (0, 0, 1),
+    "round_peg_right": (0, 0, 1),
+    "shaft": (0, 0, 1),
+    "pendulum": (0, 0, 1),
+    "pendulum_head": (0, 0, 1),
+}
 
 
 def _location(pose: Pose):
     import cadquery as cq
-
     from OCP.gp import gp_Trsf
 
     m = pose.matrix()
-    m[:3, 3] *= 1e3                     # cadquery works in the STEP's millimetres
+    m[:3, 3] *= 1e3  # cadquery works in the STEP's millimetres
     trsf = gp_Trsf()
     trsf.SetValues(*[float(m[i, j]) for i in range(3) for j in range(4)])
     return cq.Location(trsf)
@@ -58,15 +62,20 @@ def cadquery_solve(products, instances, obs) -> dict[str, Pose]:
     """The whole assembly with cq.Assembly's solver from the observed poses; poses in metres."""
     import cadquery as cq
 
-    V = lambda *p: cq.Vertex.makeVertex(*p)                          # noqa: E731
-    L = lambda p, d: cq.Edge.makeLine(cq.Vector(*p), cq.Vector(*np.add(p, d)))   # noqa: E731
+    V = lambda *p: cq.Vertex.makeVertex(*p)  # noqa: E731
+    L = lambda p, d: cq.Edge.makeLine(cq.Vector(*p), cq.Vector(*np.add(p, d)))  # noqa: E731
     assy = cq.Assembly(name="cranfield")
     for name, product, _ in instances:
         assy.add(cq.Shape.cast(products[product]), name=name, loc=_location(obs[name].pose))
     assy.constrain("plate_bottom", "Fixed")
     z, x, y = (0, 0, 1), (1, 0, 0), (0, 1, 0)
-    holes = {"round_peg_left": (-84.16, 104.38), "round_peg_right": (84.16, 104.38),
-             "square_peg_left": (-54, -55), "square_peg_right": (54, -55), "shaft": (0, 20)}
+    holes = {
+        "round_peg_left": (-84.16, 104.38),
+        "round_peg_right": (84.16, 104.38),
+        "square_peg_left": (-54, -55),
+        "square_peg_right": (54, -55),
+        "shaft": (0, 20),
+    }
     for peg, (hx, hy) in holes.items():
         assy.constrain(peg, V(0, 0, 30), "plate_bottom", V(hx, hy, 30), "Point")
         assy.constrain(peg, L((0, 0, 0), z), "plate_bottom", L((hx, hy, 0), z), "Axis", param=0)
@@ -115,7 +124,7 @@ def main() -> None:
     cache = GeometryCache()
     options = CorrectionOptions(noise=noise_model(args.noise))
     observations = draw_observations(instances, asm.base, args.noise, args.seed, args.runs + 1)
-    correct(asm, features, observations[-1], options, cache)        # warm the caches (meshes, scenes)
+    correct(asm, features, observations[-1], options, cache)  # warm the caches (meshes, scenes)
     t_ours, t_cq, e_ours, e_cq = [], [], [], []
     for obs in observations[:-1]:
         t0 = time.perf_counter()
@@ -124,9 +133,14 @@ def main() -> None:
         t0 = time.perf_counter()
         solved = cadquery_solve(products, instances, obs)
         t_cq.append(time.perf_counter() - t0)
-        e_ours += judge({n: pc.pose for n, pc in c.parts.items()},
-                        {n: pc.spin_axis for n, pc in c.parts.items() if pc.spin_axis is not None},
-                        asm, features, instances, cache)
+        e_ours += judge(
+            {n: pc.pose for n, pc in c.parts.items()},
+            {n: pc.spin_axis for n, pc in c.parts.items() if pc.spin_axis is not None},
+            asm,
+            features,
+            instances,
+            cache,
+        )
         axes = {n: (solved[n].position, solved[n].rotation.apply(d)) for n, d in FREE.items()}
         e_cq += judge(solved, axes, asm, features, instances, cache)
     ours, base = float(np.median(t_ours)), float(np.median(t_cq))
@@ -137,11 +151,23 @@ def main() -> None:
     for label, errs in (("ours", e_ours), ("cadquery", e_cq)):
         pos = np.array([e[1] for e in errs])
         ang = np.array([e[2] for e in errs])
-        print(f"  {label:<9} error relative to target: position median {np.median(pos):.3g} m, max {pos.max():.3g} m;"
-              f" angle median {np.median(ang):.3g} rad, max {ang.max():.3g} rad")
-    print(json.dumps({"benchmark": "alignment", "ours": ours, "baseline": base,
-                      "baseline_name": "cadquery Assembly.constrain+solve (mates by hand)", "unit": "s",
-                      "ratio": base / ours, "target": TARGET}))
+        print(
+            f"  {label:<9} error relative to target: position median {np.median(pos):.3g} m, max {pos.max():.3g} m;"
+            f" angle median {np.median(ang):.3g} rad, max {ang.max():.3g} rad"
+        )
+    print(
+        json.dumps(
+            {
+                "benchmark": "alignment",
+                "ours": ours,
+                "baseline": base,
+                "baseline_name": "cadquery Assembly.constrain+solve (mates by hand)",
+                "unit": "s",
+                "ratio": base / ours,
+                "target": TARGET,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

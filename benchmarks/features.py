@@ -31,8 +31,14 @@ def bare_read(path: Path) -> None:
     doc = TDocStd_Document(TCollection_ExtendedString("XmlOcaf"))
     reader = STEPCAFControl_Reader()
     reader.SetNameMode(True)
-    for off in (reader.SetColorMode, reader.SetLayerMode, reader.SetPropsMode, reader.SetGDTMode,
-                reader.SetMatMode, reader.SetViewMode):
+    for off in (
+        reader.SetColorMode,
+        reader.SetLayerMode,
+        reader.SetPropsMode,
+        reader.SetGDTMode,
+        reader.SetMatMode,
+        reader.SetViewMode,
+    ):
         off(False)
     reader.ReadFile(str(path))
     reader.Transfer(doc)
@@ -57,10 +63,12 @@ def main() -> None:
     with quiet_stdout():
         for f in files:
             data = f.read_bytes()
-            bare = best(lambda: bare_read(f), args.repeat)
-            ours = best(lambda: extract_step_bytes(data, f.name, ExtractOptions(mesh=False)), args.repeat)
+            bare = best(lambda f=f: bare_read(f), args.repeat)
+            ours = best(
+                lambda f=f, data=data: extract_step_bytes(data, f.name, ExtractOptions(mesh=False)), args.repeat
+            )
             shape = read_step_bytes(data, f.name).instances[0].shape
-            mesh = best(lambda: tessellate(shape), 1)
+            mesh = best(lambda shape=shape: tessellate(shape), 1)
             rows.append((f.name, len(data), bare, ours, mesh))
     print(f"{'file':<28}{'bytes':>9}{'bare s':>9}{'ours s':>9}{'added':>8}{'mesh s':>9}")
     for name, size, bare, ours, mesh in rows:
@@ -68,11 +76,23 @@ def main() -> None:
     largest = sorted(rows, key=lambda r: -r[1])[:2]
     bare = sum(r[2] for r in largest)
     ours = sum(r[3] for r in largest)
-    print(f"largest two files ({', '.join(r[0] for r in largest)}): bare {bare:.3f} s, ours {ours:.3f} s, "
-          f"extraction adds {(ours - bare) / bare:.0%} (target at most 25%)")
-    print(json.dumps({"benchmark": "features", "ours": round(ours, 4), "baseline": round(bare, 4),
-                      "baseline_name": "bare XDE read and transfer (STEPCAFControl_Reader), same files",
-                      "unit": "s", "ratio": round(bare / ours, 4), "target": TARGET}))
+    print(
+        f"largest two files ({', '.join(r[0] for r in largest)}): bare {bare:.3f} s, ours {ours:.3f} s, "
+        f"extraction adds {(ours - bare) / bare:.0%} (target at most 25%)"
+    )
+    print(
+        json.dumps(
+            {
+                "benchmark": "features",
+                "ours": round(ours, 4),
+                "baseline": round(bare, 4),
+                "baseline_name": "bare XDE read and transfer (STEPCAFControl_Reader), same files",
+                "unit": "s",
+                "ratio": round(bare / ours, 4),
+                "target": TARGET,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -40,7 +40,8 @@ class FilterPyEKF(PlanarEKF):
     def predict(self, dc, dyaw_wheels, gyro_integral, gyro_dt):
         new, F, Q = self.motion(dc, dyaw_wheels, gyro_integral, gyro_dt)
         self.kf.F, self.kf.Q = F, Q
-        def predict_x(u=0):          # FilterPy's hook for a nonlinear state step (it sets kf.x)
+
+        def predict_x(u=0):  # FilterPy's hook for a nonlinear state step (it sets kf.x)
             self.kf.x = new
 
         self.kf.predict_x = predict_x
@@ -94,11 +95,23 @@ def main() -> None:
     print(f"  FilterPy ExtendedKalmanFilter       {base:10.0f} measurements/s")
     print(f"  ratio ours / FilterPy               {ours / base:10.2f}   (target {TARGET:g})")
     print(f"  largest trajectory difference       {diff:10.2e}   (must be < 1e-6)")
-    print(f"  ATE {ev['ate'] * 1e3:.1f} mm, RPE {ev['rpe'] * 1e3:.1f} mm per {ev['rpe_interval']:g} s, "
-          f"NEES mean {ev['nees']['mean']:.2f} (3 dof), {ev['nees']['inside_95']:.1%} under the 95% bound")
-    print(json.dumps({"benchmark": "robot", "ours": ours, "baseline": base,
-                      "baseline_name": "FilterPy ExtendedKalmanFilter (same model and log)",
-                      "unit": "measurements/s", "ratio": ours / base, "target": TARGET}))
+    print(
+        f"  ATE {ev['ate'] * 1e3:.1f} mm, RPE {ev['rpe'] * 1e3:.1f} mm per {ev['rpe_interval']:g} s, "
+        f"NEES mean {ev['nees']['mean']:.2f} (3 dof), {ev['nees']['inside_95']:.1%} under the 95% bound"
+    )
+    print(
+        json.dumps(
+            {
+                "benchmark": "robot",
+                "ours": ours,
+                "baseline": base,
+                "baseline_name": "FilterPy ExtendedKalmanFilter (same model and log)",
+                "unit": "measurements/s",
+                "ratio": ours / base,
+                "target": TARGET,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

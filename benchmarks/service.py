@@ -56,8 +56,11 @@ def main() -> None:
 
     port = _port()
     data = tempfile.mkdtemp(prefix="cadloc-bench-")
-    server = subprocess.Popen([sys.executable, "-m", "cadloc.service.cli", "serve", "--port", str(port), "--data", data],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    server = subprocess.Popen(
+        [sys.executable, "-m", "cadloc.service.cli", "serve", "--port", str(port), "--data", data],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     base = f"http://127.0.0.1:{port}"
     try:
         for _ in range(600):
@@ -68,7 +71,9 @@ def main() -> None:
                 time.sleep(0.5)
         from sqlite3 import connect
 
-        aid = connect(f"{data}/cadloc.sqlite3").execute("select id from assemblies where name='cranfield'").fetchone()[0]
+        aid = (
+            connect(f"{data}/cadloc.sqlite3").execute("select id from assemblies where name='cranfield'").fetchone()[0]
+        )
         url = f"{base}/v1/assemblies/{aid}/corrections"
         latencies: list[float] = []
         errors = [0]
@@ -102,13 +107,25 @@ def main() -> None:
     rate = len(latencies) / elapsed
     lat = np.array(latencies) * 1e3
     print(f"Cranfield corrections, {args.clients} clients for {args.seconds:g} s on loopback")
-    print(f"  service     {rate:8.2f} corrections/s   p50 {np.percentile(lat, 50):8.1f} ms   "
-          f"p99 {np.percentile(lat, 99):8.1f} ms   errors {errors[0]}")
+    print(
+        f"  service     {rate:8.2f} corrections/s   p50 {np.percentile(lat, 50):8.1f} ms   "
+        f"p99 {np.percentile(lat, 99):8.1f} ms   errors {errors[0]}"
+    )
     print(f"  in-process  {inproc:8.2f} corrections/s (one thread)")
     print(f"  ratio service / in-process {rate / inproc:.2f}; absolute targets: 300 corrections/s, p99 < 50 ms")
-    print(json.dumps({"benchmark": "service", "ours": rate, "baseline": inproc,
-                      "baseline_name": "the same correction in-process, one thread", "unit": "corrections/s",
-                      "ratio": rate / inproc, "target": 1.0}))
+    print(
+        json.dumps(
+            {
+                "benchmark": "service",
+                "ours": rate,
+                "baseline": inproc,
+                "baseline_name": "the same correction in-process, one thread",
+                "unit": "corrections/s",
+                "ratio": rate / inproc,
+                "target": 1.0,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

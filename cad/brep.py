@@ -190,8 +190,8 @@ def _as_analytic(surface):
     analytic = conv.ConvertToAnalytical(_ANALYTIC_TOL_MM)
     if analytic is None:
         return None
-    from OCP.GeomAdaptor import GeomAdaptor_Surface
     from OCP.GeomAbs import GeomAbs_Cone, GeomAbs_Cylinder, GeomAbs_Plane, GeomAbs_Sphere, GeomAbs_Torus
+    from OCP.GeomAdaptor import GeomAdaptor_Surface
 
     ad = GeomAdaptor_Surface(analytic)
     t = ad.GetType()
@@ -209,17 +209,25 @@ def _as_analytic(surface):
 
 
 def _face_record(index: int, face, sampler: _EdgeSampler) -> FaceRec:
+    from OCP.BRep import BRep_Tool
     from OCP.BRepAdaptor import BRepAdaptor_Surface
     from OCP.BRepGProp import BRepGProp
     from OCP.BRepLProp import BRepLProp_SLProps
     from OCP.BRepTools import BRepTools
-    from OCP.GeomAbs import (GeomAbs_BezierSurface, GeomAbs_BSplineSurface, GeomAbs_Cone,
-                             GeomAbs_Cylinder, GeomAbs_OffsetSurface, GeomAbs_Plane, GeomAbs_Sphere,
-                             GeomAbs_SurfaceOfRevolution, GeomAbs_Torus)
+    from OCP.GeomAbs import (
+        GeomAbs_BezierSurface,
+        GeomAbs_BSplineSurface,
+        GeomAbs_Cone,
+        GeomAbs_Cylinder,
+        GeomAbs_OffsetSurface,
+        GeomAbs_Plane,
+        GeomAbs_Sphere,
+        GeomAbs_SurfaceOfRevolution,
+        GeomAbs_Torus,
+    )
     from OCP.GProp import GProp_GProps
     from OCP.TopAbs import TopAbs_REVERSED, TopAbs_WIRE
     from OCP.TopExp import TopExp_Explorer
-    from OCP.BRep import BRep_Tool
     from OCP.TopoDS import TopoDS
 
     adaptor = BRepAdaptor_Surface(face, True)
@@ -349,7 +357,7 @@ class SegmentProbe:
     apex; any other curved face is intersected exactly by the kernel, one face at a time.
     """
 
-    def __init__(self, shape, rec: "BrepRecords") -> None:
+    def __init__(self, shape, rec: BrepRecords) -> None:
         from OCP.TopAbs import TopAbs_FACE
         from OCP.TopExp import TopExp_Explorer
         from OCP.TopoDS import TopoDS
@@ -413,8 +421,11 @@ class SegmentProbe:
             if f.kind == "plane":
                 count += self._plane_hit(f, start, end)
                 continue
-            if f.axis_dir is not None and f.kind in ("cylinder", "cone", "torus", "revolution") \
-                    and np.linalg.norm(np.cross(f.axis_dir, seg_dir)) < 1e-6:
+            if (
+                f.axis_dir is not None
+                and f.kind in ("cylinder", "cone", "torus", "revolution")
+                and np.linalg.norm(np.cross(f.axis_dir, seg_dir)) < 1e-6
+            ):
                 r = start - f.axis_point
                 if np.linalg.norm(r - (r @ f.axis_dir) * f.axis_dir) < 1e-6:
                     if f.kind == "cone":

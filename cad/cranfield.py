@@ -86,9 +86,11 @@ class CranfieldDims:
 
 # ----------------------------------------------------------------------------------------- parts
 
+
 def _chamfer_hole_edges(part, dims: CranfieldDims, z_faces: tuple[float, float], keep_outline: bool = True):
     """Chamfer every inner (hole) edge lying on the planar faces z = z_faces."""
-    from build123d import Axis as BAxis, chamfer
+    from build123d import Axis as BAxis
+    from build123d import chamfer
 
     edges = []
     for face in part.faces().filter_by(BAxis.Z):
@@ -102,9 +104,20 @@ def _chamfer_hole_edges(part, dims: CranfieldDims, z_faces: tuple[float, float],
 
 def face_plate(dims: CranfieldDims = CranfieldDims()):
     """One face plate (top and bottom are the same part)."""
-    from build123d import (Box, BuildPart, BuildSketch, Circle, Cylinder, Locations, Mode, Rectangle,
-                           add, chamfer, extrude)
     from build123d import Axis as BAxis
+    from build123d import (
+        Box,
+        BuildPart,
+        BuildSketch,
+        Circle,
+        Cylinder,
+        Locations,
+        Mode,
+        Rectangle,
+        add,
+        chamfer,
+        extrude,
+    )
 
     t = dims.thickness
     cx, cy = dims.shaft_hole_at
@@ -125,8 +138,11 @@ def face_plate(dims: CranfieldDims = CranfieldDims()):
     with BuildPart() as bp:
         extrude(sk.sketch, t)
         # lower bar corners
-        corner_edges = [e for e in bp.edges().filter_by(BAxis.Z)
-                        if abs(abs(e.center().X) - 120) < 1e-6 and abs(e.center().Y + 90) < 1e-6]
+        corner_edges = [
+            e
+            for e in bp.edges().filter_by(BAxis.Z)
+            if abs(abs(e.center().X) - 120) < 1e-6 and abs(e.center().Y + 90) < 1e-6
+        ]
         chamfer(corner_edges, dims.bar_corner_chamfer)
         with Locations((cx, cy, t / 2)):
             Cylinder(dims.shaft_hole / 2, t, mode=Mode.SUBTRACT)
@@ -140,7 +156,8 @@ def face_plate(dims: CranfieldDims = CranfieldDims()):
 
 def _stack(sections):
     """Stack prisms along +z: each section is (sketch builder, length)."""
-    from build123d import BuildPart, BuildSketch, extrude, Plane as BPlane
+    from build123d import BuildPart, BuildSketch, extrude
+    from build123d import Plane as BPlane
 
     with BuildPart() as bp:
         z = 0.0
@@ -154,38 +171,51 @@ def _stack(sections):
 
 def _circle(d):
     from build123d import Circle
+
     return lambda: Circle(d / 2)
 
 
 def _square(a, r=0.0):
     from build123d import Rectangle, RectangleRounded
+
     return (lambda: RectangleRounded(a, a, r)) if r > 0 else (lambda: Rectangle(a, a))
 
 
 def round_peg(dims: CranfieldDims = CranfieldDims()):
-    return _stack([(_circle(dims.round_end), 30.0), (_circle(dims.round_collar), 30.0),
-                   (_circle(dims.round_end), 30.0)])
+    return _stack(
+        [(_circle(dims.round_end), 30.0), (_circle(dims.round_collar), 30.0), (_circle(dims.round_end), 30.0)]
+    )
 
 
 def square_peg(dims: CranfieldDims = CranfieldDims()):
-    return _stack([(_square(dims.square_end), 30.0), (_square(dims.square_collar), 30.0),
-                   (_square(dims.square_end), 30.0)])
+    return _stack(
+        [(_square(dims.square_end), 30.0), (_square(dims.square_collar), 30.0), (_square(dims.square_end), 30.0)]
+    )
 
 
 def shaft(dims: CranfieldDims = CranfieldDims()):
-    return _stack([(_circle(dims.shaft_end), 30.0), (_square(dims.shaft_square, dims.square_corner), 30.0),
-                   (_circle(dims.shaft_end), 30.0)])
+    return _stack(
+        [
+            (_circle(dims.shaft_end), 30.0),
+            (_square(dims.shaft_square, dims.square_corner), 30.0),
+            (_circle(dims.shaft_end), 30.0),
+        ]
+    )
 
 
 def separator(dims: CranfieldDims = CranfieldDims()):
-    from build123d import Axis as BAxis, Box, BuildPart, Locations, Mode, chamfer
+    from build123d import Axis as BAxis
+    from build123d import Box, BuildPart, Locations, Mode, chamfer
 
     L, W, t = dims.separator_length, dims.separator_width, dims.thickness
     with BuildPart() as bp:
         with Locations((0, 0, t / 2)):
             Box(L, W, t)
-        corners = [e for e in bp.edges().filter_by(BAxis.Z)
-                   if abs(e.center().Y - W / 2) < 1e-6 and abs(abs(e.center().X) - L / 2) < 1e-6]
+        corners = [
+            e
+            for e in bp.edges().filter_by(BAxis.Z)
+            if abs(e.center().Y - W / 2) < 1e-6 and abs(abs(e.center().X) - L / 2) < 1e-6
+        ]
         chamfer(corners, dims.separator_corner_chamfer)
         for sx in (-1, 1):
             with Locations((sx * dims.separator_pitch / 2, 0, t / 2)):
@@ -194,8 +224,18 @@ def separator(dims: CranfieldDims = CranfieldDims()):
 
 
 def pendulum(dims: CranfieldDims = CranfieldDims()):
-    from build123d import (Box, BuildPart, BuildSketch, Cylinder, Locations, Mode, Plane as BPlane,
-                           RectangleRounded, Rot, extrude)
+    from build123d import (
+        Box,
+        BuildPart,
+        BuildSketch,
+        Cylinder,
+        Locations,
+        Mode,
+        RectangleRounded,
+        Rot,
+        extrude,
+    )
+    from build123d import Plane as BPlane
 
     t = dims.thickness
     with BuildPart() as bp:
@@ -217,15 +257,23 @@ def pendulum_head(dims: CranfieldDims = CranfieldDims()):
 
     with BuildPart() as bp:
         Cylinder(dims.head_diameter / 2, dims.head_thickness, align=(Align.CENTER, Align.CENTER, Align.MIN))
-        Cylinder(dims.pin_diameter / 2, dims.head_hole_depth, align=(Align.CENTER, Align.CENTER, Align.MIN),
-                 mode=Mode.SUBTRACT)
+        Cylinder(
+            dims.pin_diameter / 2,
+            dims.head_hole_depth,
+            align=(Align.CENTER, Align.CENTER, Align.MIN),
+            mode=Mode.SUBTRACT,
+        )
     part = bp.part
-    rim = [e for e in part.edges()
-           if abs(e.center().Z) < 1e-6 and e.geom_type.name == "CIRCLE" and abs(e.radius - dims.pin_diameter / 2) < 1e-6]
+    rim = [
+        e
+        for e in part.edges()
+        if abs(e.center().Z) < 1e-6 and e.geom_type.name == "CIRCLE" and abs(e.radius - dims.pin_diameter / 2) < 1e-6
+    ]
     return chamfer(rim, dims.head_countersink)
 
 
 # -------------------------------------------------------------------------------------- assembly
+
 
 @dataclass(frozen=True)
 class CranfieldAssembly:
@@ -247,7 +295,9 @@ def _pose(x: float, y: float, z: float, rot: Rotation | None = None) -> Pose:
     return Pose(np.array([x, y, z]) * 1e-3, q)
 
 
-def cranfield_layout(dims: CranfieldDims = CranfieldDims()) -> tuple[list[tuple[str, str, Pose]], list[tuple[str, tuple[str, ...]]]]:
+def cranfield_layout(
+    dims: CranfieldDims = CranfieldDims(),
+) -> tuple[list[tuple[str, str, Pose]], list[tuple[str, tuple[str, ...]]]]:
     """The designed instances (name, product, placement in m) and the assembly sequence (part onto
     targets), without building any geometry (no kernel)."""
     t = dims.thickness
@@ -265,8 +315,7 @@ def cranfield_layout(dims: CranfieldDims = CranfieldDims()) -> tuple[list[tuple[
         ("shaft", "shaft", _pose(cx, cy, 0)),
         ("pendulum", "pendulum", _pose(cx, cy, t)),
         ("plate_top", "face_plate", _pose(0, 0, 2 * t)),
-        ("pendulum_head", "pendulum_head",
-         _pose(cx, rod_end_y, 1.5 * t, Rotation.from_euler("x", -90, degrees=True))),
+        ("pendulum_head", "pendulum_head", _pose(cx, rod_end_y, 1.5 * t, Rotation.from_euler("x", -90, degrees=True))),
     ]
     sequence = [
         ("round_peg_left", ("plate_bottom",)),
@@ -306,8 +355,9 @@ def write_cranfield(out_dir: str | Path, dims: CranfieldDims = CranfieldDims()) 
 
     out = Path(out_dir)
     asm = cranfield_assembly(dims)
-    paths = {"assembly": write_step(out / "cranfield_assembly.step", asm.products, asm.instances,
-                                    assembly_name="cranfield")}
+    paths = {
+        "assembly": write_step(out / "cranfield_assembly.step", asm.products, asm.instances, assembly_name="cranfield")
+    }
     for name, shape in asm.products.items():
         paths[name] = write_step(out / f"{name}.step", {name: shape})
     return paths

@@ -59,6 +59,17 @@ class KernelMemoryError(CadError):
 
 ERROR_TYPES: dict[str, type[CadError]] = {
     cls.__name__: cls
-    for cls in (CadError, StepFileNotFound, EmptyStepFile, NotStepFile, TruncatedStepFile, StepReadError,
-                NoSolidError, FeatureExtractionError, KernelCrash, KernelTimeout, KernelMemoryError)
+    for cls in (
+        CadError,
+        StepFileNotFound,
+        EmptyStepFile,
+        NotStepFile,
+        TruncatedStepFile,
+        StepReadError,
+        NoSolidError,
+        FeatureExtractionError,
+        KernelCrash,
+        KernelTimeout,
+        KernelMemoryError,
+    )
 }

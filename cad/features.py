@@ -15,8 +15,7 @@ from .geometry import canonical, cluster_lines
 from .holes import HoleCandidate, material_beyond, probe_offset, round_holes
 from .mass import mass_properties
 from .mesh import tessellate
-from .model import (Axis, AxisLine, Countersink, Opening, PartFeatures, Peg, Plane, PolygonalHole,
-                    RoundHole)
+from .model import Axis, AxisLine, Countersink, Opening, PartFeatures, Peg, Plane, PolygonalHole, RoundHole
 from .planes import plane_groups, resting_planes
 from .prisms import Ring, chamfer_faces, prism_rings
 from .revolution import Segment, revolution_segments
@@ -37,8 +36,9 @@ def length_tolerance(rec: BrepRecords) -> float:
     return max(2e-6, 1e-5 * rec.size)
 
 
-def extract_step_bytes(data: bytes, source: str = "<bytes>",
-                       options: ExtractOptions = ExtractOptions()) -> list[PartFeatures]:
+def extract_step_bytes(
+    data: bytes, source: str = "<bytes>", options: ExtractOptions = ExtractOptions()
+) -> list[PartFeatures]:
     """Read STEP bytes and extract the features of every part, in file order.
 
     Raises a `CadError` subclass for bad input. Repeated instances of one product are extracted once.
@@ -67,8 +67,14 @@ def extract_document(doc: StepDocument, source: str, options: ExtractOptions = E
 def _instance_features(proto: PartFeatures, inst: StepInstance, doc: StepDocument) -> PartFeatures:
     from dataclasses import replace
 
-    return replace(proto, id=f"{doc.sha256[:16]}:{inst.path}", name=inst.name, product=inst.product,
-                   source_units=doc.source_units, placement=inst.placement)
+    return replace(
+        proto,
+        id=f"{doc.sha256[:16]}:{inst.path}",
+        name=inst.name,
+        product=inst.product,
+        source_units=doc.source_units,
+        placement=inst.placement,
+    )
 
 
 def extract_shape(shape, options: ExtractOptions = ExtractOptions()) -> PartFeatures:
@@ -83,8 +89,7 @@ def extract_shape(shape, options: ExtractOptions = ExtractOptions()) -> PartFeat
     mass = mass_properties(shape)
     groups = plane_groups(rec, tol)
 
-    planes = tuple(Plane(f"plane{k}", g.normal, g.point, g.area, g.loops, g.face_loops)
-                   for k, g in enumerate(groups))
+    planes = tuple(Plane(f"plane{k}", g.normal, g.point, g.area, g.loops, g.face_loops) for k, g in enumerate(groups))
     resting = tuple(planes[k].id for k in resting_planes(groups, rec, mass.center_of_mass, tol))
     holes = _name_holes(round_holes(segments, probe, tol))
     poly_holes = _polygonal_holes(rec, [r for r in rings if r.concave], probe, tol)
@@ -92,9 +97,22 @@ def extract_shape(shape, options: ExtractOptions = ExtractOptions()) -> PartFeat
     axes = _axes(holes, poly_holes, pegs, segments, tol)
     sym = symmetry(mass, groups, segments, rec, tol)
     mesh = tessellate(shape, options.mesh_deflection) if options.mesh else None
-    return PartFeatures(id="", name="", product="", source_units="mm", placement=Pose.identity(),
-                        mass=mass, planes=planes, resting_planes=resting, holes=holes,
-                        polygonal_holes=poly_holes, pegs=pegs, axes=axes, symmetry=sym, mesh=mesh)
+    return PartFeatures(
+        id="",
+        name="",
+        product="",
+        source_units="mm",
+        placement=Pose.identity(),
+        mass=mass,
+        planes=planes,
+        resting_planes=resting,
+        holes=holes,
+        polygonal_holes=poly_holes,
+        pegs=pegs,
+        axes=axes,
+        symmetry=sym,
+        mesh=mesh,
+    )
 
 
 def _point_key(p: np.ndarray) -> tuple:
@@ -103,25 +121,28 @@ def _point_key(p: np.ndarray) -> tuple:
 
 def _name_holes(cands: list[HoleCandidate]) -> tuple[RoundHole, ...]:
     cands = sorted(cands, key=lambda h: (round(h.radius, 7), _point_key(h.axis.point)))
-    return tuple(RoundHole(f"hole{k}", h.axis, h.radius, h.depth, h.through, h.openings)
-                 for k, h in enumerate(cands))
+    return tuple(RoundHole(f"hole{k}", h.axis, h.radius, h.depth, h.through, h.openings) for k, h in enumerate(cands))
 
 
-def _ends_in_material(center: np.ndarray, d: np.ndarray, t0: float, t1: float, size: float,
-                      probe, start_in_material: bool) -> tuple[bool, bool]:
+def _ends_in_material(
+    center: np.ndarray, d: np.ndarray, t0: float, t1: float, size: float, probe, start_in_material: bool
+) -> tuple[bool, bool]:
     """Whether there is material just beyond the t1 end and the t0 end of a feature on the line
     (center, d); `start_in_material` says what is inside the feature (a peg's material or a hole's air)."""
     eps = probe_offset(size)
-    return (material_beyond(probe, center + t1 * d, d, eps, start_in_material),
-            material_beyond(probe, center + t0 * d, -d, eps, start_in_material))
+    return (
+        material_beyond(probe, center + t1 * d, d, eps, start_in_material),
+        material_beyond(probe, center + t0 * d, -d, eps, start_in_material),
+    )
 
 
 def _polygonal_holes(rec: BrepRecords, rings: list[Ring], probe, tol: float) -> tuple[PolygonalHole, ...]:
     items = []
     for ring in rings:
         d = ring.direction
-        closed_hi, closed_lo = _ends_in_material(ring.center, d, ring.t0, ring.t1,
-                                                 min(ring.width, ring.height) / 2, probe, False)
+        closed_hi, closed_lo = _ends_in_material(
+            ring.center, d, ring.t0, ring.t1, min(ring.width, ring.height) / 2, probe, False
+        )
         if closed_hi and closed_lo:
             continue
         openings, t_hi, t_lo = [], ring.t1, ring.t0
@@ -147,9 +168,20 @@ def _polygonal_holes(rec: BrepRecords, rings: list[Ring], probe, tol: float) -> 
         items.append((ring, first, t_hi - t_lo, not (closed_hi or closed_lo), tuple(openings)))
     items.sort(key=lambda x: (round(x[0].width, 7), round(x[0].height, 7), _point_key(x[1].point)))
     return tuple(
-        PolygonalHole(f"polyhole{k}", Axis(first.point, first.direction), ring.sides, ring.width,
-                      ring.height, ring.x_dir, ring.corner_radius, float(depth), through, openings)
-        for k, (ring, first, depth, through, openings) in enumerate(items))
+        PolygonalHole(
+            f"polyhole{k}",
+            Axis(first.point, first.direction),
+            ring.sides,
+            ring.width,
+            ring.height,
+            ring.x_dir,
+            ring.corner_radius,
+            float(depth),
+            through,
+            openings,
+        )
+        for k, (ring, first, depth, through, openings) in enumerate(items)
+    )
 
 
 def _peg_direction(d: np.ndarray, attached_hi: bool, attached_lo: bool) -> np.ndarray:
@@ -174,8 +206,7 @@ def _is_polygon_peg(r: Ring, hi: bool, lo: bool, probe, tol: float) -> bool:
         for side in (reach[0] * r.x_dir, -reach[0] * r.x_dir, reach[1] * y_dir, -reach[1] * y_dir):
             if material_beyond(probe, base + side, sense * r.direction, eps, False):
                 return True
-    return (not hi and not lo and r.full_extent and r.sides == 4
-            and r.length >= 2 * max(r.width, r.height) - tol)
+    return not hi and not lo and r.full_extent and r.sides == 4 and r.length >= 2 * max(r.width, r.height) - tol
 
 
 def _pegs(segments: list[Segment], rings: list[Ring], probe, tol: float) -> tuple[Peg, ...]:
@@ -185,18 +216,43 @@ def _pegs(segments: list[Segment], rings: list[Ring], probe, tol: float) -> tupl
             continue
         hi, lo = _ends_in_material(s.axis_point, s.axis_dir, s.t0, s.t1, s.radius, probe, True)
         mid = s.axis_point + 0.5 * (s.t0 + s.t1) * s.axis_dir
-        pegs.append(("round", s.radius, 0.0, mid,
-                     dict(axis=Axis(mid, _peg_direction(s.axis_dir, hi, lo)), shape="round",
-                          length=s.length, radius=s.radius)))
+        pegs.append(
+            (
+                "round",
+                s.radius,
+                0.0,
+                mid,
+                {
+                    "axis": Axis(mid, _peg_direction(s.axis_dir, hi, lo)),
+                    "shape": "round",
+                    "length": s.length,
+                    "radius": s.radius,
+                },
+            )
+        )
     for r in rings:
         hi, lo = _ends_in_material(r.center, r.direction, r.t0, r.t1, min(r.width, r.height) / 2, probe, True)
         if not _is_polygon_peg(r, hi, lo, probe, tol):
             continue  # the outline of a plate, not a protrusion
         mid = r.center + 0.5 * (r.t0 + r.t1) * r.direction
-        pegs.append(("polygon", r.width, r.height, mid,
-                     dict(axis=Axis(mid, _peg_direction(r.direction, hi, lo)), shape="polygon",
-                          length=r.length, width=r.width, height=r.height, x_dir=r.x_dir, sides=r.sides,
-                          corner_radius=r.corner_radius)))
+        pegs.append(
+            (
+                "polygon",
+                r.width,
+                r.height,
+                mid,
+                {
+                    "axis": Axis(mid, _peg_direction(r.direction, hi, lo)),
+                    "shape": "polygon",
+                    "length": r.length,
+                    "width": r.width,
+                    "height": r.height,
+                    "x_dir": r.x_dir,
+                    "sides": r.sides,
+                    "corner_radius": r.corner_radius,
+                },
+            )
+        )
     pegs.sort(key=lambda p: (p[0], round(p[1], 7), round(p[2], 7), _point_key(p[3])))
     return tuple(Peg(id=f"peg{k}", **p[4]) for k, p in enumerate(pegs))
 

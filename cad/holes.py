@@ -12,7 +12,6 @@ from .model import Axis, Counterbore, Countersink, Opening
 from .revolution import Segment
 
 
-
 class Probe(Protocol):
     def crosses(self, start: np.ndarray, end: np.ndarray) -> bool: ...
 
@@ -45,8 +44,9 @@ def probe_offset(radius: float) -> float:
     return min(2e-4, 0.05 * radius) + 2e-6
 
 
-def material_beyond(probe: Probe, point: np.ndarray, direction: np.ndarray, eps: float,
-                    start_in_material: bool) -> bool:
+def material_beyond(
+    probe: Probe, point: np.ndarray, direction: np.ndarray, eps: float, start_in_material: bool
+) -> bool:
     """Is there material just beyond `point` along `direction`, given what is just before it?"""
     return probe.crosses(point - eps * direction, point + eps * direction) != start_in_material
 
@@ -92,8 +92,14 @@ def _hole_from_chain(chain: list[Segment], probe: Probe, tol: float) -> HoleCand
         cyl_hi = max(s.t1 for s in cylinders)
         depth = (t_hi - cyl_lo) if open_hi else (cyl_hi - t_lo)
     first = openings[0]
-    return HoleCandidate(Axis(first.point, first.direction), bore.radius, float(depth),
-                         open_hi and open_lo, tuple(openings), tuple(chain))
+    return HoleCandidate(
+        Axis(first.point, first.direction),
+        bore.radius,
+        float(depth),
+        open_hi and open_lo,
+        tuple(openings),
+        tuple(chain),
+    )
 
 
 def _opening(chain: list[Segment], bore: Segment, t_end: float, sense: int, tol: float) -> Opening:

@@ -37,11 +37,11 @@ class Pose:
         object.__setattr__(self, "orientation", _vec(self.orientation, 4))
 
     @classmethod
-    def identity(cls) -> "Pose":
+    def identity(cls) -> Pose:
         return cls(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
 
     @classmethod
-    def from_matrix(cls, m: np.ndarray) -> "Pose":
+    def from_matrix(cls, m: np.ndarray) -> Pose:
         """From a 4x4 homogeneous matrix (translation in metres)."""
         m = np.asarray(m, dtype=float)
         return cls(m[:3, 3], Rotation.from_matrix(m[:3, :3]).as_quat())
@@ -60,7 +60,7 @@ class Pose:
         return {"position": _list(self.position), "orientation": _list(self.orientation)}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Pose":
+    def from_dict(cls, d: dict) -> Pose:
         return cls(d["position"], d["orientation"])
 
 
@@ -80,7 +80,7 @@ class Axis:
         return {"point": _list(self.point), "direction": _list(self.direction)}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Axis":
+    def from_dict(cls, d: dict) -> Axis:
         return cls(d["point"], d["direction"])
 
 
@@ -133,7 +133,7 @@ class Opening:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Opening":
+    def from_dict(cls, d: dict) -> Opening:
         cb = d.get("counterbore")
         cs = d.get("countersink")
         return cls(
@@ -179,10 +179,9 @@ class Plane:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Plane":
+    def from_dict(cls, d: dict) -> Plane:
         outline = tuple(np.array(loop, dtype=float).reshape(-1, 3) for loop in d["outline"])
-        return cls(d["id"], d["normal"], d["point"], d["area"], outline,
-                   tuple(d.get("face_loops", [len(outline)])))
+        return cls(d["id"], d["normal"], d["point"], d["area"], outline, tuple(d.get("face_loops", [len(outline)])))
 
 
 @dataclass(frozen=True)
@@ -207,9 +206,15 @@ class RoundHole:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "RoundHole":
-        return cls(d["id"], Axis.from_dict(d["axis"]), d["radius"], d["depth"], d["through"],
-                   tuple(Opening.from_dict(o) for o in d["openings"]))
+    def from_dict(cls, d: dict) -> RoundHole:
+        return cls(
+            d["id"],
+            Axis.from_dict(d["axis"]),
+            d["radius"],
+            d["depth"],
+            d["through"],
+            tuple(Opening.from_dict(o) for o in d["openings"]),
+        )
 
 
 @dataclass(frozen=True)
@@ -249,10 +254,19 @@ class PolygonalHole:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "PolygonalHole":
-        return cls(d["id"], Axis.from_dict(d["axis"]), d["sides"], d["width"], d["height"], d["x_dir"],
-                   d["corner_radius"], d["depth"], d["through"],
-                   tuple(Opening.from_dict(o) for o in d["openings"]))
+    def from_dict(cls, d: dict) -> PolygonalHole:
+        return cls(
+            d["id"],
+            Axis.from_dict(d["axis"]),
+            d["sides"],
+            d["width"],
+            d["height"],
+            d["x_dir"],
+            d["corner_radius"],
+            d["depth"],
+            d["through"],
+            tuple(Opening.from_dict(o) for o in d["openings"]),
+        )
 
 
 @dataclass(frozen=True)
@@ -294,10 +308,19 @@ class Peg:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Peg":
-        return cls(d["id"], Axis.from_dict(d["axis"]), d["shape"], d["length"], d.get("radius"),
-                   d.get("width"), d.get("height"), d.get("x_dir"), d.get("sides"),
-                   d.get("corner_radius"))
+    def from_dict(cls, d: dict) -> Peg:
+        return cls(
+            d["id"],
+            Axis.from_dict(d["axis"]),
+            d["shape"],
+            d["length"],
+            d.get("radius"),
+            d.get("width"),
+            d.get("height"),
+            d.get("x_dir"),
+            d.get("sides"),
+            d.get("corner_radius"),
+        )
 
 
 @dataclass(frozen=True)
@@ -315,11 +338,16 @@ class AxisLine:
         object.__setattr__(self, "direction", _vec(self.direction))
 
     def to_dict(self) -> dict:
-        return {"id": self.id, "point": _list(self.point), "direction": _list(self.direction),
-                "kind": self.kind, "features": list(self.features)}
+        return {
+            "id": self.id,
+            "point": _list(self.point),
+            "direction": _list(self.direction),
+            "kind": self.kind,
+            "features": list(self.features),
+        }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "AxisLine":
+    def from_dict(cls, d: dict) -> AxisLine:
         return cls(d["id"], d["point"], d["direction"], d["kind"], tuple(d.get("features", ())))
 
 
@@ -374,7 +402,7 @@ class Symmetry:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Symmetry":
+    def from_dict(cls, d: dict) -> Symmetry:
         c = d.get("continuous")
         return cls(d["center"], Axis.from_dict(c) if c else None, d["rotations"])
 
@@ -396,7 +424,7 @@ class Mesh:
         return {"vertices": self.vertices.tolist(), "triangles": self.triangles.tolist()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Mesh":
+    def from_dict(cls, d: dict) -> Mesh:
         return cls(d["vertices"], d["triangles"])
 
 
@@ -454,9 +482,10 @@ class PartFeatures:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "PartFeatures":
-        mass = MassProperties(d["volume"], d["center_of_mass"], d["principal_axes"],
-                              d.get("principal_moments", [0.0, 0.0, 0.0]))
+    def from_dict(cls, d: dict) -> PartFeatures:
+        mass = MassProperties(
+            d["volume"], d["center_of_mass"], d["principal_axes"], d.get("principal_moments", [0.0, 0.0, 0.0])
+        )
         return cls(
             id=d["id"],
             name=d["name"],

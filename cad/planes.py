@@ -45,14 +45,14 @@ def plane_groups(rec: BrepRecords, tol: float) -> list[PlaneGroup]:
         area = sum(f.area for f in faces)
         point = sum(f.area * f.centroid for f in faces) / area
         loops = tuple(lp.points for f in faces for lp in f.loops)
-        out.append(PlaneGroup(normal, point, area, loops, tuple(len(f.loops) for f in faces),
-                              tuple(f.index for f in faces)))
+        out.append(
+            PlaneGroup(normal, point, area, loops, tuple(len(f.loops) for f in faces), tuple(f.index for f in faces))
+        )
     out.sort(key=lambda g: (-round(g.area, 12), tuple(np.round(g.normal, 9)), round(float(g.normal @ g.point), 9)))
     return out
 
 
-def resting_planes(groups: list[PlaneGroup], rec: BrepRecords, center_of_mass: np.ndarray,
-                   tol: float) -> list[int]:
+def resting_planes(groups: list[PlaneGroup], rec: BrepRecords, center_of_mass: np.ndarray, tol: float) -> list[int]:
     """Indices of the plane groups the part can stand on, gravity along their outward normal.
 
     A plane qualifies when the whole part lies on its inner side (it is a supporting plane) and the

@@ -63,8 +63,7 @@ def prism_rings(rec: BrepRecords, tol: float) -> list[Ring]:
     """Every concave or convex prismatic ring of the part with at least three planar walls."""
     # A wall is bounded by one loop: a face with holes in it (a plate's face, a collar's annular end)
     # is a cap between rings, never a wall of one.
-    outer_edges = [set(f.loops[0].edges) if len(f.loops) == 1 and f.loops[0].outer else set()
-                   for f in rec.faces]
+    outer_edges = [set(f.loops[0].edges) if len(f.loops) == 1 and f.loops[0].outer else set() for f in rec.faces]
     reps: list[np.ndarray] = []
     links: dict[int, dict[int, set[int]]] = {}
     for e in rec.edges:
@@ -124,7 +123,7 @@ def _ring(rec: BrepRecords, comp: list[int], d: np.ndarray, tol: float) -> Ring 
     for f in faces:
         x = f.centroid if f.kind == "plane" else f.sample
         n = f.normal - (f.normal @ d) * d
-        to_c = (c - (x - (x @ d) * d))
+        to_c = c - (x - (x @ d) * d)
         signs.append(float(unit(n) @ unit(to_c)))
     signs = np.array(signs)
     if np.all(signs > 1e-3):
@@ -151,8 +150,20 @@ def _ring(rec: BrepRecords, comp: list[int], d: np.ndarray, tol: float) -> Ring 
     sx, sy = sec @ x_dir, sec @ y_dir
     center = 0.5 * (sx.max() + sx.min()) * x_dir + 0.5 * (sy.max() + sy.min()) * y_dir
     corners = [f.radius for f in faces if f.kind == "cylinder"]
-    return Ring(tuple(comp), d, center, concave, t0, t1, len(dominant), width, height, x_dir,
-                float(max(corners)) if corners else 0.0, full_extent)
+    return Ring(
+        tuple(comp),
+        d,
+        center,
+        concave,
+        t0,
+        t1,
+        len(dominant),
+        width,
+        height,
+        x_dir,
+        float(max(corners)) if corners else 0.0,
+        full_extent,
+    )
 
 
 def _merge_walls(planes: list[FaceRec], d: np.ndarray, tol: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
@@ -175,7 +186,7 @@ def _x_dir(walls: list[tuple[np.ndarray, np.ndarray, float]], tol: float) -> np.
     towards the part's x, then y, then z axis); the largest wall's normal when none are opposite."""
     best = None
     for i, (ni, pi, _) in enumerate(walls):
-        for nj, pj, _ in walls[i + 1:]:
+        for nj, pj, _ in walls[i + 1 :]:
             if ni @ nj < -1 + 1e-8:
                 sep = abs(ni @ (pi - pj))
                 cand = canonical(ni)

@@ -56,7 +56,7 @@ def revolution_segments(rec: BrepRecords, tol: float) -> list[Segment]:
     if not faces:
         return []
     dirs = np.array([canonical(f.axis_dir) for f in faces])
-    feet = np.array([foot_point(f.axis_point, d) for f, d in zip(faces, dirs)])
+    feet = np.array([foot_point(f.axis_point, d) for f, d in zip(faces, dirs, strict=True)])
     labels = cluster_lines(feet, dirs, tol)
     segments: list[Segment] = []
     for line in range(labels.max() + 1):
@@ -80,7 +80,7 @@ def revolution_segments(rec: BrepRecords, tol: float) -> list[Segment]:
                 r_lo = r_hi = f.radius
             else:
                 r_lo, r_hi = float(rad[lo]), float(rad[hi])
-            items.append(dict(face=f, t0=float(t.min()), t1=float(t.max()), r0=r_lo, r1=r_hi, ang=ang))
+            items.append({"face": f, "t0": float(t.min()), "t1": float(t.max()), "r0": r_lo, "r1": r_hi, "ang": ang})
         segments.extend(_merge_line(items, p0, d, line, tol))
     return segments
 
@@ -98,8 +98,11 @@ def _merge_line(items: list[dict], p0: np.ndarray, d: np.ndarray, line: int, tol
     groups: list[list[dict]] = []
     for it in sorted(items, key=lambda x: (x["t0"], x["t1"])):
         for g in groups:
-            if _key_matches(g[0], it, tol) and it["t0"] <= max(x["t1"] for x in g) + tol \
-                    and it["t1"] >= min(x["t0"] for x in g) - tol:
+            if (
+                _key_matches(g[0], it, tol)
+                and it["t0"] <= max(x["t1"] for x in g) + tol
+                and it["t1"] >= min(x["t0"] for x in g) - tol
+            ):
                 g.append(it)
                 break
         else:
@@ -113,9 +116,21 @@ def _merge_line(items: list[dict], p0: np.ndarray, d: np.ndarray, line: int, tol
         f0 = g[0]["face"]
         area = sum(x["face"].area for x in g)
         centroid = sum(x["face"].area * x["face"].centroid for x in g) / area if area > 0 else p0
-        out.append(Segment(
-            kind=f0.kind, axis_point=p0, axis_dir=d, line=line, t0=t0, t1=t1,
-            r0=lo["r0"], r1=hi["r1"], span=angular_span(np.concatenate([x["ang"] for x in g])),
-            concave=bool(f0.concave), faces=tuple(x["face"].index for x in g), area=area,
-            centroid=np.asarray(centroid)))
+        out.append(
+            Segment(
+                kind=f0.kind,
+                axis_point=p0,
+                axis_dir=d,
+                line=line,
+                t0=t0,
+                t1=t1,
+                r0=lo["r0"],
+                r1=hi["r1"],
+                span=angular_span(np.concatenate([x["ang"] for x in g])),
+                concave=bool(f0.concave),
+                faces=tuple(x["face"].index for x in g),
+                area=area,
+                centroid=np.asarray(centroid),
+            )
+        )
     return out

@@ -15,13 +15,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .errors import (ERROR_TYPES, FeatureExtractionError, KernelCrash, KernelMemoryError,
-                     KernelTimeout, StepFileNotFound)
+from .errors import ERROR_TYPES, FeatureExtractionError, KernelCrash, KernelMemoryError, KernelTimeout, StepFileNotFound
 from .features import ExtractOptions
 from .model import PartFeatures
 
 DEFAULT_TIMEOUT = 120.0
 DEFAULT_MEMORY_MB = 4096
+
+DEFAULT_OPTIONS = ExtractOptions()
 
 
 def _limit_memory(memory_mb: int):
@@ -35,21 +36,29 @@ def _limit_memory(memory_mb: int):
     return apply
 
 
-def extract_sandboxed(data: bytes, source: str = "<bytes>", options: ExtractOptions = ExtractOptions(),
-                      timeout: float = DEFAULT_TIMEOUT, memory_mb: int = DEFAULT_MEMORY_MB) -> list[PartFeatures]:
+def extract_sandboxed(
+    data: bytes,
+    source: str = "<bytes>",
+    options: ExtractOptions = DEFAULT_OPTIONS,
+    timeout: float = DEFAULT_TIMEOUT,
+    memory_mb: int = DEFAULT_MEMORY_MB,
+) -> list[PartFeatures]:
     """`features.extract_step_bytes` in a child process; the same result or the same `CadError`."""
     request = {"data": data, "source": source, "options": options}
     return run_in_child(request, source, timeout, memory_mb)
 
 
-def run_in_child(request: dict, source: str, timeout: float = DEFAULT_TIMEOUT,
-                 memory_mb: int = DEFAULT_MEMORY_MB):
+def run_in_child(request: dict, source: str, timeout: float = DEFAULT_TIMEOUT, memory_mb: int = DEFAULT_MEMORY_MB):
     """Run one worker request (see `worker.main`) in a fresh, limited child process."""
     request = pickle.dumps(request)
     try:
-        proc = subprocess.run([sys.executable, "-m", "cadloc.cad.worker"], input=request,
-                              capture_output=True, timeout=timeout,
-                              preexec_fn=_limit_memory(memory_mb))
+        proc = subprocess.run(
+            [sys.executable, "-m", "cadloc.cad.worker"],
+            input=request,
+            capture_output=True,
+            timeout=timeout,
+            preexec_fn=_limit_memory(memory_mb),
+        )
     except subprocess.TimeoutExpired:
         raise KernelTimeout(source, f"the CAD kernel did not finish reading the file within {timeout:g} s") from None
     if proc.returncode != 0:
@@ -71,8 +80,12 @@ def run_in_child(request: dict, source: str, timeout: float = DEFAULT_TIMEOUT,
     raise ERROR_TYPES.get(name, FeatureExtractionError)(source, detail)
 
 
-def extract_file(path: str | Path, options: ExtractOptions = ExtractOptions(),
-                 timeout: float = DEFAULT_TIMEOUT, memory_mb: int = DEFAULT_MEMORY_MB) -> list[PartFeatures]:
+def extract_file(
+    path: str | Path,
+    options: ExtractOptions = DEFAULT_OPTIONS,
+    timeout: float = DEFAULT_TIMEOUT,
+    memory_mb: int = DEFAULT_MEMORY_MB,
+) -> list[PartFeatures]:
     """Read a STEP file from disk and extract it in a child process."""
     p = Path(path)
     try:
@@ -80,4 +93,3 @@ def extract_file(path: str | Path, options: ExtractOptions = ExtractOptions(),
     except (FileNotFoundError, IsADirectoryError, PermissionError, NotADirectoryError):
         raise StepFileNotFound(str(path), "no such readable file") from None
     return extract_sandboxed(data, str(path), options, timeout, memory_mb)
-

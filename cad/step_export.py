@@ -29,9 +29,13 @@ def _set_name(label, name: str) -> None:
     TDataStd_Name.Set_s(label, TCollection_ExtendedString(name))
 
 
-def write_step(path: str | Path, products: dict[str, object],
-               instances: list[tuple[str, str, Pose]] | None = None, unit: str = "mm",
-               assembly_name: str = "assembly") -> Path:
+def write_step(
+    path: str | Path,
+    products: dict[str, object],
+    instances: list[tuple[str, str, Pose]] | None = None,
+    unit: str = "mm",
+    assembly_name: str = "assembly",
+) -> Path:
     """Write kernel shapes (in mm) to a STEP file.
 
     `products` maps a product name to its shape. Without `instances`, every product is written as a

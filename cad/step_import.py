@@ -81,9 +81,23 @@ def sniff(data: bytes, source: str) -> None:
 
 def _unit_name(raw: str) -> str:
     raw = raw.strip().lower()
-    table = {"millimetre": "mm", "millimeter": "mm", "mm": "mm", "metre": "m", "meter": "m", "m": "m",
-             "centimetre": "cm", "centimeter": "cm", "inch": "inch", "in": "inch", "foot": "ft",
-             "feet": "ft", "ft": "ft", "micrometre": "um", "micron": "um"}
+    table = {
+        "millimetre": "mm",
+        "millimeter": "mm",
+        "mm": "mm",
+        "metre": "m",
+        "meter": "m",
+        "m": "m",
+        "centimetre": "cm",
+        "centimeter": "cm",
+        "inch": "inch",
+        "in": "inch",
+        "foot": "ft",
+        "feet": "ft",
+        "ft": "ft",
+        "micrometre": "um",
+        "micron": "um",
+    }
     return table.get(raw, raw or "mm")
 
 
@@ -213,13 +227,19 @@ def _walk(label, location, path: str, instance_name: str, stem: str, out: list[S
     if not solids:
         return
     if instance_name or len(solids) == 1:
-        out.append(StepInstance(path, instance_name or product, product, _location_pose(placement_loc),
-                                proto, _shape_key(proto)))
+        out.append(
+            StepInstance(
+                path, instance_name or product, product, _location_pose(placement_loc), proto, _shape_key(proto)
+            )
+        )
         return
     # A lone shape made of several solids: one part per solid.
     for s, solid in enumerate(solids):
-        out.append(StepInstance(f"{path}:{s}", f"{product}#{s}", product, _location_pose(placement_loc),
-                                solid, _shape_key(solid)))
+        out.append(
+            StepInstance(
+                f"{path}:{s}", f"{product}#{s}", product, _location_pose(placement_loc), solid, _shape_key(solid)
+            )
+        )
 
 
 def _shape_key(shape) -> int:

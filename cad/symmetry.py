@@ -59,8 +59,13 @@ def _elements(groups: list[PlaneGroup], segments: list[Segment], rec: BrepRecord
         dirs.append(np.zeros(3))
         signed.append(False)
         sizes.append((f.area, 0.0))
-    return _Elements(np.array(kinds), np.array(pts).reshape(-1, 3), np.array(dirs).reshape(-1, 3),
-                     np.array(signed, dtype=bool), np.array(sizes).reshape(-1, 2))
+    return _Elements(
+        np.array(kinds),
+        np.array(pts).reshape(-1, 3),
+        np.array(dirs).reshape(-1, 3),
+        np.array(signed, dtype=bool),
+        np.array(sizes).reshape(-1, 2),
+    )
 
 
 def _maps_onto_itself(el: _Elements, rot: Rotation, center: np.ndarray, tol: float) -> bool:
@@ -84,8 +89,9 @@ def _same(a: Rotation, b: Rotation) -> bool:
     return (a * b.inv()).magnitude() < 1e-6
 
 
-def symmetry(mass: MassProperties, groups: list[PlaneGroup], segments: list[Segment],
-             rec: BrepRecords, tol: float) -> Symmetry:
+def symmetry(
+    mass: MassProperties, groups: list[PlaneGroup], segments: list[Segment], rec: BrepRecords, tol: float
+) -> Symmetry:
     """The rotation group of the part about its centre of mass (see `Symmetry`)."""
     center = mass.center_of_mass
     el = _elements(groups, segments, rec)
@@ -122,8 +128,9 @@ def symmetry(mass: MassProperties, groups: list[PlaneGroup], segments: list[Segm
     return Symmetry(center, None, np.array([r.as_quat() for r in group]))
 
 
-def _candidate_axes(mass: MassProperties, groups: list[PlaneGroup], segments: list[Segment],
-                    center: np.ndarray, tol: float) -> list[np.ndarray]:
+def _candidate_axes(
+    mass: MassProperties, groups: list[PlaneGroup], segments: list[Segment], center: np.ndarray, tol: float
+) -> list[np.ndarray]:
     dirs = [mass.principal_axes[k] for k in range(3)]
     dirs += [g.normal for g in groups[:24]]
     for s in segments:

@@ -23,7 +23,7 @@ class Attitude:
         from ahrs.filters import Madgwick
 
         self._filter = Madgwick(gain=gain)
-        self._q = None                      # ahrs order: w, x, y, z
+        self._q = None  # ahrs order: w, x, y, z
         self._t = None
 
     def update(self, t: float, gyro: np.ndarray, accel: np.ndarray, mag: np.ndarray | None = None) -> None:
@@ -84,5 +84,6 @@ class StationaryDetector:
         if len(self.gyro) < self.gyro.maxlen:
             return False
         a = np.array(self.accel)
-        return (max(self.gyro) < self.gyro_max and abs(a.mean() - GRAVITY) < self.accel_tol
-                and a.std() < self.accel_tol / 3)
+        return (
+            max(self.gyro) < self.gyro_max and abs(a.mean() - GRAVITY) < self.accel_tol and a.std() < self.accel_tol / 3
+        )

@@ -60,12 +60,16 @@ class RobotConfig:
         return self.wheel_radius_right or self.wheel_radius
 
     def to_dict(self) -> dict:
-        d = {"id": self.id, "wheel_radius": self.wheel_radius, "wheel_base": self.wheel_base,
-             "ticks_per_rev": self.ticks_per_rev,
-             "initial_pose": {"x": self.initial_pose.x, "y": self.initial_pose.y, "yaw": self.initial_pose.yaw},
-             "markers": {k: {"x": v.x, "y": v.y, "yaw": v.yaw} for k, v in self.markers.items()},
-             "initial_covariance": self.initial_covariance.tolist(),
-             "sensors": {k: {"x": v.x, "y": v.y, "yaw": v.yaw} for k, v in self.sensors.items()}}
+        d = {
+            "id": self.id,
+            "wheel_radius": self.wheel_radius,
+            "wheel_base": self.wheel_base,
+            "ticks_per_rev": self.ticks_per_rev,
+            "initial_pose": {"x": self.initial_pose.x, "y": self.initial_pose.y, "yaw": self.initial_pose.yaw},
+            "markers": {k: {"x": v.x, "y": v.y, "yaw": v.yaw} for k, v in self.markers.items()},
+            "initial_covariance": self.initial_covariance.tolist(),
+            "sensors": {k: {"x": v.x, "y": v.y, "yaw": v.yaw} for k, v in self.sensors.items()},
+        }
         for k in ("wheel_radius_left", "wheel_radius_right", "encoder_bits"):
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
@@ -87,7 +91,7 @@ def _num(d: dict, key: str, where: str, positive: bool = False, required: bool =
 
 def _pose2(d: Any, where: str) -> Pose2:
     if not isinstance(d, dict):
-        raise InvalidConfig(f"{where} must be an object {{\"x\", \"y\", \"yaw\"}}.")
+        raise InvalidConfig(f'{where} must be an object {{"x", "y", "yaw"}}.')
     return Pose2(_num(d, "x", where), _num(d, "y", where), _num(d, "yaw", where))
 
 
@@ -111,7 +115,7 @@ def parse_config(d: Any, default_id: str | None = None) -> RobotConfig:
     unknown_start = d.get("initial_pose") is None and d.get("map") is not None
     if cov is None:
         # an unknown start: anywhere on the map, any heading (the first scan is matched globally)
-        cov = np.diag([1e4, 1e4, np.pi ** 2]) if unknown_start else np.diag([1e-4, 1e-4, 1e-4])
+        cov = np.diag([1e4, 1e4, np.pi**2]) if unknown_start else np.diag([1e-4, 1e-4, 1e-4])
     else:
         cov = np.asarray(cov, dtype=float) if isinstance(cov, list) else np.zeros(0)
         if cov.shape != (3, 3) or not np.isfinite(cov).all() or np.linalg.eigvalsh(0.5 * (cov + cov.T)).min() <= 0:

@@ -81,23 +81,32 @@ class PlanarEKF:
         yaw_new = (yaw + dyaw + math.pi) % (2 * math.pi) - math.pi
         new = np.array([x + dc * c, y + dc * s, yaw_new, b])
         hs, hc = dc * s / 2, dc * c / 2
-        F = np.array([[1.0, 0.0, -dc * s, -hs * dyaw_db],
-                      [0.0, 1.0, dc * c, hc * dyaw_db],
-                      [0.0, 0.0, 1.0, dyaw_db],
-                      [0.0, 0.0, 0.0, 1.0]])
+        F = np.array(
+            [
+                [1.0, 0.0, -dc * s, -hs * dyaw_db],
+                [0.0, 1.0, dc * c, hc * dyaw_db],
+                [0.0, 0.0, 1.0, dyaw_db],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
         # Q = G diag(var_dc, var_yaw) G^T with G = d(state)/d(dc, dyaw), written out
         qxx = c * c * var_dc + hs * hs * var_yaw
         qxy = c * s * var_dc - hs * hc * var_yaw
         qyy = s * s * var_dc + hc * hc * var_yaw
-        Q = np.array([[qxx, qxy, -hs * var_yaw, 0.0],
-                      [qxy, qyy, hc * var_yaw, 0.0],
-                      [-hs * var_yaw, hc * var_yaw, var_yaw, 0.0],
-                      [0.0, 0.0, 0.0, self.noise.bias_walk * max(gyro_dt, 0.0)]])
+        Q = np.array(
+            [
+                [qxx, qxy, -hs * var_yaw, 0.0],
+                [qxy, qyy, hc * var_yaw, 0.0],
+                [-hs * var_yaw, hc * var_yaw, var_yaw, 0.0],
+                [0.0, 0.0, 0.0, self.noise.bias_walk * max(gyro_dt, 0.0)],
+            ]
+        )
         return new, F, Q
 
     # ----------------------------------------------------------------------------------- update
-    def _update(self, source: str, z: np.ndarray, h: np.ndarray, H: np.ndarray, R: np.ndarray,
-                angle_rows: tuple[int, ...] = ()) -> bool:
+    def _update(
+        self, source: str, z: np.ndarray, h: np.ndarray, H: np.ndarray, R: np.ndarray, angle_rows: tuple[int, ...] = ()
+    ) -> bool:
         nu = z - h
         for i in angle_rows:
             nu[i] = wrap(nu[i])
@@ -135,9 +144,7 @@ class PlanarEKF:
         c, s = np.cos(yaw), np.sin(yaw)
         dx, dy = marker[0] - x, marker[1] - y
         h = np.array([c * dx + s * dy, -s * dx + c * dy, wrap(marker[2] - yaw)])
-        H = np.array([[-c, -s, -s * dx + c * dy, 0.0],
-                      [s, -c, -c * dx - s * dy, 0.0],
-                      [0.0, 0.0, -1.0, 0.0]])
+        H = np.array([[-c, -s, -s * dx + c * dy, 0.0], [s, -c, -c * dx - s * dy, 0.0], [0.0, 0.0, -1.0, 0.0]])
         return self._update(source, np.asarray(z, float), h, H, R, angle_rows=(2,))
 
     def update_bias(self, gyro_z: float, var: float) -> bool:
@@ -159,7 +166,7 @@ class PlanarEKF:
         if check:
             try:
                 np.linalg.cholesky(P)
-            except np.linalg.LinAlgError:   # lost definiteness to round-off: clamp the eigenvalues
+            except np.linalg.LinAlgError:  # lost definiteness to round-off: clamp the eigenvalues
                 w, v = np.linalg.eigh(P)
                 P = (v * np.maximum(w, 1e-15)) @ v.T
         self.x, self.P = x, P

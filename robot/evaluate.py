@@ -23,11 +23,12 @@ def evaluate(trajectory: list[dict], truth: list[dict], interval: float = 1.0, s
     times = sorted(t for t in est if t in ref and t >= skip)
     if not times:
         raise ValueError("the trajectory and the ground truth share no times")
-    e = np.array([[est[t]["x"] - ref[t]["x"], est[t]["y"] - ref[t]["y"], wrap(est[t]["yaw"] - ref[t]["yaw"])]
-                  for t in times])
+    e = np.array(
+        [[est[t]["x"] - ref[t]["x"], est[t]["y"] - ref[t]["y"], wrap(est[t]["yaw"] - ref[t]["yaw"])] for t in times]
+    )
     ate = float(np.sqrt(np.mean(np.sum(e[:, :2] ** 2, 1))))
     nees = []
-    for t, err in zip(times, e):
+    for t, err in zip(times, e, strict=True):
         cov = est[t].get("covariance")
         if cov is not None:
             nees.append(float(err @ np.linalg.solve(np.asarray(cov, float), err)))
@@ -45,12 +46,20 @@ def evaluate(trajectory: list[dict], truth: list[dict], interval: float = 1.0, s
         de = _relative(est[a], est[b]) - _relative(ref[a], ref[b])
         rpe.append(np.hypot(de[0], de[1]))
     n = len(nees)
-    out = {"samples": len(times), "ate": ate, "final_error": float(np.hypot(*e[-1, :2])),
-           "rpe": float(np.sqrt(np.mean(np.square(rpe)))) if rpe else None, "rpe_interval": interval}
+    out = {
+        "samples": len(times),
+        "ate": ate,
+        "final_error": float(np.hypot(*e[-1, :2])),
+        "rpe": float(np.sqrt(np.mean(np.square(rpe)))) if rpe else None,
+        "rpe_interval": interval,
+    }
     if n:
-        out["nees"] = {"mean": float(nees.mean()), "bounds_95": [float(chi2.ppf(0.025, 3 * n) / n),
-                                                                 float(chi2.ppf(0.975, 3 * n) / n)],
-                       "inside_95": float(np.mean(nees <= chi2.ppf(0.95, 3))), "dof": 3}
+        out["nees"] = {
+            "mean": float(nees.mean()),
+            "bounds_95": [float(chi2.ppf(0.025, 3 * n) / n), float(chi2.ppf(0.975, 3 * n) / n)],
+            "inside_95": float(np.mean(nees <= chi2.ppf(0.95, 3))),
+            "dof": 3,
+        }
     return out
 
 

@@ -79,8 +79,14 @@ class Grid:
         return out
 
 
-def markov_map(shape: tuple[int, int], rng: np.random.Generator, p_continue: float = 0.8,
-               p_below: float = 0.45, p_start: float = 0.001, resolution: float = 1.0) -> GridMap:
+def markov_map(
+    shape: tuple[int, int],
+    rng: np.random.Generator,
+    p_continue: float = 0.8,
+    p_below: float = 0.45,
+    p_start: float = 0.001,
+    resolution: float = 1.0,
+) -> GridMap:
     """Objects on a rectangular grid from a homogeneous one-step Markov chain (the seed's scenario
     generator): along each row a cell is occupied with `p_continue` after an occupied cell and
     `p_start` after a free one; under an occupied cell the chance is at least `p_below`, so objects

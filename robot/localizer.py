@@ -22,9 +22,9 @@ from .errors import InvalidMeasurement, OutOfOrder
 from .odometry import WheelOdometry
 
 TYPES = ("wheel_ticks", "imu", "marker", "pose_fix", "position_fix", "scan", "rf")
-DEFAULT_MARKER_COV = np.diag([0.02 ** 2, 0.02 ** 2, np.deg2rad(2.0) ** 2])
-GYRO_VAR = 1e-4
-GLOBAL_SEARCH_VARIANCE = 1.0   # m^2: a position prior this vague sends the next scan to a global search   # (rad/s)^2: one gyro reading's variance, for the bias while stationary
+DEFAULT_MARKER_COV = np.diag([0.02**2, 0.02**2, np.deg2rad(2.0) ** 2])
+GYRO_VAR = 1e-4  # (rad/s)^2: one gyro reading's variance, for the bias while stationary
+GLOBAL_SEARCH_VARIANCE = 1.0  # m^2: a position prior this vague sends the next scan to a global search
 
 
 def _finite(v: Any, what: str, line: int | None) -> float:
@@ -67,8 +67,15 @@ class Localizer:
     Measurements wait `buffer` seconds so that slightly late ones are still processed in time order;
     one older than what was already processed raises OutOfOrder."""
 
-    def __init__(self, config: RobotConfig, noise: FilterNoise | None = None, gate: bool = True,
-                 buffer: float = 0.2, use_gyro: bool = True, filter_class=PlanarEKF) -> None:
+    def __init__(
+        self,
+        config: RobotConfig,
+        noise: FilterNoise | None = None,
+        gate: bool = True,
+        buffer: float = 0.2,
+        use_gyro: bool = True,
+        filter_class=PlanarEKF,
+    ) -> None:
         self.config = config
         self.ekf = filter_class(config.initial_pose.array(), config.initial_covariance, noise, gate)
         self.odometry = WheelOdometry(config)
@@ -79,13 +86,13 @@ class Localizer:
         self._queue: list[_Queued] = []
         self._seq = 0
         self._done_t = -math.inf
-        self._last_imu: tuple[float, float] | None = None    # (t, gyro z)
+        self._last_imu: tuple[float, float] | None = None  # (t, gyro z)
         self._gyro_integral = 0.0
         self._gyro_dt = 0.0
         self._grid = None
-        self._speed = 0.0            # m/s from the last two wheel readings, to move between them
+        self._speed = 0.0  # m/s from the last two wheel readings, to move between them
         self._last_ticks_t: float | None = None
-        self._ahead = 0.0            # distance already moved by that speed since the last reading
+        self._ahead = 0.0  # distance already moved by that speed since the last reading
         self.trajectory: list[dict] = []
 
     # --------------------------------------------------------------------------------- intake
@@ -93,15 +100,21 @@ class Localizer:
         """Raise what `push` would raise for this measurement, without changing anything."""
         self._validate(m, line)
         if float(m["t"]) < self._done_t:
-            raise OutOfOrder(f"measurement at t = {float(m['t']):g} s is older than the last processed one "
-                             f"({self._done_t:g} s) by more than the {self.buffer:g} s buffer.", line)
+            raise OutOfOrder(
+                f"measurement at t = {float(m['t']):g} s is older than the last processed one "
+                f"({self._done_t:g} s) by more than the {self.buffer:g} s buffer.",
+                line,
+            )
 
     def push(self, m: Any, line: int | None = None) -> None:
         self._validate(m, line)
         t = float(m["t"])
         if t < self._done_t:
-            raise OutOfOrder(f"measurement at t = {t:g} s is older than the last processed one "
-                             f"({self._done_t:g} s) by more than the {self.buffer:g} s buffer.", line)
+            raise OutOfOrder(
+                f"measurement at t = {t:g} s is older than the last processed one "
+                f"({self._done_t:g} s) by more than the {self.buffer:g} s buffer.",
+                line,
+            )
         heapq.heappush(self._queue, _Queued(t, self._seq, m, line))
         self._seq += 1
         newest = max(q.t for q in self._queue)
@@ -178,7 +191,7 @@ class Localizer:
         elif kind == "imu":
             self._imu(t, m)
         else:
-            self._predict(0.0, 0.0)     # bring the heading up to date with the gyro first
+            self._predict(0.0, 0.0)  # bring the heading up to date with the gyro first
             self._fix(kind, m, q.line)
         self._done_t = t
         self._record(t)
@@ -224,10 +237,15 @@ class Localizer:
             from .scan import global_search, match, scan_points
 
             sensor = self.config.sensors.get("lidar")
-            pts = scan_points(m["angle_min"], m["angle_increment"], m["ranges"], m["range_max"],
-                              sensor.array() if sensor else (0.0, 0.0, 0.0))
+            pts = scan_points(
+                m["angle_min"],
+                m["angle_increment"],
+                m["ranges"],
+                m["range_max"],
+                sensor.array() if sensor else (0.0, 0.0, 0.0),
+            )
             try:
-                if self.ekf.P[0, 0] + self.ekf.P[1, 1] > GLOBAL_SEARCH_VARIANCE:   # lost or unknown start
+                if self.ekf.P[0, 0] + self.ekf.P[1, 1] > GLOBAL_SEARCH_VARIANCE:  # lost or unknown start
                     res = global_search(self._map_grid(), pts)
                     self.ekf.reset(res.pose, res.covariance + np.diag([1e-4, 1e-4, 1e-4]))
                     self.ekf.stats.count("scan_global", True)
@@ -250,8 +268,14 @@ class Localizer:
 
     def _record(self, t: float) -> None:
         x = self.ekf.x
-        entry = {"t": t, "x": float(x[0]), "y": float(x[1]), "yaw": float(x[2]),
-                 "covariance": self.ekf.P[:3, :3].tolist(), "gyro_bias": float(x[3])}
+        entry = {
+            "t": t,
+            "x": float(x[0]),
+            "y": float(x[1]),
+            "yaw": float(x[2]),
+            "covariance": self.ekf.P[:3, :3].tolist(),
+            "gyro_bias": float(x[3]),
+        }
         if self.trajectory and self.trajectory[-1]["t"] == t:
             self.trajectory[-1] = entry
         else:
@@ -264,5 +288,10 @@ class Localizer:
 
     def pose(self) -> dict:
         x = self.ekf.x
-        return {"t": self._done_t if self._done_t > -math.inf else None, "x": float(x[0]), "y": float(x[1]),
-                "yaw": float(x[2]), "covariance": self.ekf.P[:3, :3].tolist()}
+        return {
+            "t": self._done_t if self._done_t > -math.inf else None,
+            "x": float(x[0]),
+            "y": float(x[1]),
+            "yaw": float(x[2]),
+            "covariance": self.ekf.P[:3, :3].tolist(),
+        }

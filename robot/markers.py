@@ -20,27 +20,34 @@ R_ROBOT_CAMERA = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 @dataclass(frozen=True)
 class MarkerSighting:
     marker_id: int
-    rvec: np.ndarray          # marker -> camera rotation vector (OpenCV)
-    tvec: np.ndarray          # marker centre in the camera frame (m)
+    rvec: np.ndarray  # marker -> camera rotation vector (OpenCV)
+    tvec: np.ndarray  # marker centre in the camera frame (m)
 
 
-def detect_markers(image: np.ndarray, camera_matrix: np.ndarray, dist_coeffs: np.ndarray, marker_length: float,
-                   dictionary: str = "DICT_4X4_50") -> list[MarkerSighting]:
+def detect_markers(
+    image: np.ndarray,
+    camera_matrix: np.ndarray,
+    dist_coeffs: np.ndarray,
+    marker_length: float,
+    dictionary: str = "DICT_4X4_50",
+) -> list[MarkerSighting]:
     """ArUco markers in a grey or BGR image, each with its pose in the camera frame."""
     import cv2
 
     grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)),
-                                  cv2.aruco.DetectorParameters())
+    det = cv2.aruco.ArucoDetector(
+        cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)), cv2.aruco.DetectorParameters()
+    )
     corners, ids, _ = det.detectMarkers(grey)
     if ids is None:
         return []
     h = marker_length / 2
-    obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float32)   # IPPE_SQUARE order
+    obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float32)  # IPPE_SQUARE order
     out = []
-    for c, i in zip(corners, ids.ravel()):
-        ok, rvec, tvec = cv2.solvePnP(obj, c.reshape(4, 2).astype(np.float32), camera_matrix, dist_coeffs,
-                                      flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    for c, i in zip(corners, ids.ravel(), strict=True):
+        ok, rvec, tvec = cv2.solvePnP(
+            obj, c.reshape(4, 2).astype(np.float32), camera_matrix, dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE
+        )
         if ok:
             out.append(MarkerSighting(int(i), rvec.ravel(), tvec.ravel()))
     return out

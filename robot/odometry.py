@@ -24,8 +24,12 @@ class OdometryNoise:
 
     def covariance(self, dc: float, dphi: float) -> np.ndarray:
         """(2, 2) covariance of (Dc, dphi)."""
-        return np.diag([self.k_dist * abs(dc) + 1e-5 * abs(dphi) + self.floor,
-                        self.k_turn * abs(dphi) + self.k_drift * abs(dc) + self.floor])
+        return np.diag(
+            [
+                self.k_dist * abs(dc) + 1e-5 * abs(dphi) + self.floor,
+                self.k_turn * abs(dphi) + self.k_drift * abs(dc) + self.floor,
+            ]
+        )
 
 
 class WheelOdometry:
@@ -34,11 +38,11 @@ class WheelOdometry:
     def __init__(self, config: RobotConfig) -> None:
         self.config = config
         self.last: tuple[int, int] | None = None
-        self.modulus = 2 ** config.encoder_bits if config.encoder_bits else None
+        self.modulus = 2**config.encoder_bits if config.encoder_bits else None
 
     def _delta(self, now: int, before: int) -> int:
         d = now - before
-        if self.modulus is not None:   # a wrapped counter: the shortest way round
+        if self.modulus is not None:  # a wrapped counter: the shortest way round
             d = (d + self.modulus // 2) % self.modulus - self.modulus // 2
         return d
 

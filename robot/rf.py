@@ -20,7 +20,7 @@ import numpy as np
 from .errors import RFGeometryError
 
 C = 299_792_458.0
-MAX_RELATIVE_SIGMA = 0.25    # the degeneracy gate: a path whose sigma_r / r exceeds this is not used
+MAX_RELATIVE_SIGMA = 0.25  # the degeneracy gate: a path whose sigma_r / r exceeds this is not used
 
 
 def range_from_path(d: float, dr: float, delta: float) -> float:
@@ -62,8 +62,15 @@ class RFFix:
     paths: list[PathEstimate]
 
 
-def localize(receiver, los_bearing: float, paths: list[dict], cast, angle_sigma: float = np.deg2rad(0.5),
-             length_sigma: float = 0.05, max_relative_sigma: float = MAX_RELATIVE_SIGMA) -> RFFix:
+def localize(
+    receiver,
+    los_bearing: float,
+    paths: list[dict],
+    cast,
+    angle_sigma: float = np.deg2rad(0.5),
+    length_sigma: float = 0.05,
+    max_relative_sigma: float = MAX_RELATIVE_SIGMA,
+) -> RFFix:
     """Emitter position and covariance. `paths`: dicts with "bearing" and "path_difference" (m);
     `cast(bearing)` gives the reflection distance d along a bearing (inf if nothing is hit)."""
     rx = np.asarray(receiver, float)
@@ -80,8 +87,16 @@ def localize(receiver, los_bearing: float, paths: list[dict], cast, angle_sigma:
         th1, dr = float(p["bearing"]), float(p["path_difference"])
         r = est(los_bearing, th1, dr)
         if not np.isfinite(r) or r <= 0:
-            out.append(PathEstimate(None, float(r) if np.isfinite(r) else np.inf, np.inf, 0.0, False,
-                                    "no reflector on the bearing" if not np.isfinite(cast(th1)) else "no positive range"))
+            out.append(
+                PathEstimate(
+                    None,
+                    float(r) if np.isfinite(r) else np.inf,
+                    np.inf,
+                    0.0,
+                    False,
+                    "no reflector on the bearing" if not np.isfinite(cast(th1)) else "no positive range",
+                )
+            )
             continue
         # propagated spread: central differences over (theta0, theta1, dr), the cast included
         grad = []
@@ -98,17 +113,21 @@ def localize(receiver, los_bearing: float, paths: list[dict], cast, angle_sigma:
         reason = "" if ok else "near-degenerate geometry: the range is too sensitive to noise"
         if ok and not _smooth_cast(cast, th1, 2 * angle_sigma):
             ok, reason = False, "the reflected bearing is near a reflector's edge: the reflection point is ambiguous"
-        out.append(PathEstimate(rx + r * u0, float(r), float(s), 1.0 / var if ok and var > 0 else 0.0, bool(ok),
-                                reason))
+        out.append(
+            PathEstimate(rx + r * u0, float(r), float(s), 1.0 / var if ok and var > 0 else 0.0, bool(ok), reason)
+        )
     w = np.array([p.weight for p in out])
     if not len(out) or w.sum() <= 0:
-        raise RFGeometryError("No reflected path gives a usable range: every one is degenerate or misses the "
-                              "reflectors.")
+        raise RFGeometryError(
+            "No reflected path gives a usable range: every one is degenerate or misses the reflectors."
+        )
     r = float(sum(p.weight * p.range for p in out if p.weight > 0) / w.sum())
     var_r = 1.0 / w.sum()
     cov = var_r * np.outer(u0, u0) + (r * angle_sigma) ** 2 * np.outer(n0, n0)
     w = w / w.sum()
-    out = [PathEstimate(p.position, p.range, p.sigma, float(wi), p.used, p.reason) for p, wi in zip(out, w)]
+    out = [
+        PathEstimate(p.position, p.range, p.sigma, float(wi), p.used, p.reason) for p, wi in zip(out, w, strict=True)
+    ]
     return RFFix(rx + r * u0, cov, out)
 
 
@@ -158,9 +177,9 @@ def parse_request(req: dict, grid=None) -> dict:
         seg = np.asarray(refl, float) if isinstance(refl, list) else np.zeros(0)
         if seg.ndim != 3 or seg.shape[1:] != (2, 2) or not np.isfinite(seg).all():
             raise InvalidMeasurement("'reflectors' must be a list of segments [[x1, y1], [x2, y2]].")
-        cast = lambda b: cast_segments(receiver, b, seg)       # noqa: E731
+        cast = lambda b: cast_segments(receiver, b, seg)  # noqa: E731
     else:
-        cast = lambda b: grid.cast(receiver, b)                # noqa: E731
+        cast = lambda b: grid.cast(receiver, b)  # noqa: E731
     kw = {}
     if req.get("angle_sigma") is not None:
         kw["angle_sigma"] = fin(req["angle_sigma"], "angle_sigma")
@@ -172,7 +191,18 @@ def parse_request(req: dict, grid=None) -> dict:
 
 
 def fix_to_dict(fix: RFFix) -> dict:
-    return {"position": fix.position.tolist(), "covariance": fix.covariance.tolist(),
-            "paths": [{"position": None if p.position is None else p.position.tolist(), "range": p.range,
-                       "sigma": p.sigma, "weight": p.weight, "used": p.used, **({"reason": p.reason} if p.reason else {})}
-                      for p in fix.paths]}
+    return {
+        "position": fix.position.tolist(),
+        "covariance": fix.covariance.tolist(),
+        "paths": [
+            {
+                "position": None if p.position is None else p.position.tolist(),
+                "range": p.range,
+                "sigma": p.sigma,
+                "weight": p.weight,
+                "used": p.used,
+                **({"reason": p.reason} if p.reason else {}),
+            }
+            for p in fix.paths
+        ],
+    }

@@ -58,7 +58,7 @@ def draw_geometries(n: int, seed: int, size: int = 270, maps: int = 20) -> list[
             continue
         u1 = np.array([np.cos(th1), np.sin(th1)])
         to_em = em - (rec + d * u1)
-        back = em - (rec + (d - 1e-6) * u1)          # just off the wall, for the line of sight
+        back = em - (rec + (d - 1e-6) * u1)  # just off the wall, for the line of sight
         if g.cast(rec + (d - 1e-6) * u1, np.arctan2(back[1], back[0])) < np.linalg.norm(back):
             continue
         out.append(Geometry(g, rec, em, los, th1, float(np.linalg.norm(to_em) + d - r)))
@@ -67,7 +67,7 @@ def draw_geometries(n: int, seed: int, size: int = 270, maps: int = 20) -> list[
 
 def run_point(geoms: list[Geometry], angle_sigma: float, length_sigma: float, rng: np.random.Generator) -> dict:
     rel, bound, kept = [], [], 0
-    a_sig = max(angle_sigma, 1e-6)        # the gate's propagation needs a non-zero spread
+    a_sig = max(angle_sigma, 1e-6)  # the gate's propagation needs a non-zero spread
     l_sig = max(length_sigma, 1e-4)
     for g in geoms:
         th0 = g.los + angle_sigma * rng.standard_normal()
@@ -75,8 +75,14 @@ def run_point(geoms: list[Geometry], angle_sigma: float, length_sigma: float, rn
         dr = g.path_difference + length_sigma * rng.standard_normal()
         R = np.linalg.norm(g.emitter - g.receiver)
         try:
-            fix = localize(g.receiver, th0, [{"bearing": th1, "path_difference": dr}],
-                           lambda b, gg=g: gg.grid.cast(g.receiver, b), a_sig, l_sig)
+            fix = localize(
+                g.receiver,
+                th0,
+                [{"bearing": th1, "path_difference": dr}],
+                lambda b, gg=g: gg.grid.cast(gg.receiver, b),
+                a_sig,
+                l_sig,
+            )
         except RFGeometryError:
             continue
         kept += 1
@@ -85,17 +91,22 @@ def run_point(geoms: list[Geometry], angle_sigma: float, length_sigma: float, rn
         bound.append(fix.paths[0].sigma / R)
     rel = np.asarray(rel)
     a = np.abs(rel)
-    return {"angle_sigma_deg": float(np.degrees(angle_sigma)), "delay_sigma_px": float(length_sigma),
-            "runs": len(geoms), "kept": kept,
-            "sigma_r_over_R": float(rel.std()) if len(rel) else None,
-            "median_abs": float(np.median(a)) if len(a) else None,
-            "iqr_abs": [float(np.percentile(a, 25)), float(np.percentile(a, 75))] if len(a) else None,
-            "max_abs": float(a.max()) if len(a) else None,
-            "bound": float(np.sqrt(np.mean(np.square(bound)))) if bound else None}
+    return {
+        "angle_sigma_deg": float(np.degrees(angle_sigma)),
+        "delay_sigma_px": float(length_sigma),
+        "runs": len(geoms),
+        "kept": kept,
+        "sigma_r_over_R": float(rel.std()) if len(rel) else None,
+        "median_abs": float(np.median(a)) if len(a) else None,
+        "iqr_abs": [float(np.percentile(a, 25)), float(np.percentile(a, 75))] if len(a) else None,
+        "max_abs": float(a.max()) if len(a) else None,
+        "bound": float(np.sqrt(np.mean(np.square(bound)))) if bound else None,
+    }
 
 
-def run_rf_experiment(runs: int = 10000, seed: int = 0, angles_deg=ANGLES_DEG, delays_px=DELAYS_PX,
-                      progress=None) -> dict:
+def run_rf_experiment(
+    runs: int = 10000, seed: int = 0, angles_deg=ANGLES_DEG, delays_px=DELAYS_PX, progress=None
+) -> dict:
     geoms = draw_geometries(runs, seed)
     rng = np.random.default_rng(seed + 1)
     points = []
@@ -105,27 +116,3 @@ def run_rf_experiment(runs: int = 10000, seed: int = 0, angles_deg=ANGLES_DEG, d
             if progress:
                 progress()
     return {"runs": runs, "seed": seed, "map": [270, 270], "points": points}
-
-
-def write_plot(result: dict, path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    delays = sorted({p["delay_sigma_px"] for p in result["points"]})
-    for i, dl in enumerate(delays):
-        pts = [p for p in result["points"] if p["delay_sigma_px"] == dl]
-        x = [p["angle_sigma_deg"] for p in pts]
-        color = f"C{i}"
-        ax.plot(x, [p["sigma_r_over_R"] for p in pts], "o-", color=color, label=f"delay noise {dl:g} px")
-        ax.plot(x, [p["bound"] for p in pts], "--", color=color, alpha=0.7)
-    ax.set_xlabel("angle noise sigma (deg)")
-    ax.set_ylabel("relative distance error sigma_r / R")
-    ax.set_title(f"single-receiver RF localisation, {result['runs']} runs per point (dashed: linearised bound)")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)

@@ -18,13 +18,14 @@ from .kinematics import wrap
 
 @dataclass(frozen=True)
 class ScanMatch:
-    pose: np.ndarray          # (x, y, yaw)
-    covariance: np.ndarray    # (3, 3)
-    score: float              # mean likelihood of the end points, 0..1
+    pose: np.ndarray  # (x, y, yaw)
+    covariance: np.ndarray  # (3, 3)
+    score: float  # mean likelihood of the end points, 0..1
 
 
-def scan_points(angle_min: float, angle_increment: float, ranges, range_max: float,
-                sensor=(0.0, 0.0, 0.0)) -> np.ndarray:
+def scan_points(
+    angle_min: float, angle_increment: float, ranges, range_max: float, sensor=(0.0, 0.0, 0.0)
+) -> np.ndarray:
     """End points (n, 2) in the robot frame of the valid returns (finite, under range_max)."""
     r = np.asarray(ranges, float)
     a = angle_min + angle_increment * np.arange(len(r))
@@ -42,8 +43,15 @@ def _transform(pts: np.ndarray, poses: np.ndarray) -> np.ndarray:
     return np.stack([x, y], -1)
 
 
-def match(grid: Grid, pts: np.ndarray, prior: np.ndarray, window=(0.3, 0.3), sigma: float = 0.05,
-          step: float | None = None, yaw_step: float = np.deg2rad(1.0)) -> ScanMatch:
+def match(
+    grid: Grid,
+    pts: np.ndarray,
+    prior: np.ndarray,
+    window=(0.3, 0.3),
+    sigma: float = 0.05,
+    step: float | None = None,
+    yaw_step: float = np.deg2rad(1.0),
+) -> ScanMatch:
     """Correlative search in +-window (m, rad) about the prior, then a finer one about the best."""
     if len(pts) < 5:
         raise ValueError("too few valid returns in the scan")
@@ -60,7 +68,7 @@ def match(grid: Grid, pts: np.ndarray, prior: np.ndarray, window=(0.3, 0.3), sig
     ang = np.arange(-3, 4) * yaw_step * 0.5
     g = np.stack(np.meshgrid(lin, lin, ang, indexing="ij"), -1).reshape(-1, 3) + best
     s = _scores(grid, pts, g, sigma)
-    k = len(pts) * 2.0                          # sharpness: one unit of mean score per point
+    k = len(pts) * 2.0  # sharpness: one unit of mean score per point
     p = np.exp(k * (s - s.max()))
     p /= p.sum()
     mean = best.copy()
@@ -75,8 +83,9 @@ def match(grid: Grid, pts: np.ndarray, prior: np.ndarray, window=(0.3, 0.3), sig
 def global_search(grid: Grid, pts: np.ndarray, yaw_steps: int = 72, stride: int = 2, sigma: float = 0.05) -> ScanMatch:
     """Where a scan fits best anywhere in the free map (an unknown start), refined locally."""
     rows, cols = np.nonzero(~grid.occ[::stride, ::stride])
-    xy = np.column_stack([grid.x0 + (cols * stride + 0.5) * grid.res,
-                          grid.y0 + (grid.h - 1 - rows * stride + 0.5) * grid.res])
+    xy = np.column_stack(
+        [grid.x0 + (cols * stride + 0.5) * grid.res, grid.y0 + (grid.h - 1 - rows * stride + 0.5) * grid.res]
+    )
     free = grid.distance[rows * stride, cols * stride] > grid.res
     xy = xy[free]
     best, best_s = None, -1.0
@@ -93,6 +102,6 @@ def global_search(grid: Grid, pts: np.ndarray, yaw_steps: int = 72, stride: int 
 def _scores(grid: Grid, pts: np.ndarray, poses: np.ndarray, sigma: float, chunk: int = 4096) -> np.ndarray:
     out = np.empty(len(poses))
     for i in range(0, len(poses), chunk):
-        w = _transform(pts, poses[i:i + chunk])
-        out[i:i + chunk] = grid.field(w.reshape(-1, 2), sigma).reshape(w.shape[:2]).mean(1)
+        w = _transform(pts, poses[i : i + chunk])
+        out[i : i + chunk] = grid.field(w.reshape(-1, 2), sigma).reshape(w.shape[:2]).mean(1)
     return out

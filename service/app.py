@@ -22,8 +22,12 @@ log = logging.getLogger("cadloc.service")
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
-    app = FastAPI(title="cadloc", version="1", summary="CAD-driven assembly localization and robot localization",
-                  description="SI units on the wire: metres, radians, seconds; quaternions x, y, z, w.")
+    app = FastAPI(
+        title="cadloc",
+        version="1",
+        summary="CAD-driven assembly localization and robot localization",
+        description="SI units on the wire: metres, radians, seconds; quaternions x, y, z, w.",
+    )
     app.state.store = Store(settings)
     app.state.jobs = JobRunner(app.state.store, settings.batch_workers, settings.dask_scheduler)
     if settings.preload_cranfield:
@@ -37,10 +41,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.middleware("http")
     async def limit_json(request: Request, call_next):
         length = request.headers.get("content-length")
-        if (length and length.isdigit() and request.headers.get("content-type", "").startswith("application/json")
-                and int(length) > settings.max_json_bytes):
-            return JSONResponse({"detail": f"The request body is larger than the {settings.max_json_bytes} "
-                                           "byte limit for JSON."}, status_code=413)
+        if (
+            length
+            and length.isdigit()
+            and request.headers.get("content-type", "").startswith("application/json")
+            and int(length) > settings.max_json_bytes
+        ):
+            return JSONResponse(
+                {"detail": f"The request body is larger than the {settings.max_json_bytes} byte limit for JSON."},
+                status_code=413,
+            )
         return await call_next(request)
 
     @app.get("/health", tags=["health"])
@@ -50,6 +60,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def handler(status: int):
         async def h(_: Request, exc: Exception) -> JSONResponse:
             return JSONResponse({"detail": getattr(exc, "detail", str(exc))}, status_code=status)
+
         return h
 
     app.add_exception_handler(NotFound, handler(404))
@@ -67,9 +78,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         errs = exc.errors()
         first = errs[0] if errs else {}
         path = ".".join(str(p) for p in first.get("loc", ()))
-        return JSONResponse({"detail": f"{path}: {first.get('msg', 'invalid')}",
-                             "errors": [{"loc": list(e.get("loc", ())), "msg": e.get("msg")} for e in errs]},
-                            status_code=422)
+        return JSONResponse(
+            {
+                "detail": f"{path}: {first.get('msg', 'invalid')}",
+                "errors": [{"loc": list(e.get("loc", ())), "msg": e.get("msg")} for e in errs],
+            },
+            status_code=422,
+        )
 
     app.add_exception_handler(RequestValidationError, invalid)
     return app

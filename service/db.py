@@ -3,14 +3,14 @@ SQLite by default, PostgreSQL by URL. JSON documents are stored as text (the sam
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 from sqlalchemy import DateTime, ForeignKey, Integer, String, Text, create_engine, event
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, sessionmaker
 
 
 def _now() -> datetime:
-    return datetime.now(timezone.utc)
+    return datetime.now(UTC)
 
 
 class Base(DeclarativeBase):
@@ -63,7 +63,7 @@ class JobRow(Base):
     __tablename__ = "jobs"
     id: Mapped[str] = mapped_column(String(36), primary_key=True)
     status: Mapped[str] = mapped_column(String(16), index=True)
-    files: Mapped[str] = mapped_column(Text)          # [{"name", "sha256"}] in upload order
+    files: Mapped[str] = mapped_column(Text)  # [{"name", "sha256"}] in upload order
     results: Mapped[str] = mapped_column(Text, default="[]")
     errors: Mapped[str] = mapped_column(Text, default="[]")
     created: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=_now)
@@ -81,12 +81,14 @@ def make_sessionmaker(url: str):
     kw = {"connect_args": {"check_same_thread": False}} if url.startswith("sqlite") else {"pool_pre_ping": True}
     engine = create_engine(url, **kw)
     if url.startswith("sqlite"):
+
         @event.listens_for(engine, "connect")
-        def _pragmas(conn, _):       # concurrent readers with one writer; foreign keys enforced
+        def _pragmas(conn, _):  # concurrent readers with one writer; foreign keys enforced
             cur = conn.cursor()
             cur.execute("PRAGMA journal_mode=WAL")
             cur.execute("PRAGMA foreign_keys=ON")
             cur.close()
+
     migrate(engine)
     return engine, sessionmaker(engine, expire_on_commit=False)
 
@@ -105,5 +107,5 @@ def migrate(engine) -> None:
         cfg.attributes["connection"] = conn
         tables = set(inspect(conn).get_table_names())
         if "parts" in tables and "alembic_version" not in tables:
-            command.stamp(cfg, "0001")      # a database made before migrations existed
+            command.stamp(cfg, "0001")  # a database made before migrations existed
         command.upgrade(cfg, "head")

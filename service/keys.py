@@ -61,14 +61,17 @@ def require(scope: str):
         store = request.app.state.store
         keys = all_keys(store)
         if not keys:
-            return                      # open service (loopback only; see cli serve)
+            return  # open service (loopback only; see cli serve)
         auth = request.headers.get("authorization", "")
         if not auth.lower().startswith("bearer "):
-            raise HTTPException(401, "An API key is required: send 'Authorization: Bearer <key>'.",
-                                headers={"WWW-Authenticate": "Bearer"})
+            raise HTTPException(
+                401,
+                "An API key is required: send 'Authorization: Bearer <key>'.",
+                headers={"WWW-Authenticate": "Bearer"},
+            )
         h = key_hash(auth[7:].strip())
         found = None
-        for sc, kh in keys:             # every hash compared, in constant time each
+        for sc, kh in keys:  # every hash compared, in constant time each
             if hmac.compare_digest(kh, h):
                 found = sc
         if found is None:

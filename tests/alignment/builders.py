@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -30,7 +29,7 @@ def features(shape, name: str, tmp_dir):
 
 
 def base_plate(round_holes=(), square_holes=(), blind=(), thickness=10.0, hole_d=8.0, square=10.4):
-    from build123d import Box, BuildPart, Cylinder, Locations, Mode, Align
+    from build123d import Align, Box, BuildPart, Cylinder, Locations, Mode
 
     with BuildPart() as p:
         Box(100, 60, thickness, align=(Align.CENTER, Align.CENTER, Align.MIN))
@@ -47,7 +46,7 @@ def base_plate(round_holes=(), square_holes=(), blind=(), thickness=10.0, hole_d
 
 
 def collared_pin(d=7.8):
-    from build123d import BuildPart, Cylinder, Locations, Align
+    from build123d import Align, BuildPart, Cylinder, Locations
 
     with BuildPart() as p:
         Cylinder(d / 2, 10, align=(Align.CENTER, Align.CENTER, Align.MIN))
@@ -59,13 +58,13 @@ def collared_pin(d=7.8):
 
 
 def plain_pin(d=7.8, length=20.0):
-    from build123d import Cylinder, Align
+    from build123d import Align, Cylinder
 
     return Cylinder(d / 2, length, align=(Align.CENTER, Align.CENTER, Align.MIN))
 
 
 def bracket(holes=((-30.0, 8.2), (30.0, 8.2))):
-    from build123d import Box, BuildPart, Cylinder, Locations, Mode, Align
+    from build123d import Align, Box, BuildPart, Cylinder, Locations, Mode
 
     with BuildPart() as p:
         Box(80, 20, 5, align=(Align.CENTER, Align.CENTER, Align.MIN))
@@ -76,7 +75,7 @@ def bracket(holes=((-30.0, 8.2), (30.0, 8.2))):
 
 
 def square_peg():
-    from build123d import Box, BuildPart, Locations, Align
+    from build123d import Align, Box, BuildPart, Locations
 
     with BuildPart() as p:
         Box(10, 10, 10, align=(Align.CENTER, Align.CENTER, Align.MIN))

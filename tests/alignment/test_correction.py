@@ -12,8 +12,7 @@ from cadloc.alignment.model import Assembly, Observation
 from cadloc.alignment.parts import PartGeometry
 from cadloc.cad.model import Pose
 
-from .builders import (base_plate, bracket, collared_pin, features, observe, plain_pin, pose,
-                       square_peg)
+from .builders import base_plate, bracket, collared_pin, features, observe, plain_pin, pose, square_peg
 
 R = Rotation.from_euler
 
@@ -23,7 +22,7 @@ def parts(tmp_path_factory):
     from build123d import Align, Box, BuildPart, Cylinder, Locations
 
     tmp = tmp_path_factory.mktemp("alignment_parts")
-    with BuildPart() as keyed:          # a block on two pegs of different sizes: fits one way only
+    with BuildPart() as keyed:  # a block on two pegs of different sizes: fits one way only
         Box(60, 15, 5, align=(Align.CENTER, Align.CENTER, Align.MIN))
         with Locations((-20, 0, -10)):
             Cylinder(2.9, 10, align=(Align.CENTER, Align.CENTER, Align.MIN))
@@ -44,7 +43,7 @@ def parts(tmp_path_factory):
     }
     from build123d import Mode
 
-    with BuildPart() as pk:             # the keyed block's plate: holes D6 and D10
+    with BuildPart() as pk:  # the keyed block's plate: holes D6 and D10
         Box(100, 60, 10, align=(Align.CENTER, Align.CENTER, Align.MIN))
         for x, r in ((-20, 3.0), (20, 5.0)):
             with Locations((x, 0, 0)):
@@ -65,13 +64,18 @@ def _exact(pc, true: Pose, pf, tol=1e-7):
 
 
 def test_pins_in_a_plate_and_a_bracket_over_them(parts):
-    asm, feats = _assembly(parts, {"plate": "plate2", "pin_a": "pin", "pin_b": "pin", "bracket": "bracket"},
-                           "plate", [("pin_a", ("plate",)), ("pin_b", ("plate",)),
-                                     ("bracket", ("pin_a", "pin_b"))])
+    asm, feats = _assembly(
+        parts,
+        {"plate": "plate2", "pin_a": "pin", "pin_b": "pin", "bracket": "bracket"},
+        "plate",
+        [("pin_a", ("plate",)), ("pin_b", ("plate",)), ("bracket", ("pin_a", "pin_b"))],
+    )
     truth = {"pin_a": pose(-30, 0, 0), "pin_b": pose(30, 0, 0), "bracket": pose(0, 0, 12)}
-    obs = {"pin_a": observe(truth["pin_a"], (4, -3, 6), R("xyz", [15, -10, 40], degrees=True)),
-           "pin_b": observe(truth["pin_b"], (-5, 2, -4), R("xyz", [-8, 20, -70], degrees=True)),
-           "bracket": observe(truth["bracket"], (-6, -9, 3), R("xyz", [12, 25, 30], degrees=True))}
+    obs = {
+        "pin_a": observe(truth["pin_a"], (4, -3, 6), R("xyz", [15, -10, 40], degrees=True)),
+        "pin_b": observe(truth["pin_b"], (-5, 2, -4), R("xyz", [-8, 20, -70], degrees=True)),
+        "bracket": observe(truth["bracket"], (-6, -9, 3), R("xyz", [12, 25, 30], degrees=True)),
+    }
     c = correct(asm, feats, obs)
     for name in ("pin_a", "pin_b"):
         pc = c.parts[name]
@@ -85,9 +89,13 @@ def test_pins_in_a_plate_and_a_bracket_over_them(parts):
     b = c.parts["bracket"]
     assert b.status == "corrected" and b.free == () and b.confidence > 0.99
     _exact(b, truth["bracket"], parts["bracket"])
-    assert {(k.target_instance, k.kind) for k in b.constraints} >= {("pin_a", "hole"), ("pin_b", "hole"),
-                                                                    ("pin_a", "plane"), ("pin_b", "plane")}
-    rel = b.relative_pose   # in pin_a's frame: 30 mm right of its axis, 12 mm up
+    assert {(k.target_instance, k.kind) for k in b.constraints} >= {
+        ("pin_a", "hole"),
+        ("pin_b", "hole"),
+        ("pin_a", "plane"),
+        ("pin_b", "plane"),
+    }
+    rel = b.relative_pose  # in pin_a's frame: 30 mm right of its axis, 12 mm up
     assert np.allclose(c.parts["pin_a"].pose.rotation.apply(rel.position), [0.03, 0, 0.012], atol=1e-9)
 
 
@@ -131,10 +139,12 @@ def test_a_part_that_fits_only_one_way_round(parts):
     (its D5.8 peg is 2.1 mm radially smaller than the D10 hole: more than the largest clearance)."""
     asm, feats = _assembly(parts, {"plate": "plate_keyed", "block": "keyed"}, "plate", [("block", ("plate",))])
     true = pose(0, 0, 10)
-    pc = correct(asm, feats, {"block": observe(true, (-10, -5, -9), R("xyz", [10, 20, 160], degrees=True))}).parts["block"]
+    pc = correct(asm, feats, {"block": observe(true, (-10, -5, -9), R("xyz", [10, 20, 160], degrees=True))}).parts[
+        "block"
+    ]
     _exact(pc, true, parts["keyed"])
     assert pc.free == ()
-    if pc.alternative:   # whatever else was considered, it is not the reversed block
+    if pc.alternative:  # whatever else was considered, it is not the reversed block
         alt = Pose.from_dict(pc.alternative["pose"])
         assert pose_error(alt, pose(0, 0, 10, R("z", 180, degrees=True)), PartGeometry(parts["keyed"])).angle > 0.1
 
@@ -163,10 +173,12 @@ def test_a_pin_over_a_hole_of_its_own_size_falls_in(parts):
 
 
 def test_two_pins_cannot_share_a_hole(parts):
-    asm, feats = _assembly(parts, {"plate": "plate_near", "a": "pin", "b": "pin"}, "plate",
-                           [("a", ("plate",)), ("b", ("plate",))])
-    c = correct(asm, feats, {"a": observe(pose(0, 0, 0), (-10, -10, -10)),
-                             "b": observe(pose(5, 0, 0), (-10, -10, -10))})
+    asm, feats = _assembly(
+        parts, {"plate": "plate_near", "a": "pin", "b": "pin"}, "plate", [("a", ("plate",)), ("b", ("plate",))]
+    )
+    c = correct(
+        asm, feats, {"a": observe(pose(0, 0, 0), (-10, -10, -10)), "b": observe(pose(5, 0, 0), (-10, -10, -10))}
+    )
     assert np.allclose(c.parts["a"].pose.position, [0, 0, 0], atol=1e-9)
     assert np.allclose(c.parts["b"].pose.position, [0.03, 0, 0], atol=1e-9)
     assert c.parts["b"].confidence > 0.99

@@ -49,7 +49,7 @@ def test_draws_are_reproducible_and_follow_the_noise_definition():
     instances, _ = cranfield_layout()
     a = draw_observations(instances, "plate_bottom", "table1", 4, 3)
     b = draw_observations(instances, "plate_bottom", "table1", 4, 3)
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         for name in x:
             assert np.allclose(x[name].pose.position, y[name].pose.position)
     truth = {n: p for n, _, p in instances}
@@ -63,7 +63,7 @@ def test_an_assembly_step_seeds_the_assembly(cranfield_step):
     _, sequence = cranfield_layout()
     assert asm.base == "plate_bottom"
     seeded = dict(asm.sequence)
-    for part, onto in sequence:   # every designed target is found (the top plate also touches more)
+    for part, onto in sequence:  # every designed target is found (the top plate also touches more)
         assert set(onto) <= set(seeded[part]), (part, onto, seeded[part])
     assert set(seeded["pendulum"]) == {"plate_bottom", "shaft"}
     # the designed relative poses are tested first: observations near the design correct onto it

@@ -7,8 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from cadloc.alignment.errors import (BaseMounted, CyclicSequence, InvalidAssembly, InvalidPose, NoPathToBase,
-                                     UnknownInstance)
+from cadloc.alignment.errors import (
+    BaseMounted,
+    CyclicSequence,
+    InvalidAssembly,
+    InvalidPose,
+    NoPathToBase,
+    UnknownInstance,
+)
 from cadloc.alignment.graph import placement_order
 from cadloc.alignment.model import Assembly, parse_pose, parse_poses
 
@@ -18,21 +24,29 @@ def doc(sequence, parts=("base", "a", "b", "c"), base="base"):
 
 
 def test_order_follows_targets_and_keeps_the_given_order():
-    asm = Assembly.from_dict(doc([{"part": "b", "onto": ["base", "a"]}, {"part": "a", "onto": "base"},
-                                  {"part": "c", "onto": "b"}]))
+    asm = Assembly.from_dict(
+        doc([{"part": "b", "onto": ["base", "a"]}, {"part": "a", "onto": "base"}, {"part": "c", "onto": "b"}])
+    )
     assert placement_order(asm) == ["base", "a", "b", "c"]
     assert asm.targets("b") == ("base", "a")
     assert np.allclose(asm.gravity, [0, 0, -1])
 
 
-@pytest.mark.parametrize("sequence, error, words", [
-    ([{"part": "a", "onto": "x"}], UnknownInstance, "'x'"),
-    ([{"part": "a", "onto": "b"}, {"part": "b", "onto": "a"}, {"part": "c", "onto": "base"}], CyclicSequence, "cycle"),
-    ([{"part": "a", "onto": "a"}], CyclicSequence, "onto itself"),
-    ([{"part": "base", "onto": "a"}], BaseMounted, "base"),
-    ([{"part": "a", "onto": "base"}, {"part": "b", "onto": "base"}], NoPathToBase, "'c'"),
-    ([{"part": "a", "onto": "base"}, {"part": "a", "onto": "b"}], InvalidAssembly, "twice"),
-])
+@pytest.mark.parametrize(
+    "sequence, error, words",
+    [
+        ([{"part": "a", "onto": "x"}], UnknownInstance, "'x'"),
+        (
+            [{"part": "a", "onto": "b"}, {"part": "b", "onto": "a"}, {"part": "c", "onto": "base"}],
+            CyclicSequence,
+            "cycle",
+        ),
+        ([{"part": "a", "onto": "a"}], CyclicSequence, "onto itself"),
+        ([{"part": "base", "onto": "a"}], BaseMounted, "base"),
+        ([{"part": "a", "onto": "base"}, {"part": "b", "onto": "base"}], NoPathToBase, "'c'"),
+        ([{"part": "a", "onto": "base"}, {"part": "a", "onto": "b"}], InvalidAssembly, "twice"),
+    ],
+)
 def test_bad_sequences_are_named(sequence, error, words):
     with pytest.raises(error) as e:
         placement_order(Assembly.from_dict(doc(sequence)))
@@ -60,14 +74,34 @@ def test_poses_reject_nan_and_non_unit_quaternions_and_normalise_near_unit_ones(
 
 
 def test_poses_documents():
-    asm = Assembly.from_dict(doc([{"part": "a", "onto": "base"}, {"part": "b", "onto": "a"},
-                                  {"part": "c", "onto": "a"}]))
-    obs = parse_poses({"poses": {"a": {"position": [0, 0, 0], "orientation": [0, 0, 0, 1]},
-                                 "b": {"pose": {"position": [0, 0, 1], "orientation": [0, 0, 0, 1]},
-                                       "covariance": np.eye(6).tolist(), "stamp": 3.5}}}, asm)
+    asm = Assembly.from_dict(
+        doc([{"part": "a", "onto": "base"}, {"part": "b", "onto": "a"}, {"part": "c", "onto": "a"}])
+    )
+    obs = parse_poses(
+        {
+            "poses": {
+                "a": {"position": [0, 0, 0], "orientation": [0, 0, 0, 1]},
+                "b": {
+                    "pose": {"position": [0, 0, 1], "orientation": [0, 0, 0, 1]},
+                    "covariance": np.eye(6).tolist(),
+                    "stamp": 3.5,
+                },
+            }
+        },
+        asm,
+    )
     assert obs["b"].stamp == 3.5 and obs["b"].covariance.shape == (6, 6) and obs["a"].covariance is None
     with pytest.raises(UnknownInstance, match="'zz'"):
         parse_poses({"poses": {"zz": {"position": [0, 0, 0], "orientation": [0, 0, 0, 1]}}}, asm)
     with pytest.raises(InvalidPose, match="positive definite"):
-        parse_poses({"poses": {"a": {"pose": {"position": [0, 0, 0], "orientation": [0, 0, 0, 1]},
-                                     "covariance": np.zeros((6, 6)).tolist()}}}, asm)
+        parse_poses(
+            {
+                "poses": {
+                    "a": {
+                        "pose": {"position": [0, 0, 0], "orientation": [0, 0, 0, 1]},
+                        "covariance": np.zeros((6, 6)).tolist(),
+                    }
+                }
+            },
+            asm,
+        )

@@ -42,7 +42,7 @@ def test_zero_mean_model_has_the_same_spread():
 def test_density_prefers_the_biased_error_it_was_told_about():
     m = noise_model("table1")
     r_obs = Rotation.from_euler("xyz", [30, 20, 10], degrees=True)
-    truths = Rotation.concatenate([Rotation.identity(), r_obs])   # errors: typical, and none
+    truths = Rotation.concatenate([Rotation.identity(), r_obs])  # errors: typical, and none
     ld = m.log_density(r_obs, np.full(3, -0.01), truths, np.zeros((2, 3)))
     assert ld[0] > ld[1]
     # the zero-mean model ranks them the other way
@@ -57,7 +57,7 @@ def test_density_is_a_density_on_rotations():
     e = Rotation.random(60000, random_state=2)
     lp = m.log_density(Rotation.identity(), np.zeros(3), e.inv(), np.zeros((len(e), 3)))
     lpos = -0.5 * 3 * (0.01 / 0.01) ** 2 - 3 * np.log(0.01) - 1.5 * np.log(2 * np.pi)  # p(dp = 0)
-    haar_volume = 8 * np.pi ** 2   # the Euler-angle measure of SO(3): |cos b| da db dc integrates to 8 pi^2
+    haar_volume = 8 * np.pi**2  # the Euler-angle measure of SO(3): |cos b| da db dc integrates to 8 pi^2
     integral = np.exp(lp - lpos).mean() * haar_volume
     assert abs(integral - 1.0) < 0.08
     del rng
@@ -65,7 +65,9 @@ def test_density_is_a_density_on_rotations():
 
 def test_gaussian_noise_and_unknown_levels():
     g = GaussianNoise(np.diag([1e-4] * 3 + [1e-2] * 3))
-    ld = g.log_density(Rotation.identity(), np.zeros(3), Rotation.from_rotvec([[0, 0, 0], [0, 0, 0.3]]), np.zeros((2, 3)))
+    ld = g.log_density(
+        Rotation.identity(), np.zeros(3), Rotation.from_rotvec([[0, 0, 0], [0, 0, 0.3]]), np.zeros((2, 3))
+    )
     assert ld[0] - ld[1] == pytest.approx(0.5 * 0.09 / 1e-2)
     with pytest.raises(InvalidNoise, match="Unknown noise level 'loud'"):
         noise_model("loud")

@@ -36,8 +36,7 @@ def plate_with_holes():
     - boss D12, 15 tall on the top face at (0, 0)
     - square through-hole 10 x 10 at (-35, 20), square pocket 12 x 8, 6 deep at (35, -20)
     """
-    from build123d import (Align, Box, BuildPart, CounterBoreHole, CounterSinkHole, Cylinder, Hole,
-                           Locations, Mode)
+    from build123d import Align, Box, BuildPart, CounterBoreHole, CounterSinkHole, Cylinder, Hole, Locations, Mode
 
     w, h, t = PLATE
     with BuildPart() as p:

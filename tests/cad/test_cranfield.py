@@ -72,16 +72,20 @@ def test_plate_mating_planes_and_resting(assembly):
 
 def test_pegs_and_shaft(assembly):
     rp = assembly["round_peg_left"]
-    assert sorted((p.shape, round(2 * p.radius / MM, 6), round(p.length / MM, 6)) for p in rp.pegs) == \
-        [("round", D.round_end, 30.0)] * 2 + [("round", D.round_collar, 30.0)]
+    assert sorted((p.shape, round(2 * p.radius / MM, 6), round(p.length / MM, 6)) for p in rp.pegs) == [
+        ("round", D.round_end, 30.0)
+    ] * 2 + [("round", D.round_collar, 30.0)]
     sq = assembly["square_peg_left"]
-    assert sorted((p.shape, round(p.width / MM, 6), round(p.height / MM, 6)) for p in sq.pegs) == \
-        [("polygon", D.square_end, D.square_end)] * 2 + [("polygon", D.square_collar, D.square_collar)]
+    assert sorted((p.shape, round(p.width / MM, 6), round(p.height / MM, 6)) for p in sq.pegs) == [
+        ("polygon", D.square_end, D.square_end)
+    ] * 2 + [("polygon", D.square_collar, D.square_collar)]
     ends = [p for p in sq.pegs if p.width < D.square_collar * MM]
     assert sorted(p.axis.direction[2] for p in ends) == [-1.0, 1.0]  # each end points to its free end
     sh = assembly["shaft"]
-    square, = [p for p in sh.pegs if p.shape == "polygon"]
-    assert square.width == pytest.approx(D.shaft_square * MM) and square.corner_radius == pytest.approx(D.square_corner * MM)
+    (square,) = [p for p in sh.pegs if p.shape == "polygon"]
+    assert square.width == pytest.approx(D.shaft_square * MM) and square.corner_radius == pytest.approx(
+        D.square_corner * MM
+    )
     assert sorted(round(2 * p.radius / MM, 6) for p in sh.pegs if p.shape == "round") == [D.shaft_end] * 2
 
 
@@ -91,14 +95,14 @@ def test_separator_pendulum_head(assembly):
     assert {_xy(q) for q in sep.polygonal_holes} == {(-54.0, 0.0), (54.0, 0.0)}
     assert all(q.width == pytest.approx(D.separator_hole * MM) and q.through for q in sep.polygonal_holes)
     pen = assembly["pendulum"]
-    sq, = pen.polygonal_holes
+    (sq,) = pen.polygonal_holes
     assert sq.width == pytest.approx(D.pendulum_hole * MM) and sq.corner_radius == pytest.approx(D.square_corner * MM)
     assert pen.holes == ()  # the rounded corners are not round holes
-    pin, = [p for p in pen.pegs if p.shape == "round"]
+    (pin,) = [p for p in pen.pegs if p.shape == "round"]
     assert pin.radius == pytest.approx(D.pin_diameter / 2 * MM) and pin.length == pytest.approx(D.pin_length * MM)
     assert pin.axis.direction == pytest.approx([0, 1, 0])
     head = assembly["pendulum_head"]
-    h, = head.holes
+    (h,) = head.holes
     assert not h.through and h.depth == pytest.approx(D.head_hole_depth * MM)
     assert h.radius == pytest.approx(D.pin_diameter / 2 * MM)
     assert h.openings[0].countersink.radius == pytest.approx((D.pin_diameter / 2 + D.head_countersink) * MM)

@@ -14,12 +14,15 @@ def good_step(tmp_path_factory):
     return to_step(tmp_path_factory.mktemp("good"), plate_with_holes()).read_bytes()
 
 
-@pytest.mark.parametrize("data, error", [
-    (b"", errors.EmptyStepFile),
-    (b"   \n\n", errors.EmptyStepFile),
-    (bytes(range(256)) * 8, errors.NotStepFile),
-    (b"solid cube\nfacet normal 0 0 1\nendsolid\n", errors.NotStepFile),
-])
+@pytest.mark.parametrize(
+    "data, error",
+    [
+        (b"", errors.EmptyStepFile),
+        (b"   \n\n", errors.EmptyStepFile),
+        (bytes(range(256)) * 8, errors.NotStepFile),
+        (b"solid cube\nfacet normal 0 0 1\nendsolid\n", errors.NotStepFile),
+    ],
+)
 def test_not_a_step_file(data, error):
     with pytest.raises(error) as info:
         extract_step_bytes(data, "upload.step")
@@ -51,8 +54,8 @@ def test_missing_path():
 
 
 def test_sandbox_gives_the_same_features(good_step):
-    local, = extract_step_bytes(good_step, "p.step")
-    remote, = extract_sandboxed(good_step, "p.step")
+    (local,) = extract_step_bytes(good_step, "p.step")
+    (remote,) = extract_sandboxed(good_step, "p.step")
     assert remote.to_dict(mesh=True) == local.to_dict(mesh=True)
 
 

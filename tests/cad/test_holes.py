@@ -155,10 +155,10 @@ def _split_hole_plate():
 
 
 def test_hole_split_in_two_faces_is_one_hole(tmp_path):
-    from OCP.TopAbs import TopAbs_FACE
-    from OCP.TopExp import TopExp_Explorer
     from OCP.BRepAdaptor import BRepAdaptor_Surface
     from OCP.GeomAbs import GeomAbs_Cylinder
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopExp import TopExp_Explorer
     from OCP.TopoDS import TopoDS
 
     shape = _split_hole_plate()
@@ -191,7 +191,7 @@ def test_holes_in_bspline_form(tmp_path):
 
 
 def test_rounded_square_hole_corners_are_not_round_holes(tmp_path):
-    from build123d import Box, BuildPart, BuildSketch, Mode, RectangleRounded, extrude, Plane
+    from build123d import Box, BuildPart, BuildSketch, Mode, Plane, RectangleRounded, extrude
 
     with BuildPart() as p:
         Box(80, 80, 15)
@@ -209,11 +209,12 @@ def test_rounded_square_hole_corners_are_not_round_holes(tmp_path):
 
 def test_stable_ids(tmp_path):
     from cadloc.cad.features import ExtractOptions, extract_step_bytes
+
     from .builders import to_step
 
     data = to_step(tmp_path, plate_with_holes()).read_bytes()
-    a, = extract_step_bytes(data, "a.step", ExtractOptions(mesh=False))
-    b, = extract_step_bytes(data, "b.step", ExtractOptions(mesh=False))
+    (a,) = extract_step_bytes(data, "a.step", ExtractOptions(mesh=False))
+    (b,) = extract_step_bytes(data, "b.step", ExtractOptions(mesh=False))
     assert a.id == b.id and a.id.startswith(__import__("hashlib").sha256(data).hexdigest()[:16])
     for group in ("planes", "holes", "polygonal_holes", "pegs", "axes"):
         assert [f.to_dict() for f in getattr(a, group)] == [f.to_dict() for f in getattr(b, group)]

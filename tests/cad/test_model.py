@@ -9,9 +9,24 @@ from cadloc.cad.model import PartFeatures
 
 from .builders import features_of, plate_with_holes
 
-CONTRACT_KEYS = {"id", "name", "product", "units", "source_units", "placement", "volume", "center_of_mass",
-                 "principal_axes", "planes", "resting_planes", "holes", "polygonal_holes", "pegs", "axes",
-                 "symmetry"}
+CONTRACT_KEYS = {
+    "id",
+    "name",
+    "product",
+    "units",
+    "source_units",
+    "placement",
+    "volume",
+    "center_of_mass",
+    "principal_axes",
+    "planes",
+    "resting_planes",
+    "holes",
+    "polygonal_holes",
+    "pegs",
+    "axes",
+    "symmetry",
+}
 
 
 @pytest.fixture(scope="module")
@@ -24,8 +39,18 @@ def test_contract_fields_and_json_round_trip(plate):
     assert CONTRACT_KEYS <= set(d) and "mesh" in d and d["units"] == "m"
     assert set(d["holes"][0]) >= {"id", "axis", "radius", "depth", "through", "openings"}
     assert set(d["holes"][0]["openings"][0]) >= {"point", "direction", "counterbore", "countersink"}
-    assert set(d["polygonal_holes"][0]) >= {"id", "axis", "sides", "width", "height", "x_dir", "corner_radius",
-                                             "depth", "through", "openings"}
+    assert set(d["polygonal_holes"][0]) >= {
+        "id",
+        "axis",
+        "sides",
+        "width",
+        "height",
+        "x_dir",
+        "corner_radius",
+        "depth",
+        "through",
+        "openings",
+    }
     assert set(d["pegs"][0]) >= {"id", "axis", "shape", "radius", "width", "height", "x_dir", "length"}
     assert set(d["planes"][0]) >= {"id", "normal", "point", "area", "outline"}
     back = PartFeatures.from_dict(d)
@@ -52,5 +77,6 @@ def test_axes_merge_collinear_features(plate):
     hole_axes = [a for a in plate.axes if a.kind == "hole"]
     assert len(hole_axes) == len(plate.holes) + len(plate.polygonal_holes)
     assert sorted(f for a in hole_axes for f in a.features) == sorted(
-        [h.id for h in plate.holes] + [h.id for h in plate.polygonal_holes])
+        [h.id for h in plate.holes] + [h.id for h in plate.polygonal_holes]
+    )
     assert any(a.kind == "peg" for a in plate.axes)

@@ -23,9 +23,9 @@ def test_part_written_in_inches_comes_out_in_metres(tmp_path):
             Hole(0.125 * inch)
     path = to_step(tmp_path, p.part, unit="inch")
     assert b"INCH" in path.read_bytes()
-    pf, = extract_step_bytes(path.read_bytes(), path.name, ExtractOptions(mesh=False))
+    (pf,) = extract_step_bytes(path.read_bytes(), path.name, ExtractOptions(mesh=False))
     assert pf.source_units == "inch" and pf.units == "m"
-    h, = pf.holes
+    (h,) = pf.holes
     assert h.radius == pytest.approx(0.125 * 0.0254, abs=1e-9)
     assert h.depth == pytest.approx(0.5 * 0.0254, abs=1e-9)
     assert h.axis.point[0] == pytest.approx(0.5 * 0.0254, abs=1e-9)
@@ -86,8 +86,9 @@ def test_lone_shape_with_several_solids_gives_one_part_per_solid(tmp_path):
 
     a = Box(10, 10, 10)
     b = Box(5, 5, 5).moved(Location((50, 0, 0)))
-    parts = extract_step_bytes(to_step(tmp_path, Compound([a, b]), name="two").read_bytes(), "two.step",
-                               ExtractOptions(mesh=False))
+    parts = extract_step_bytes(
+        to_step(tmp_path, Compound([a, b]), name="two").read_bytes(), "two.step", ExtractOptions(mesh=False)
+    )
     assert sorted(round(p.mass.volume / MM**3) for p in parts) == [125, 1000]
     assert len({p.id for p in parts}) == 2
 

@@ -10,7 +10,7 @@ import pytest
 from cadloc.robot.config import GridMap
 from cadloc.robot.errors import InvalidMeasurement, RFGeometryError
 from cadloc.robot.grid import Grid, markov_map
-from cadloc.robot.markers import MarkerSighting, R_ROBOT_CAMERA, detect_markers, marker_in_robot_frame
+from cadloc.robot.markers import R_ROBOT_CAMERA, MarkerSighting, detect_markers, marker_in_robot_frame
 from cadloc.robot.rf import cast_segments, localize, parse_request, range_from_path
 from cadloc.robot.rf_experiment import run_rf_experiment
 from cadloc.robot.scan import global_search, match, scan_points
@@ -24,11 +24,11 @@ def test_aruco_marker_pose_from_a_rendered_image():
     dist = np.zeros(5)
     size = 0.10
     # the marker 0.8 m ahead of the camera, turned 20 degrees about the camera's vertical axis
-    r_cm = Rotation.from_euler("y", 200, degrees=True)     # its +z faces back towards the camera
+    r_cm = Rotation.from_euler("y", 200, degrees=True)  # its +z faces back towards the camera
     t_cm = np.array([0.05, -0.02, 0.8])
     tile = cv2.aruco.generateImageMarker(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), 7, 200)
     tile = cv2.copyMakeBorder(tile, 40, 40, 40, 40, cv2.BORDER_CONSTANT, value=255)
-    h = size / 2 * 280 / 200            # the white border widens the tile
+    h = size / 2 * 280 / 200  # the white border widens the tile
     corners3 = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]])
     img_pts, _ = cv2.projectPoints(corners3, r_cm.as_rotvec(), t_cm, K, dist)
     src = np.float32([[0, 0], [279, 0], [279, 279], [0, 279]])
@@ -45,15 +45,15 @@ def test_aruco_marker_pose_from_a_rendered_image():
 
 
 def test_marker_frame_conversion_is_exact():
-    s = MarkerSighting(1, np.array([0.0, math.pi, 0.0]), np.array([0.0, 0.0, 2.0]))   # straight ahead, facing us
-    x, y, yaw = marker_in_robot_frame(s, (0.0, 0.0, math.pi / 2))                 # camera looking left
+    s = MarkerSighting(1, np.array([0.0, math.pi, 0.0]), np.array([0.0, 0.0, 2.0]))  # straight ahead, facing us
+    x, y, yaw = marker_in_robot_frame(s, (0.0, 0.0, math.pi / 2))  # camera looking left
     assert x == pytest.approx(0.0, abs=1e-12) and y == pytest.approx(2.0) and yaw == pytest.approx(-math.pi / 2)
 
 
 def _room():
     occ = np.zeros((120, 160), bool)
     occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
-    occ[30:60, 40:45] = True            # a pillar and a wall stub make it asymmetric
+    occ[30:60, 40:45] = True  # a pillar and a wall stub make it asymmetric
     occ[90:119, 120:124] = True
     return Grid(GridMap(occ, 0.05, (0.0, 0.0, 0.0)))
 
@@ -61,8 +61,12 @@ def _room():
 def _scan(grid, pose, n=360):
     ang = np.linspace(-math.pi, math.pi, n, endpoint=False)
     r = np.array([grid.cast(pose[:2], pose[2] + a, 10.0) for a in ang])
-    return {"angle_min": -math.pi, "angle_increment": 2 * math.pi / n, "range_max": 10.0,
-            "ranges": np.where(np.isfinite(r), r, 20.0).tolist()}
+    return {
+        "angle_min": -math.pi,
+        "angle_increment": 2 * math.pi / n,
+        "range_max": 10.0,
+        "ranges": np.where(np.isfinite(r), r, 20.0).tolist(),
+    }
 
 
 def test_scan_matching_recovers_the_pose_locally_and_globally():
@@ -79,8 +83,8 @@ def test_scan_matching_recovers_the_pose_locally_and_globally():
 
 def test_rf_range_formula_and_exact_geometry():
     rec, em = np.array([0.0, 0.0]), np.array([10.0, 0.0])
-    wall = np.array([[[-5.0, 4.0], [20.0, 4.0]]])           # a wall along y = 4
-    mirror = np.array([em[0], 8.0])                         # the emitter's image in the wall
+    wall = np.array([[[-5.0, 4.0], [20.0, 4.0]]])  # a wall along y = 4
+    mirror = np.array([em[0], 8.0])  # the emitter's image in the wall
     bearing = math.atan2(mirror[1], mirror[0])
     d = cast_segments(rec, bearing, wall)
     p = rec + d * np.array([math.cos(bearing), math.sin(bearing)])
@@ -96,15 +100,21 @@ def test_rf_drops_near_degenerate_paths_and_weights_the_rest():
     walls = np.array([[[-5.0, 4.0], [30.0, 4.0]], [[-5.0, -6.0], [30.0, -6.0]]])
     em = np.array([10.0, 0.0])
     paths = []
-    for y in (8.0, -12.0):          # images in the two walls
+    for y in (8.0, -12.0):  # images in the two walls
         b = math.atan2(y, 10.0)
         d = cast_segments(rec, b, walls)
         p = d * np.array([math.cos(b), math.sin(b)])
         paths.append({"bearing": b, "path_difference": np.linalg.norm(em - p) + d - 10.0})
-    near = 0.002                    # a path almost along the line of sight
+    near = 0.002  # a path almost along the line of sight
     paths.append({"bearing": near, "path_difference": 1e-5})
-    req = {"receiver": [0, 0], "los_bearing": 0.0, "paths": paths, "reflectors": walls.tolist(),
-           "angle_sigma": math.radians(0.5), "path_difference_sigma": 0.05}
+    req = {
+        "receiver": [0, 0],
+        "los_bearing": 0.0,
+        "paths": paths,
+        "reflectors": walls.tolist(),
+        "angle_sigma": math.radians(0.5),
+        "path_difference_sigma": 0.05,
+    }
     fix = localize(**parse_request(req))
     used = [p.used for p in fix.paths]
     assert used == [True, True, False]
@@ -132,8 +142,15 @@ def test_scans_in_the_log_localize_a_robot_with_an_unknown_start():
     from cadloc.robot.localizer import Localizer
 
     grid = _room()
-    cfg = parse_config({"id": "lidar-bot", "wheel_radius": 0.05, "wheel_base": 0.3, "ticks_per_rev": 1000,
-                        "map": {"image": encode_map_image(grid.occ), "resolution": 0.05, "origin": [0, 0, 0]}})
+    cfg = parse_config(
+        {
+            "id": "lidar-bot",
+            "wheel_radius": 0.05,
+            "wheel_base": 0.3,
+            "ticks_per_rev": 1000,
+            "map": {"image": encode_map_image(grid.occ), "resolution": 0.05, "origin": [0, 0, 0]},
+        }
+    )
     loc = Localizer(cfg)
     true = np.array([5.2, 3.7, -1.1])
     loc.push({"t": 0.0, "type": "scan", **_scan(grid, true)})

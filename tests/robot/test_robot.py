@@ -16,8 +16,13 @@ from cadloc.robot.localizer import Localizer
 from cadloc.robot.odometry import WheelOdometry
 from cadloc.robot.simulate import simulate
 
-CONFIG = {"id": "r1", "wheel_radius": 0.05, "wheel_base": 0.3, "ticks_per_rev": 1000,
-          "markers": {"7": {"x": 2.0, "y": 1.0, "yaw": math.pi}}}
+CONFIG = {
+    "id": "r1",
+    "wheel_radius": 0.05,
+    "wheel_base": 0.3,
+    "ticks_per_rev": 1000,
+    "markers": {"7": {"x": 2.0, "y": 1.0, "yaw": math.pi}},
+}
 
 
 def test_wheel_speeds_follow_the_formula_and_invert():
@@ -35,7 +40,7 @@ def test_odometry_increments_and_counter_wrap():
     cfg = parse_config({**CONFIG, "encoder_bits": 12})
     odo = WheelOdometry(cfg)
     assert odo.increment(4000, 4000) is None
-    dc, dphi = odo.increment((4000 + 1000) % 4096, (4000 + 1200) % 4096)    # both counters wrap
+    dc, dphi = odo.increment((4000 + 1000) % 4096, (4000 + 1200) % 4096)  # both counters wrap
     d_l, d_r = 2 * math.pi * 0.05, 2 * math.pi * 0.05 * 1.2
     assert dc == pytest.approx((d_r + d_l) / 2) and dphi == pytest.approx((d_r - d_l) / 0.3)
 
@@ -58,7 +63,7 @@ def test_fusion_beats_odometry_and_is_consistent_with_a_wrong_calibration():
     assert ev_f["ate"] < 0.06
     assert 1.0 < ev_f["nees"]["mean"] < 4.5 and ev_f["nees"]["inside_95"] > 0.9
     assert fused.ekf.stats.accepted.get("marker", 0) > 50
-    assert abs(fused.ekf.x[3] - 0.01) < 0.004          # the gyro bias, learnt standing still and from markers
+    assert abs(fused.ekf.x[3] - 0.01) < 0.004  # the gyro bias, learnt standing still and from markers
     # the trajectory: one entry per distinct time, in time order
     ts = [e["t"] for e in fused.trajectory]
     assert ts == sorted(set(ts)) and len(ts) == len({m["t"] for m in log})
@@ -72,15 +77,24 @@ def test_an_outlier_fix_is_gated_and_counted():
     assert abs(loc.ekf.x[0]) < 10
 
 
-@pytest.mark.parametrize("m, err, words", [
-    ({"t": 1.0, "type": "gps"}, InvalidMeasurement, "unknown measurement type 'gps'"),
-    ({"t": 1.0, "type": "pose_fix", "x": float("nan"), "y": 0, "yaw": 0, "covariance": np.eye(3).tolist()},
-     InvalidMeasurement, "'x'"),
-    ({"t": 1.0, "type": "marker", "marker_id": 3, "x": 1, "y": 0, "yaw": 0}, InvalidMeasurement, "marker 3"),
-    ({"t": 1.0, "type": "imu", "gyro": [0, 0, float("inf")], "accel": [0, 0, 9.8]}, InvalidMeasurement, "gyro"),
-    ({"t": 1.0, "type": "scan", "angle_min": 0, "angle_increment": 0.1, "range_max": 5, "ranges": [1.0]},
-     InvalidMeasurement, "map"),
-])
+@pytest.mark.parametrize(
+    "m, err, words",
+    [
+        ({"t": 1.0, "type": "gps"}, InvalidMeasurement, "unknown measurement type 'gps'"),
+        (
+            {"t": 1.0, "type": "pose_fix", "x": float("nan"), "y": 0, "yaw": 0, "covariance": np.eye(3).tolist()},
+            InvalidMeasurement,
+            "'x'",
+        ),
+        ({"t": 1.0, "type": "marker", "marker_id": 3, "x": 1, "y": 0, "yaw": 0}, InvalidMeasurement, "marker 3"),
+        ({"t": 1.0, "type": "imu", "gyro": [0, 0, float("inf")], "accel": [0, 0, 9.8]}, InvalidMeasurement, "gyro"),
+        (
+            {"t": 1.0, "type": "scan", "angle_min": 0, "angle_increment": 0.1, "range_max": 5, "ranges": [1.0]},
+            InvalidMeasurement,
+            "map",
+        ),
+    ],
+)
 def test_bad_measurements_name_the_line_and_keep_the_state(m, err, words):
     loc = Localizer(parse_config(CONFIG))
     loc.push({"t": 0.5, "type": "pose_fix", "x": 1.0, "y": 2.0, "yaw": 0.1, "covariance": np.eye(3).tolist()})
@@ -96,17 +110,20 @@ def test_time_going_backwards_beyond_the_buffer():
     loc = Localizer(parse_config(CONFIG), buffer=0.2)
     for t in (0.0, 0.5, 1.0):
         loc.push({"t": t, "type": "wheel_ticks", "left": 0, "right": 0})
-    loc.push({"t": 0.9, "type": "wheel_ticks", "left": 0, "right": 0})   # late, within the buffer: fine
+    loc.push({"t": 0.9, "type": "wheel_ticks", "left": 0, "right": 0})  # late, within the buffer: fine
     with pytest.raises(OutOfOrder, match="older than the last processed"):
         loc.push({"t": 0.2, "type": "wheel_ticks", "left": 0, "right": 0}, line=9)
 
 
-@pytest.mark.parametrize("change, words", [
-    ({"wheel_base": 0}, "'wheel_base' must be positive"),
-    ({"ticks_per_rev": 0}, "ticks_per_rev"),
-    ({"wheel_radius": float("nan")}, "'wheel_radius' must be a finite number"),
-    ({"initial_covariance": [[1, 0, 0], [0, -1, 0], [0, 0, 1]]}, "positive definite"),
-])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"wheel_base": 0}, "'wheel_base' must be positive"),
+        ({"ticks_per_rev": 0}, "ticks_per_rev"),
+        ({"wheel_radius": float("nan")}, "'wheel_radius' must be a finite number"),
+        ({"initial_covariance": [[1, 0, 0], [0, -1, 0], [0, 0, 1]]}, "positive definite"),
+    ],
+)
 def test_bad_configs(change, words):
     with pytest.raises(InvalidConfig, match=words):
         parse_config({**CONFIG, **change})
@@ -116,7 +133,7 @@ def test_attitude_finds_a_tilt_and_stationarity():
     roll, pitch = math.radians(8), math.radians(-5)
     from scipy.spatial.transform import Rotation
 
-    g = Rotation.from_euler("xyz", [roll, pitch, 0]).inv().apply([0, 0, 9.80665])   # gravity in the body
+    g = Rotation.from_euler("xyz", [roll, pitch, 0]).inv().apply([0, 0, 9.80665])  # gravity in the body
     att, still = Attitude(), StationaryDetector()
     flags = []
     for k in range(400):
@@ -125,4 +142,4 @@ def test_attitude_finds_a_tilt_and_stationarity():
     r, p = att.roll_pitch()
     assert abs(r - roll) < math.radians(0.5) and abs(p - pitch) < math.radians(0.5)
     assert flags[-1] and not flags[0]
-    assert not still.update(np.array([0, 0, 0.5]), g)       # turning: not still
+    assert not still.update(np.array([0, 0, 0.5]), g)  # turning: not still

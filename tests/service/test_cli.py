@@ -10,8 +10,9 @@ from tests.cad.builders import plate_with_holes, to_step
 
 
 def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "cadloc.service.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "cadloc.service.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
 
 
 @pytest.fixture(scope="module")
@@ -30,16 +31,19 @@ def test_features_json(step_file):
     r = run("features", str(step_file), "--json", "--mesh")
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
-    part, = doc["parts"]
+    (part,) = doc["parts"]
     assert part["units"] == "m" and len(part["holes"]) == 4 and part["mesh"]["triangles"]
     assert sorted(round(h["radius"] * 1e3, 6) for h in part["holes"]) == [3.0, 4.0, 4.0, 5.0]
 
 
-@pytest.mark.parametrize("content, words", [
-    (b"", "empty"),
-    (b"\x00\xff" * 500, "not a STEP file"),
-    (b"ISO-10303-21;\nHEADER;\n", "truncated"),
-])
+@pytest.mark.parametrize(
+    "content, words",
+    [
+        (b"", "empty"),
+        (b"\x00\xff" * 500, "not a STEP file"),
+        (b"ISO-10303-21;\nHEADER;\n", "truncated"),
+    ],
+)
 def test_bad_files_give_one_line_and_exit_2(tmp_path, content, words):
     bad = tmp_path / "bad.stp"
     bad.write_bytes(content)

@@ -10,8 +10,9 @@ import pytest
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "cadloc.service.cli", *args], capture_output=True, text=True,
-                          timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "cadloc.service.cli", *args], capture_output=True, text=True, timeout=600
+    )
 
 
 @pytest.fixture(scope="module")
@@ -37,12 +38,15 @@ def test_replay_json_and_evaluate(sim):
     assert "ATE" in table.stdout and "NEES" in table.stdout
 
 
-@pytest.mark.parametrize("line, words", [
-    ('{"t": 1.0, "type": "teleport"}', "unknown measurement type"),
-    ('{"t": 1.0, "type": "pose_fix", "x": NaN, "y": 0, "yaw": 0, "covariance": [[1,0,0],[0,1,0],[0,0,1]]}', "'x'"),
-    ('{"t": 1.0, "type": "marker", "marker_id": 99, "x": 1, "y": 0, "yaw": 0}', "marker 99"),
-    ('not json', "not valid JSON"),
-])
+@pytest.mark.parametrize(
+    "line, words",
+    [
+        ('{"t": 1.0, "type": "teleport"}', "unknown measurement type"),
+        ('{"t": 1.0, "type": "pose_fix", "x": NaN, "y": 0, "yaw": 0, "covariance": [[1,0,0],[0,1,0],[0,0,1]]}', "'x'"),
+        ('{"t": 1.0, "type": "marker", "marker_id": 99, "x": 1, "y": 0, "yaw": 0}', "marker 99"),
+        ("not json", "not valid JSON"),
+    ],
+)
 def test_bad_log_lines_are_named(sim, tmp_path, line, words):
     lines = (sim / "log.jsonl").read_text().splitlines()[:50]
     lines.insert(20, line)
@@ -53,8 +57,9 @@ def test_bad_log_lines_are_named(sim, tmp_path, line, words):
 
 
 def test_zero_wheel_base_config(tmp_path):
-    (tmp_path / "log.jsonl").write_text(json.dumps({"type": "config", "id": "x", "wheel_radius": 0.05,
-                                                    "wheel_base": 0, "ticks_per_rev": 100}) + "\n")
+    (tmp_path / "log.jsonl").write_text(
+        json.dumps({"type": "config", "id": "x", "wheel_radius": 0.05, "wheel_base": 0, "ticks_per_rev": 100}) + "\n"
+    )
     r = run("robot", "replay", str(tmp_path / "log.jsonl"))
     assert r.returncode == 2 and "wheel_base" in r.stderr
 

@@ -34,11 +34,16 @@ def cluster(tmp_path_factory):
     port = _port()
     addr = f"tcp://127.0.0.1:{port}"
     logs = tmp_path_factory.mktemp("dask")
-    sched = subprocess.Popen([exe, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                             stdout=open(logs / "scheduler.log", "w"), stderr=subprocess.STDOUT)
-    worker = subprocess.Popen([exe, "worker", addr, "--nworkers", "1", "--nthreads", "1", "--no-dashboard",
-                               "--local-directory", str(logs)],
-                              stdout=open(logs / "worker.log", "w"), stderr=subprocess.STDOUT)
+    sched = subprocess.Popen(
+        [exe, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+        stdout=open(logs / "scheduler.log", "w"),
+        stderr=subprocess.STDOUT,
+    )
+    worker = subprocess.Popen(
+        [exe, "worker", addr, "--nworkers", "1", "--nthreads", "1", "--no-dashboard", "--local-directory", str(logs)],
+        stdout=open(logs / "worker.log", "w"),
+        stderr=subprocess.STDOUT,
+    )
     try:
         from distributed import Client
 
@@ -63,7 +68,9 @@ def test_a_batch_runs_on_the_dask_cluster(cluster, tmp_path):
     pin = to_step(tmp_path, collared_pin(), name="pin").read_bytes()
     app = create_app(Settings(data_dir=tmp_path / "data", preload_cranfield=False, dask_scheduler=cluster))
     with TestClient(app) as c:
-        jid = c.post("/v1/batches", files=[("files", ("pin.step", pin)), ("files", ("bad.step", b"garbage"))]).json()["job"]
+        jid = c.post("/v1/batches", files=[("files", ("pin.step", pin)), ("files", ("bad.step", b"garbage"))]).json()[
+            "job"
+        ]
         for _ in range(240):
             job = c.get(f"/v1/jobs/{jid}").json()
             if job["status"] in ("done", "failed"):

@@ -18,8 +18,11 @@ def _free_port() -> int:
 
 def test_cadloc_serve_answers_over_http(tmp_path):
     port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "cadloc.service.cli", "serve", "--port", str(port),
-                             "--data", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cadloc.service.cli", "serve", "--port", str(port), "--data", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
     try:
         deadline = time.time() + 180
         while True:
@@ -40,11 +43,19 @@ def test_cadloc_serve_answers_over_http(tmp_path):
 
 
 def test_keys_create_and_serve_refuses_an_open_public_bind(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "cadloc.service.cli", "serve", "--host", "0.0.0.0", "--data",
-                        str(tmp_path)], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "cadloc.service.cli", "serve", "--host", "0.0.0.0", "--data", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2 and "without API keys" in r.stderr
-    k = subprocess.run([sys.executable, "-m", "cadloc.service.cli", "keys", "create", "--scope", "read",
-                        "--data", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    k = subprocess.run(
+        [sys.executable, "-m", "cadloc.service.cli", "keys", "create", "--scope", "read", "--data", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert k.returncode == 0 and k.stdout.startswith("cl_") and "shown once" in k.stderr
     import sqlite3
 
