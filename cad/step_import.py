@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import sys
 import tempfile
 from contextlib import contextmanager
@@ -24,13 +25,17 @@ MM = 1e-3
 
 _MAGIC = b"ISO-10303-21"
 _TRAILER = b"END-ISO-10303-21"
+#: the names XDE makes up for unnamed components when auto-naming is on (it is off while we read)
+_AUTO_NAME = re.compile(r"=>\[[0-9:]*\]")
 
 
 @dataclass
 class StepInstance:
     """One part to extract: a kernel shape in its own frame, placed in the file's world frame.
 
-    `path` is the instance path in the assembly tree ("0" for a lone part, "0/2/1" nested);
+    `path` is the instance path in the assembly tree, component indices joined by "/" ("0" for a lone
+    part, "0/2/1" nested; a lone shape split into its solids adds ":<solid>"). `name` is the instance's
+    own name, else its product's name, made unique in file order (see `unique_names`);
     `placement` is in metres; `shape` is an OCP TopoDS_Shape in kernel units (mm).
     """
 
@@ -102,12 +107,15 @@ def _unit_name(raw: str) -> str:
 
 
 def _label_name(label) -> str:
+    """The label's own name, or "" when it has none (a kernel auto-name such as `=>[0:1:1:2]` is none)."""
     from OCP.TDataStd import TDataStd_Name
 
     attr = TDataStd_Name()
-    if label.FindAttribute(TDataStd_Name.GetID_s(), attr):
-        return attr.Get().ToExtString()
-    return ""
+    # FindAttribute crashes the process on a label without the attribute: ask first.
+    if not label.IsAttribute(TDataStd_Name.GetID_s()) or not label.FindAttribute(TDataStd_Name.GetID_s(), attr):
+        return ""
+    name = attr.Get().ToExtString().strip()
+    return "" if _AUTO_NAME.fullmatch(name) else name
 
 
 def _location_pose(loc) -> Pose:
@@ -182,9 +190,10 @@ def _read_path(path: str, data: bytes, source: str) -> StepDocument:
     lengths, angles, solid_angles = (TColStd_SequenceOfAsciiString() for _ in range(3))
     reader.Reader().FileUnits(lengths, angles, solid_angles)
     units = [lengths.Value(i).ToCString() for i in range(1, lengths.Length() + 1)]
-    if not reader.Transfer(doc):
+    if not _transfer_without_auto_names(reader, doc):
         raise StepReadError(source, "the STEP kernel could not transfer the file's geometry")
 
+    id_names = _unnamed_occurrence_ids(reader)
     shape_tool = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
     free = TDF_LabelSequence()
     shape_tool.GetFreeShapes(free)
@@ -192,21 +201,63 @@ def _read_path(path: str, data: bytes, source: str) -> StepDocument:
     stem = os.path.splitext(os.path.basename(source))[0] or "part"
     instances: list[StepInstance] = []
     for i in range(1, free.Length() + 1):
-        _walk(free.Value(i), None, str(i - 1), "", stem, instances)
+        _walk(free.Value(i), None, str(i - 1), "", stem, id_names, instances)
     if not instances:
         raise NoSolidError(source)
-    _disambiguate_names(instances)
+    for inst, name in zip(instances, unique_names([inst.name for inst in instances]), strict=True):
+        inst.name = name
     return StepDocument(sha, _unit_name(units[0]) if units else "mm", instances)
 
 
-def _walk(label, location, path: str, instance_name: str, stem: str, out: list[StepInstance]) -> None:
-    """Flatten the assembly tree below `label`, composing locations."""
+def _transfer_without_auto_names(reader, doc) -> bool:
+    """Transfer with XDE's auto-naming off, so that an unnamed component or shape stays unnamed
+    (instead of `=>[0:1:1:2]` or `SOLID`) and our naming rule can apply."""
+    from OCP.XCAFDoc import XCAFDoc_ShapeTool
+
+    saved = XCAFDoc_ShapeTool.AutoNaming_s()
+    XCAFDoc_ShapeTool.SetAutoNaming_s(False)
+    try:
+        return bool(reader.Transfer(doc))
+    finally:
+        XCAFDoc_ShapeTool.SetAutoNaming_s(saved)
+
+
+def _unnamed_occurrence_ids(reader) -> set[str]:
+    """The ids of the file's assembly usage occurrences (NAUO) that have neither a description nor a
+    name: the kernel names such an instance by its id (`NAUO3`, `14`), which is no name."""
+    from OCP.StepRepr import StepRepr_NextAssemblyUsageOccurrence
+
+    entities = reader.Reader().StepModel().Entities()
+    entities.SelectType(StepRepr_NextAssemblyUsageOccurrence.get_type_descriptor_s(), True)
+    ids = set()
+    entities.Start()
+    while entities.More():
+        nauo = entities.Value()
+        entities.Next()
+        description = nauo.Description().ToCString() if nauo.HasDescription() else ""
+        if not description.strip() and not nauo.Name().ToCString().strip():
+            ids.add(nauo.Id().ToCString().strip())
+    return ids
+
+
+def _walk(
+    label, location, path: str, own_name: str, product_hint: str, id_names: set[str], out: list[StepInstance]
+) -> None:
+    """Flatten the assembly tree below `label`, composing locations.
+
+    `own_name` is the name of the component that instantiates `label` ("" for none, or when it is
+    only the occurrence's id, one of `id_names`); `product_hint`
+    is the product name to use when `label` has no name of its own: the nearest named assembly above
+    it (XDE models a product whose representation holds unnamed solids as an assembly of them), else
+    the file's stem.
+    """
     from OCP.TDF import TDF_Label, TDF_LabelSequence
     from OCP.TopLoc import TopLoc_Location
     from OCP.XCAFDoc import XCAFDoc_ShapeTool
 
     location = location if location is not None else TopLoc_Location()
     if XCAFDoc_ShapeTool.IsAssembly_s(label):
+        hint = _label_name(label) or product_hint
         components = TDF_LabelSequence()
         XCAFDoc_ShapeTool.GetComponents_s(label, components, False)
         for k in range(1, components.Length() + 1):
@@ -214,10 +265,11 @@ def _walk(label, location, path: str, instance_name: str, stem: str, out: list[S
             ref = TDF_Label()
             XCAFDoc_ShapeTool.GetReferredShape_s(comp, ref)
             loc = location.Multiplied(XCAFDoc_ShapeTool.GetLocation_s(comp))
-            _walk(ref, loc, f"{path}/{k - 1}", _label_name(comp) or _label_name(ref), stem, out)
+            name = _label_name(comp)
+            _walk(ref, loc, f"{path}/{k - 1}", "" if name in id_names else name, hint, id_names, out)
         return
     shape = XCAFDoc_ShapeTool.GetShape_s(label)
-    product = _label_name(label) or stem
+    product = _label_name(label) or product_hint
     # The label's own shape may carry a location of its own: keep the geometry in the product's
     # frame and move that location into the placement.
     own = shape.Location()
@@ -226,19 +278,15 @@ def _walk(label, location, path: str, instance_name: str, stem: str, out: list[S
     solids = _solids(proto)
     if not solids:
         return
-    if instance_name or len(solids) == 1:
+    if own_name or len(solids) == 1:
         out.append(
-            StepInstance(
-                path, instance_name or product, product, _location_pose(placement_loc), proto, _shape_key(proto)
-            )
+            StepInstance(path, own_name or product, product, _location_pose(placement_loc), proto, _shape_key(proto))
         )
         return
-    # A lone shape made of several solids: one part per solid.
+    # A lone shape made of several solids: one part per solid, each named for the product.
     for s, solid in enumerate(solids):
         out.append(
-            StepInstance(
-                f"{path}:{s}", f"{product}#{s}", product, _location_pose(placement_loc), solid, _shape_key(solid)
-            )
+            StepInstance(f"{path}:{s}", product, product, _location_pose(placement_loc), solid, _shape_key(solid))
         )
 
 
@@ -247,10 +295,24 @@ def _shape_key(shape) -> int:
     return shape.TShape().__hash__()
 
 
-def _disambiguate_names(instances: list[StepInstance]) -> None:
-    seen: dict[str, int] = {}
-    for inst in instances:
-        seen[inst.name] = seen.get(inst.name, 0) + 1
-    for inst in instances:
-        if seen[inst.name] > 1:
-            inst.name = f"{inst.name}@{inst.path}"
+def unique_names(names: list[str]) -> list[str]:
+    """Make names unique in order: the first of a name keeps it, its repeats get `_2`, `_3`, ...
+
+    A suffixed name never takes a name that occurs in `names` itself (it skips to the next number),
+    so `["bolt", "bolt", "bolt_2"]` gives `["bolt", "bolt_3", "bolt_2"]`.
+    """
+    taken = set(names)
+    seen: set[str] = set()
+    out = []
+    for name in names:
+        if name not in seen:
+            seen.add(name)
+            out.append(name)
+            continue
+        k = 2
+        while f"{name}_{k}" in taken:
+            k += 1
+        unique = f"{name}_{k}"
+        taken.add(unique)
+        out.append(unique)
+    return out

@@ -120,6 +120,8 @@ def test_nist_file(name):
     size = float(np.linalg.norm(np.ptp(np.vstack([np.vstack(p.outline) for p in pf.planes]), axis=0)))
     assert 0.01 < size < 2.0  # metres: these are parts of a few cm to a few dm
     assert pf.mass.volume > 0
+    # no kernel auto-names (`=>[0:1:1:2]`, `SOLID`): the unnamed instance takes its product's name
+    assert pf.name == pf.product and pf.product not in ("", "SOLID") and "=>" not in pf.name
     for h in pf.holes:
         assert 0 < h.radius < size and 0 < h.depth <= size
         assert len(h.openings) == (2 if h.through else 1)

@@ -6,6 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.features import ExtractOptions, extract_step_bytes
 from cadloc.cad.model import Pose
+from cadloc.cad.step_import import unique_names
 
 from .builders import features_of, plate_with_holes, to_step
 
@@ -81,6 +82,60 @@ def test_nested_subassemblies_are_flattened_with_composed_placements(tmp_path):
     assert by["block"].id.endswith(":0/0/0")
 
 
+def test_nested_repeats_are_named_in_file_order(tmp_path):
+    import cadquery as cq
+
+    def sub(name):
+        a = cq.Assembly(name=name)
+        a.add(cq.Workplane().box(10, 20, 30), name="bolt", loc=cq.Location((100, 0, 0)))
+        a.add(cq.Workplane().box(5, 5, 5), name="nut", loc=cq.Location((0, 0, 50)))
+        return a
+
+    top = cq.Assembly(name="top")
+    top.add(sub("subA"), name="subA", loc=cq.Location((0, 0, 10)))
+    top.add(sub("subB"), name="subB", loc=cq.Location((0, 200, 10)))
+    top.add(cq.Workplane().cylinder(40, 5), name="cyl")
+    path = tmp_path / "nested2.step"
+    top.export(str(path))
+    parts = extract_step_bytes(path.read_bytes(), path.name, ExtractOptions(mesh=False))
+    assert [(p.name, p.product) for p in parts] == [
+        ("bolt", "bolt"),
+        ("nut", "nut"),
+        ("bolt_2", "bolt"),
+        ("nut_2", "nut"),
+        ("cyl", "cyl"),
+    ]
+    assert [tuple(np.round(p.placement.position / MM, 9)) for p in parts[:4]] == [
+        (100, 0, 10),
+        (0, 0, 60),
+        (100, 200, 10),
+        (0, 200, 60),
+    ]
+
+
+def test_unnamed_instances_take_their_products_name(tmp_path):
+    from build123d import Box, Cylinder
+
+    instances = [
+        ("", "plate", Pose.identity()),
+        ("", "pin", Pose([0.05, 0, 0], [0, 0, 0, 1])),
+        ("", "pin", Pose([-0.05, 0, 0], [0, 0, 0, 1])),
+        ("pin_2", "pin", Pose([0, 0.05, 0], [0, 0, 0, 1])),  # a name of its own that a repeat must not take
+    ]
+    path = to_step(tmp_path, {"plate": Box(80, 40, 10), "pin": Cylinder(3, 30)}, name="asm", instances=instances)
+    parts = extract_step_bytes(path.read_bytes(), path.name, ExtractOptions(mesh=False))
+    assert [p.name for p in parts] == ["plate", "pin", "pin_3", "pin_2"]
+    assert [p.product for p in parts] == ["plate", "pin", "pin", "pin"]
+    assert not any("=>" in p.name for p in parts)
+
+
+def test_unique_names_rule():
+    assert unique_names([]) == []
+    assert unique_names(["a", "b", "a", "a", "b"]) == ["a", "b", "a_2", "a_3", "b_2"]
+    assert unique_names(["bolt", "bolt", "bolt_2"]) == ["bolt", "bolt_3", "bolt_2"]
+    assert unique_names(["x_2", "x", "x"]) == ["x_2", "x", "x_3"]
+
+
 def test_lone_shape_with_several_solids_gives_one_part_per_solid(tmp_path):
     from build123d import Box, Compound, Location
 
@@ -91,6 +146,7 @@ def test_lone_shape_with_several_solids_gives_one_part_per_solid(tmp_path):
     )
     assert sorted(round(p.mass.volume / MM**3) for p in parts) == [125, 1000]
     assert len({p.id for p in parts}) == 2
+    assert [p.name for p in parts] == ["two", "two_2"] and {p.product for p in parts} == {"two"}
 
 
 def test_mesh_is_closed_and_in_metres(tmp_path):
