@@ -5,6 +5,7 @@ Runs in the calling process; `cad.sandbox` runs the same in a child process with
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,18 @@ from .prisms import Ring, chamfer_faces, prism_rings
 from .revolution import Segment, revolution_segments
 from .step_import import StepDocument, StepInstance, read_step_bytes
 from .symmetry import symmetry
+
+#: every part id matches this: URL-safe (RFC 3986 unreserved characters and ":"), at most 128 long
+PART_ID_PATTERN = re.compile(r"^[A-Za-z0-9._:~-]{1,128}$")
+
+
+def part_id(sha256: str, path: str) -> str:
+    """A part's id: the first 16 hex digits of its file's SHA-256, ":", and its instance path
+    ("0", "0.2.1", "0:1" for the second solid of a lone shape), e.g. `3f2a9c0d4e5b6a71:0.2.1`."""
+    pid = f"{sha256[:16]}:{path}"
+    if not PART_ID_PATTERN.match(pid):
+        raise ValueError(f"part id {pid!r} is not URL-safe or longer than 128 characters")
+    return pid
 
 
 @dataclass(frozen=True)
@@ -69,7 +82,7 @@ def _instance_features(proto: PartFeatures, inst: StepInstance, doc: StepDocumen
 
     return replace(
         proto,
-        id=f"{doc.sha256[:16]}:{inst.path}",
+        id=part_id(doc.sha256, inst.path),
         name=inst.name,
         product=inst.product,
         source_units=doc.source_units,

@@ -33,8 +33,8 @@ _AUTO_NAME = re.compile(r"=>\[[0-9:]*\]")
 class StepInstance:
     """One part to extract: a kernel shape in its own frame, placed in the file's world frame.
 
-    `path` is the instance path in the assembly tree, component indices joined by "/" ("0" for a lone
-    part, "0/2/1" nested; a lone shape split into its solids adds ":<solid>"). `name` is the instance's
+    `path` is the instance path in the assembly tree, component indices joined by "." ("0" for a lone
+    part, "0.2.1" nested; a lone shape split into its solids adds ":<solid>"). `name` is the instance's
     own name, else its product's name, made unique in file order (see `unique_names`);
     `placement` is in metres; `shape` is an OCP TopoDS_Shape in kernel units (mm).
     """
@@ -266,7 +266,7 @@ def _walk(
             XCAFDoc_ShapeTool.GetReferredShape_s(comp, ref)
             loc = location.Multiplied(XCAFDoc_ShapeTool.GetLocation_s(comp))
             name = _label_name(comp)
-            _walk(ref, loc, f"{path}/{k - 1}", "" if name in id_names else name, hint, id_names, out)
+            _walk(ref, loc, f"{path}.{k - 1}", "" if name in id_names else name, hint, id_names, out)
         return
     shape = XCAFDoc_ShapeTool.GetShape_s(label)
     product = _label_name(label) or product_hint

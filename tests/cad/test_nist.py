@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cadloc.cad.features import ExtractOptions, extract_step_bytes
+from cadloc.cad.features import PART_ID_PATTERN, ExtractOptions, extract_step_bytes
 
 NIST = Path(__file__).resolve().parents[3] / "shared" / "data" / "nist"
 
@@ -122,6 +122,7 @@ def test_nist_file(name):
     assert pf.mass.volume > 0
     # no kernel auto-names (`=>[0:1:1:2]`, `SOLID`): the unnamed instance takes its product's name
     assert pf.name == pf.product and pf.product not in ("", "SOLID") and "=>" not in pf.name
+    assert PART_ID_PATTERN.match(pf.id) and "/" not in pf.id
     for h in pf.holes:
         assert 0 < h.radius < size and 0 < h.depth <= size
         assert len(h.openings) == (2 if h.through else 1)

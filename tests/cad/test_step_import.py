@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from cadloc.cad.features import ExtractOptions, extract_step_bytes
+from cadloc.cad.features import PART_ID_PATTERN, ExtractOptions, extract_step_bytes
 from cadloc.cad.model import Pose
 from cadloc.cad.step_import import unique_names
 
@@ -79,7 +79,8 @@ def test_nested_subassemblies_are_flattened_with_composed_placements(tmp_path):
     assert by["block"].placement.position == pytest.approx([0, 0.1, 0.01], abs=1e-9)
     assert by["block"].mass.volume == pytest.approx(10 * 20 * 30 * MM**3, rel=1e-9)
     assert by["cyl"].placement.position == pytest.approx([0, 0.05, 0], abs=1e-9)
-    assert by["block"].id.endswith(":0/0/0")
+    assert by["block"].id.endswith(":0.0.0")
+    assert all(PART_ID_PATTERN.match(p.id) for p in parts)
 
 
 def test_nested_repeats_are_named_in_file_order(tmp_path):
@@ -98,6 +99,7 @@ def test_nested_repeats_are_named_in_file_order(tmp_path):
     path = tmp_path / "nested2.step"
     top.export(str(path))
     parts = extract_step_bytes(path.read_bytes(), path.name, ExtractOptions(mesh=False))
+    assert [p.id.split(":", 1)[1] for p in parts] == ["0.0.0", "0.0.1", "0.1.0", "0.1.1", "0.2"]
     assert [(p.name, p.product) for p in parts] == [
         ("bolt", "bolt"),
         ("nut", "nut"),
@@ -146,6 +148,7 @@ def test_lone_shape_with_several_solids_gives_one_part_per_solid(tmp_path):
     )
     assert sorted(round(p.mass.volume / MM**3) for p in parts) == [125, 1000]
     assert len({p.id for p in parts}) == 2
+    assert [p.id.split(":", 1)[1] for p in parts] == ["0:0", "0:1"]
     assert [p.name for p in parts] == ["two", "two_2"] and {p.product for p in parts} == {"two"}
 
 
@@ -157,3 +160,13 @@ def test_mesh_is_closed_and_in_metres(tmp_path):
     assert m.is_watertight
     assert m.volume == pytest.approx(pf.mass.volume, rel=2e-3)
     assert np.ptp(pf.mesh.vertices[:, 0]) == pytest.approx(0.1, abs=1e-9)
+
+
+def test_part_ids_are_url_safe_or_refused():
+    from cadloc.cad.features import part_id
+
+    assert part_id("ab" * 32, "0.2.1") == "abababababababab:0.2.1"
+    with pytest.raises(ValueError, match="URL-safe"):
+        part_id("ab" * 32, "0/2/1")
+    with pytest.raises(ValueError, match="128"):
+        part_id("ab" * 32, ".".join(["7"] * 60))
