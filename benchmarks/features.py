@@ -5,7 +5,7 @@ Transfer, nothing else), our full feature extraction (read included, mesh exclud
 alone, each the best of --repeat runs in this process. The target: extraction adds at most 25% to the
 bare read on the largest files, i.e. bare / ours >= 0.8.
 
-    .venv/bin/python benchmarks/features.py [--repeat 3] [--dir ../shared/data/nist]
+    .venv/bin/python benchmarks/features.py [--repeat 3] [--dir tests/data/nist]
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def best(fn, repeat: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--dir", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "nist"))
+    ap.add_argument("--dir", default=str(Path(__file__).resolve().parents[1] / "tests" / "data" / "nist"))
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     files = sorted(Path(args.dir).glob("*.stp"))

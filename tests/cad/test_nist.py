@@ -1,4 +1,4 @@
-"""The NIST MBE PMI test models (../shared/data/nist): real CAD from real exporters.
+"""The NIST MBE PMI test models (tests/data/nist, public domain): real CAD from real exporters.
 
 These files have no machine-readable ground truth. The table below is a *regression record* of what
 our extraction finds (holes grouped by diameter in mm, through holes, polygonal holes, pegs, plane
@@ -17,7 +17,7 @@ import pytest
 
 from cadloc.cad.features import PART_ID_PATTERN, ExtractOptions, extract_step_bytes
 
-NIST = Path(__file__).resolve().parents[3] / "shared" / "data" / "nist"
+NIST = Path(__file__).resolve().parents[1] / "data" / "nist"
 
 RECORDED = {
     "nist_ctc_01_asme1_rd.stp": {
@@ -103,15 +103,15 @@ RECORDED = {
     "nist_ftc_11_asme1_rb.stp": {"units": "mm", "holes": {"32.00": 1}, "through": 1, "poly": 0, "pegs": 1, "planes": 2},
 }
 
-pytestmark = pytest.mark.skipif(not NIST.is_dir(), reason=f"the NIST corpus is not at {NIST}")
-
 
 def test_corpus_is_the_pinned_one():
     sums = dict(line.split()[::-1] for line in (NIST / "SHA256SUMS").read_text().splitlines() if line.strip())
+    assert sorted(sums) == sorted(RECORDED) == sorted(p.name for p in NIST.glob("*.stp"))
     for name in RECORDED:
         assert hashlib.sha256((NIST / name).read_bytes()).hexdigest() == sums[name]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(RECORDED))
 def test_nist_file(name):
     data = (NIST / name).read_bytes()
