@@ -46,12 +46,12 @@ def spin(
 
 def compose(a: Pose, b: Pose) -> Pose:
     """a * b: b expressed in a's frame, mapped to the frame a is expressed in."""
-    return Pose(a.position + a.rotation.apply(b.position), (a.rotation * b.rotation).as_quat())
+    return Pose(a.position + a.rotation.apply(np.array(b.position)), (a.rotation * b.rotation).as_quat())
 
 
 def inverse(a: Pose) -> Pose:
     inv = a.rotation.inv()
-    return Pose(-inv.apply(a.position), inv.as_quat())
+    return Pose(-inv.apply(np.array(a.position)), inv.as_quat())
 
 
 def angle_between(r1: Rotation, r2: Rotation) -> np.ndarray:

@@ -90,10 +90,10 @@ class PartGeometry:
         self.normals = np.array([p.normal for p in f.planes]).reshape(-1, 3)
         self.points = np.array([p.point for p in f.planes]).reshape(-1, 3)
         self.areas = np.array([p.area for p in f.planes])
-        self.com = np.asarray(f.mass.center_of_mass, float)
+        self.com = np.array(f.mass.center_of_mass, float)
         self.axes = _axis_features(f)
         sym = f.symmetry
-        self.sym_center = np.asarray(sym.center, float)
+        self.sym_center = np.array(sym.center, float)
         self.sym_rotations = Rotation.from_quat(sym.rotations) if len(sym.rotations) else Rotation.identity(1)
         if self.sym_rotations.single:
             self.sym_rotations = Rotation.concatenate([self.sym_rotations])
@@ -130,43 +130,65 @@ class PartGeometry:
 def _axis_features(f: PartFeatures) -> list[AxisFeature]:
     out = []
     for h in f.holes:
-        out.append(AxisFeature(h.id, "hole", "round", h.axis.point, h.axis.direction, -h.depth, 0.0, radius=h.radius))
+        out.append(
+            AxisFeature(
+                h.id,
+                "hole",
+                "round",
+                np.array(h.axis.point),
+                np.array(h.axis.direction),
+                -h.depth,
+                0.0,
+                radius=h.radius,
+            )
+        )
     for h in f.polygonal_holes:
         out.append(
             AxisFeature(
                 h.id,
                 "hole",
                 "polygon",
-                h.axis.point,
-                h.axis.direction,
+                np.array(h.axis.point),
+                np.array(h.axis.direction),
                 -h.depth,
                 0.0,
                 width=h.width,
                 height=h.height,
                 sides=h.sides,
                 corner_radius=h.corner_radius,
-                x_dir=h.x_dir,
+                x_dir=np.array(h.x_dir),
             )
         )
     for g in f.pegs:
         half = 0.5 * g.length
         if g.shape == "round":
-            out.append(AxisFeature(g.id, "peg", "round", g.axis.point, g.axis.direction, -half, half, radius=g.radius))
+            out.append(
+                AxisFeature(
+                    g.id,
+                    "peg",
+                    "round",
+                    np.array(g.axis.point),
+                    np.array(g.axis.direction),
+                    -half,
+                    half,
+                    radius=g.radius,
+                )
+            )
         else:
             out.append(
                 AxisFeature(
                     g.id,
                     "peg",
                     "polygon",
-                    g.axis.point,
-                    g.axis.direction,
+                    np.array(g.axis.point),
+                    np.array(g.axis.direction),
                     -half,
                     half,
                     width=g.width,
                     height=g.height,
                     sides=g.sides or 4,
                     corner_radius=g.corner_radius or 0.0,
-                    x_dir=g.x_dir,
+                    x_dir=None if g.x_dir is None else np.array(g.x_dir),
                 )
             )
     return out

@@ -96,7 +96,7 @@ def test_pins_in_a_plate_and_a_bracket_over_them(parts):
         ("pin_b", "plane"),
     }
     rel = b.relative_pose  # in pin_a's frame: 30 mm right of its axis, 12 mm up
-    assert np.allclose(c.parts["pin_a"].pose.rotation.apply(rel.position), [0.03, 0, 0.012], atol=1e-9)
+    assert np.allclose(c.parts["pin_a"].pose.rotation.apply(np.array(rel.position)), [0.03, 0, 0.012], atol=1e-9)
 
 
 def test_square_peg_in_a_square_hole(parts):

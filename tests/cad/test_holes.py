@@ -115,15 +115,15 @@ def test_holes_on_an_arbitrarily_rotated_part(tmp_path):
     assert pf.placement.position == pytest.approx([0, 0, 0])
     assert len(pf.holes) == len(ref.holes) == 4
     for h in ref.holes:
-        expect_p = rot.apply(h.axis.point) + shift * MM
+        expect_p = rot.apply(np.array(h.axis.point)) + shift * MM
         match = [g for g in pf.holes if np.allclose(g.axis.point, expect_p, atol=1e-6)]
         assert len(match) == 1
         g = match[0]
-        assert g.axis.direction == pytest.approx(rot.apply(h.axis.direction), abs=1e-6)
+        assert g.axis.direction == pytest.approx(rot.apply(np.array(h.axis.direction)), abs=1e-6)
         assert (g.radius, g.depth, g.through) == (pytest.approx(h.radius), pytest.approx(h.depth), h.through)
     assert sorted((round(h.width / MM, 6), h.through) for h in pf.polygonal_holes) == [(10.0, True), (12.0, False)]
     assert pf.mass.volume == pytest.approx(ref.mass.volume, rel=1e-9)
-    assert pf.mass.center_of_mass == pytest.approx(rot.apply(ref.mass.center_of_mass) + shift * MM, abs=1e-9)
+    assert pf.mass.center_of_mass == pytest.approx(rot.apply(np.array(ref.mass.center_of_mass)) + shift * MM, abs=1e-9)
 
 
 def test_a_located_part_keeps_its_own_frame_and_gets_a_placement(tmp_path):
