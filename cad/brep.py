@@ -8,10 +8,50 @@ B-spline faces that are in fact planes, cylinders or cones are recognised as suc
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Literal
 
 import numpy as np
+from OCP.Bnd import Bnd_Box
+from OCP.BRep import BRep_Tool
+from OCP.BRepAdaptor import BRepAdaptor_Curve, BRepAdaptor_Curve2d, BRepAdaptor_Surface
+from OCP.BRepBndLib import BRepBndLib
+from OCP.BRepLProp import BRepLProp_SLProps
+from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
+from OCP.GCPnts import GCPnts_QuasiUniformDeflection
+from OCP.GeomAbs import (
+    GeomAbs_BezierSurface,
+    GeomAbs_BSplineCurve,
+    GeomAbs_BSplineSurface,
+    GeomAbs_Circle,
+    GeomAbs_CN,
+    GeomAbs_Cone,
+    GeomAbs_Cylinder,
+    GeomAbs_Line,
+    GeomAbs_OffsetSurface,
+    GeomAbs_Plane,
+    GeomAbs_Sphere,
+    GeomAbs_SurfaceOfRevolution,
+    GeomAbs_Torus,
+)
+from OCP.GeomAdaptor import GeomAdaptor_Surface
+from OCP.GeomConvert import GeomConvert_SurfToAnaSurf
+from OCP.GeomLib import GeomLib_IsPlanarSurface
+from OCP.gp import gp_Pnt, gp_Pnt2d, gp_Vec, gp_Vec2d
+from OCP.TColStd import TColStd_Array1OfReal
+from OCP.TopAbs import TopAbs_FACE, TopAbs_FORWARD, TopAbs_REVERSED, TopAbs_WIRE
+from OCP.TopExp import TopExp_Explorer
+from OCP.TopoDS import TopoDS
+from OCP.TopTools import TopTools_IndexedMapOfShape
 
+from .bspline import curve as bspline_curve
+from .integrals import N_TERMS, BSplineSurface, FaceBoundary, Frame, face_integrals, gauss
 from .step_import import MM
+
+#: what a face's surface is, once B-spline faces that are analytic are recognised
+FaceKind = Literal["plane", "cylinder", "cone", "torus", "sphere", "revolution", "other"]
+#: what an edge's curve is ("line" also for a straight B-spline; "degenerate": a point, at a pole)
+EdgeKind = Literal["line", "circle", "other", "degenerate"]
 
 # Tolerances for recognising analytic surfaces inside B-spline faces (kernel units, mm).
 _ANALYTIC_TOL_MM = 1e-4
@@ -20,11 +60,11 @@ _CIRCLE_STEP = np.pi / 18.0  # boundary sampling of circular edges
 
 @dataclass
 class EdgeRec:
-    """A B-rep edge: `kind` "line" | "circle" | "other", sample `points` (k, 3) in edge order (m),
-    `direction` (3,) for lines, `faces` the indices of the faces it bounds."""
+    """A B-rep edge: `kind`, sample `points` (k, 3) in edge order (m), `direction` (3,) for lines,
+    `center`, `axis`, `radius` for circles, `faces` the indices of the faces it bounds."""
 
     index: int
-    kind: str
+    kind: EdgeKind
     points: np.ndarray
     direction: np.ndarray | None = None
     center: np.ndarray | None = None
@@ -46,15 +86,15 @@ class LoopRec:
 class FaceRec:
     """A B-rep face with its surface recognised.
 
-    `kind`: "plane" | "cylinder" | "cone" | "torus" | "sphere" | "revolution" | "other".
-    `normal`: outward unit normal at `sample` (3,); for planes the plane's outward normal.
-    For cylinders, cones, tori and revolution surfaces `axis_point` / `axis_dir` give the axis,
-    `radius` the cylinder radius (or cone reference radius), `half_angle` the cone's semi-angle, and
-    `concave` is True when the material is outside the surface (a hole wall rather than a pin).
+    `normal`: outward unit normal at `sample` (3,); for planes the plane's outward normal. `area` (m^2)
+    and `centroid` (3,) come from the face integrals (`cad.integrals`). For cylinders, cones, tori and
+    revolution surfaces `axis_point` / `axis_dir` give the axis, `radius` the cylinder radius (or cone
+    reference radius, or torus major radius), `half_angle` the cone's semi-angle, and `concave` is True
+    when the material is outside the surface (a hole wall rather than a pin).
     """
 
     index: int
-    kind: str
+    kind: FaceKind
     area: float
     centroid: np.ndarray
     sample: np.ndarray
@@ -67,45 +107,45 @@ class FaceRec:
     apex: np.ndarray | None = None
     concave: bool | None = None
 
-    @property
+    @cached_property
     def boundary(self) -> np.ndarray:
-        """All boundary sample points, (k, 3)."""
+        """All boundary sample points, (k, 3) (computed once: the loops do not change)."""
         pts = [lp.points for lp in self.loops if len(lp.points)]
         return np.vstack(pts) if pts else np.zeros((0, 3))
 
 
 @dataclass
 class BrepRecords:
+    """A part's faces and edges as plain data. `integrals` (n_faces, N_TERMS) are the face integrals
+    of `cad.integrals` in kernel units (mm) about `reference` (3,, mm), from which `cad.mass` takes
+    the volume properties."""
+
     faces: list[FaceRec]
     edges: list[EdgeRec]
     size: float  # bounding-box diagonal (m)
     bbox: np.ndarray  # (2, 3) min, max (m)
+    integrals: np.ndarray = field(default_factory=lambda: np.zeros((0, N_TERMS)))
+    reference: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 def _pnt(p) -> np.ndarray:
-    return np.array([p.X(), p.Y(), p.Z()])
+    return np.array(p.Coord())
 
 
 def _dir(d) -> np.ndarray:
-    return np.array([d.X(), d.Y(), d.Z()])
+    return np.array(d.Coord())
 
 
 class _EdgeSampler:
     """Samples each edge once; lines by their ends, circles analytically, others by deflection."""
 
     def __init__(self, deflection_mm: float) -> None:
-        from OCP.TopTools import TopTools_IndexedMapOfShape
-
         self.map = TopTools_IndexedMapOfShape()
         self.records: dict[int, EdgeRec] = {}
         self.deflection = deflection_mm
+        self.analytic: set[int] = set()  # edges whose curve is a line or a circle (not merely close to one)
 
     def record(self, edge) -> EdgeRec:
-        from OCP.BRep import BRep_Tool
-        from OCP.BRepAdaptor import BRepAdaptor_Curve
-        from OCP.GCPnts import GCPnts_QuasiUniformDeflection
-        from OCP.GeomAbs import GeomAbs_Circle, GeomAbs_Line
-
         idx = self.map.FindIndex(edge)
         if idx == 0:
             idx = self.map.Add(edge)
@@ -120,10 +160,11 @@ class _EdgeSampler:
         t0, t1 = curve.FirstParameter(), curve.LastParameter()
         ctype = curve.GetType()
         if ctype == GeomAbs_Line:
-            pts = np.array([_pnt(curve.Value(t0)), _pnt(curve.Value(t1))]) * MM
+            pts = np.array([curve.Value(t0).Coord(), curve.Value(t1).Coord()]) * MM
             d = pts[1] - pts[0]
             n = np.linalg.norm(d)
             rec = EdgeRec(idx, "line", pts, direction=d / n if n > 0 else None)
+            self.analytic.add(idx)
         elif ctype == GeomAbs_Circle:
             circ = curve.Circle()
             k = max(2, int(np.ceil((t1 - t0) / _CIRCLE_STEP)) + 1)
@@ -133,14 +174,14 @@ class _EdgeSampler:
             xd, yd = _dir(pos.XDirection()), _dir(pos.YDirection())
             r = circ.Radius()
             pts = (c + r * (np.cos(ts)[:, None] * xd + np.sin(ts)[:, None] * yd)) * MM
-            # The adaptor may carry the edge's location: evaluate the ends to stay exact.
             rec = EdgeRec(idx, "circle", pts, center=c * MM, axis=_dir(pos.Direction()), radius=r * MM)
+            self.analytic.add(idx)
         else:
             sampler = GCPnts_QuasiUniformDeflection(curve, self.deflection, t0, t1)
             if sampler.IsDone() and sampler.NbPoints() >= 2:
-                pts = np.array([_pnt(sampler.Value(i)) for i in range(1, sampler.NbPoints() + 1)]) * MM
+                pts = np.array([sampler.Value(i).Coord() for i in range(1, sampler.NbPoints() + 1)]) * MM
             else:
-                pts = np.array([_pnt(curve.Value(t)) for t in np.linspace(t0, t1, 9)]) * MM
+                pts = np.array([curve.Value(t).Coord() for t in np.linspace(t0, t1, 9)]) * MM
             chord = pts[-1] - pts[0]
             length = np.linalg.norm(chord)
             if length > 0 and _collinear(pts, pts[0], chord / length):
@@ -157,20 +198,248 @@ def _collinear(pts: np.ndarray, origin: np.ndarray, direction: np.ndarray, tol: 
     return bool(np.all(np.linalg.norm(r - np.outer(r @ direction, direction), axis=1) < tol))
 
 
-def _wire_loop(wire, face, sampler: _EdgeSampler, outer: bool) -> LoopRec:
-    from OCP.BRepTools import BRepTools_WireExplorer
-    from OCP.TopAbs import TopAbs_REVERSED
+class _UVBoundary:
+    """Gauss-Legendre nodes on a face's boundary in its parameter space (u, v, du, dv), from its pcurves.
 
+    Lines are integrated from their ends, circles from their analytic form, B-spline pcurves in numpy
+    one polynomial piece at a time, other pcurves by the kernel. `planar` faces need fewer nodes on
+    lines (the integrands are polynomials there)."""
+
+    _QUARTER = 0.5 * np.pi
+
+    #: nodes on a straight pcurve: F is a polynomial of degree 4 at most along one on a plane,
+    #: cylinder or cone; trigonometric on spheres and tori (per quarter turn); free-form elsewhere
+    _LINE_NODES = {"plane": 3, "cylinder": 3, "cone": 3, "sphere": 10, "torus": 10, "bspline": 10, "kernel": 10}
+
+    def __init__(self, kind: str, breaks_u: np.ndarray, breaks_v: np.ndarray) -> None:
+        self.line_nodes = gauss(self._LINE_NODES[kind])
+        self.straight_kinds = _STRAIGHT_ON.get(kind, ())
+        self.span_nodes = 8  # per smooth piece of a free-form pcurve
+        self.breaks = (breaks_u, breaks_v)  # the surface's knots: pcurves are cut where they cross one
+        self.lines: list[tuple[float, float, float, float]] = []  # u0, v0, u1, v1 in travel order
+        self.nodes: list[np.ndarray] = []  # (k, 4): u, v, du, dv (weights included)
+        self.ends: list[tuple[float, float, float, float]] = []  # each pcurve's start and end, in travel order
+        self.free_form = False  # a pcurve other than a line or circle: its ends may leave gaps
+        self._p, self._d = gp_Pnt2d(), gp_Vec2d()
+
+    def add(self, edge, face, reverse: bool, straight: bool = False) -> None:
+        """One pcurve of the face; `straight` when it is known to be a line in (u, v) (a line on a
+        plane, a generator or a parallel circle of a cylinder or cone), whatever the kernel stores."""
+        curve = BRepAdaptor_Curve2d(edge, face)
+        t0, t1 = curve.FirstParameter(), curve.LastParameter()
+        (ua, va), (ub, vb) = curve.Value(t0).Coord(), curve.Value(t1).Coord()
+        self.ends.append((ub, vb, ua, va) if reverse else (ua, va, ub, vb))
+        if straight:
+            self.lines.append(self.ends[-1])
+            return
+        ctype = curve.GetType()
+        if ctype == GeomAbs_Line:
+            self.lines.append(self.ends[-1])
+            return
+        if ctype == GeomAbs_Circle:
+            circ = curve.Circle()
+            c = np.array(circ.Location().Coord())
+            xd, yd = np.array(circ.XAxis().Direction().Coord()), np.array(circ.YAxis().Direction().Coord())
+            r = circ.Radius()
+            pieces = max(1, int(np.ceil((t1 - t0) / self._QUARTER)))
+            t, w = _span_nodes(np.linspace(t0, t1, pieces + 1), 10)
+            cos, sin = np.cos(t)[:, None], np.sin(t)[:, None]
+            uvd = np.column_stack([c + r * (cos * xd + sin * yd), r * (-sin * xd + cos * yd)])
+        else:
+            bspline = curve.BSpline() if ctype == GeomAbs_BSplineCurve else None
+            if bspline is not None and _straight(bspline):
+                self.lines.append(self.ends[-1])  # a line written as a B-spline: only its ends matter
+                return
+            self.free_form = True
+            if bspline is not None and not bspline.IsPeriodic():
+                t, w, uvd = _bspline_nodes(bspline, t0, t1, self.breaks, self.span_nodes)
+            else:
+                n_int = curve.NbIntervals(GeomAbs_CN)
+                knots = TColStd_Array1OfReal(1, n_int + 1)
+                curve.Intervals(knots, GeomAbs_CN)
+                bounds = [knots.Value(i) for i in range(1, n_int + 2)]
+                if bspline is not None:  # periodic: its knots, in and beyond the first period
+                    period = bspline.LastParameter() - bspline.FirstParameter()
+                    k = np.array([bspline.Knot(i) for i in range(1, bspline.NbKnots() + 1)])
+                    k = np.concatenate([k + j * period for j in range(-2, 3)])
+                    bounds += k[(k > t0) & (k < t1)].tolist()
+                bounds = np.unique(bounds)
+                if len(self.breaks[0]) or len(self.breaks[1]):
+
+                    def points(ts: np.ndarray) -> np.ndarray:
+                        return np.array([curve.Value(float(x)).Coord() for x in ts]).reshape(-1, 2)
+
+                    bounds = np.unique(np.concatenate([bounds, _crossings(points, bounds, self.breaks)]))
+                t, w = _span_nodes(bounds, 12)
+                uvd = np.empty((len(t), 4))
+                p, d = self._p, self._d
+                for i, ti in enumerate(t):
+                    curve.D1(float(ti), p, d)
+                    uvd[i] = (p.X(), p.Y(), d.X(), d.Y())
+        uvd[:, 2:] *= (-w if reverse else w)[:, None]
+        self.nodes.append(uvd)
+
+    def arrays(
+        self, angular_u: bool, angular_v: bool, inner_v: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """All nodes (u, v, du, dv). Lines that sweep an angle are split in quarter turns, and lines
+        are cut where they cross a surface knot (`breaks_u`, `breaks_v`)."""
+        parts = list(self.nodes)
+        if self.free_form:
+            self.lines.extend(self._gaps())
+        if self.lines:
+            seg = np.array(self.lines)
+            d = seg[:, 2:] - seg[:, :2]
+            # A line along the inner parameter adds nothing (its measure, dv or du, is zero).
+            moving = d[:, 0] != 0 if inner_v else d[:, 1] != 0
+            seg, d = seg[moving], d[moving]
+            span = np.zeros(len(seg))
+            if angular_u:
+                span = np.maximum(span, np.abs(d[:, 0]))
+            if angular_v:
+                span = np.maximum(span, np.abs(d[:, 1]))
+            pieces = np.maximum(1, np.ceil(span / self._QUARTER - 1e-9)).astype(int)
+            crossing = np.zeros(len(seg), dtype=bool)
+            for k, knots in enumerate(self.breaks):
+                if len(knots):
+                    lo = np.minimum(seg[:, k], seg[:, k + 2])
+                    hi = np.maximum(seg[:, k], seg[:, k + 2])
+                    crossing |= ((knots[None, :] > lo[:, None]) & (knots[None, :] < hi[:, None])).any(axis=1)
+            x, w = self.line_nodes
+            simple = (pieces == 1) & ~crossing
+            if simple.any():  # one piece each: all at once
+                sd, s0 = d[simple], seg[simple, :2]
+                pts = s0[:, None, :] + x[None, :, None] * sd[:, None, :]
+                der = w[None, :, None] * sd[:, None, :]
+                parts.append(np.concatenate([pts, der], axis=2).reshape(-1, 4))
+            for i in np.flatnonzero(~simple):
+                cuts = [np.linspace(0.0, 1.0, pieces[i] + 1)]
+                for k, knots in enumerate(self.breaks):
+                    if len(knots) and d[i, k] != 0:
+                        f = (knots - seg[i, k]) / d[i, k]
+                        cuts.append(f[(f > 0) & (f < 1)])
+                t, wt = _span_nodes(np.unique(np.concatenate(cuts)), len(x))
+                pts = seg[i, :2] + t[:, None] * d[i]
+                parts.append(np.column_stack([pts, wt[:, None] * d[i]]))
+        if not parts:
+            return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
+        a = np.vstack(parts)
+        return a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+
+    def _gaps(self) -> list[tuple[float, float, float, float]]:
+        """Straight closures from each pcurve's end to the nearest start: free-form pcurves meet only
+        within the vertices' tolerance, and Green's theorem wants closed loops."""
+        ends = np.array(self.ends)
+        gap = np.linalg.norm(ends[:, None, 2:] - ends[None, :, :2], axis=2)
+        nearest = np.argmin(gap, axis=1)
+        return [(*ends[i, 2:], *ends[j, :2]) for i, j in enumerate(nearest) if gap[i, j] > 0]
+
+
+def _straight(curve, tol: float = 1e-12) -> bool:
+    """Whether a 2-D B-spline's poles lie on one line (to `tol` relative to its extent): then so does
+    the curve, and a loop integral along it needs only its ends."""
+    n = curve.NbPoles()
+    poles = np.array([curve.Pole(i).Coord() for i in range(1, n + 1)])
+    d = poles[-1] - poles[0]
+    length = float(np.hypot(*d))
+    extent = float(np.ptp(poles, axis=0).max())
+    if length <= tol * max(extent, 1.0):
+        return False
+    off = np.abs((poles[:, 0] - poles[0, 0]) * d[1] - (poles[:, 1] - poles[0, 1]) * d[0]) / length
+    return bool(off.max() <= tol * max(extent, 1.0))
+
+
+def _span_nodes(bounds: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights, n on each interval between consecutive `bounds`."""
+    x, w = gauss(n)
+    h = np.diff(bounds)
+    return (bounds[:-1, None] + h[:, None] * x[None, :]).ravel(), (h[:, None] * w[None, :]).ravel()
+
+
+def _bspline_nodes(
+    curve, t0: float, t1: float, breaks: tuple[np.ndarray, np.ndarray], nodes: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nodes on a 2-D B-spline curve between t0 and t1, evaluated in numpy (`cad.bspline`): the
+    points and first derivatives there (k, 4: u, v, du/dt, dv/dt) with the quadrature weights.
+
+    The rule restarts at the curve's own knots and where the curve crosses one of the surface's
+    knots in u or v (`breaks`): the integrand is smooth only between those."""
+    n = curve.NbPoles()
+    seq = curve.KnotSequence()
+    knots = np.array([seq.Value(i) for i in range(seq.Lower(), seq.Upper() + 1)])
+    poles = np.array([curve.Pole(i).Coord() for i in range(1, n + 1)])
+    degree = curve.Degree()
+    weights = np.array([curve.Weight(i) for i in range(1, n + 1)]) if curve.IsRational() else None
+
+    def evaluate(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return bspline_curve(knots, degree, poles, t, weights)
+
+    bounds = np.unique(np.concatenate([[t0], knots[(knots > t0) & (knots < t1)], [t1]]))
+    if len(breaks[0]) or len(breaks[1]):
+        bounds = np.unique(np.concatenate([bounds, _crossings(lambda t: evaluate(t)[0], bounds, breaks)]))
+    if len(bounds) > 8:  # short pieces: fewer nodes on each keep the same precision
+        nodes = max(4, nodes // 2)
+    t, w = _span_nodes(bounds, nodes + 4 if weights is not None else nodes)
+    pts, der = evaluate(t)
+    return t, w, np.column_stack([pts, der])
+
+
+def _crossings(points, bounds: np.ndarray, breaks: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Parameters where a curve (`points(t)` -> (k, 2)) crosses u = b or v = b for the b in `breaks`,
+    bracketed on a grid of 8 samples per interval of `bounds` and found by bisection."""
+    grid = np.unique(np.concatenate([np.linspace(a, b, 9) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]))
+    values = points(grid)
+    lo_t, hi_t, axis, level = [], [], [], []
+    for k in (0, 1):
+        for b in breaks[k]:
+            side = values[:, k] > b
+            change = np.flatnonzero(side[1:] != side[:-1])
+            lo_t.extend(grid[change])
+            hi_t.extend(grid[change + 1])
+            axis.extend([k] * len(change))
+            level.extend([b] * len(change))
+    if not lo_t:
+        return np.zeros(0)
+    lo, hi = np.array(lo_t), np.array(hi_t)
+    ax, lv = np.array(axis), np.array(level)
+    rows = np.arange(len(lo))
+    f_lo = points(lo)[rows, ax] - lv
+    f_hi = points(hi)[rows, ax] - lv
+    t = 0.5 * (lo + hi)
+    for _ in range(60):  # regula falsi, Illinois variant: the curve is smooth inside each bracket
+        denom = f_hi - f_lo
+        t = np.where(denom != 0, hi - f_hi * (hi - lo) / np.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
+        t = np.clip(t, np.minimum(lo, hi), np.maximum(lo, hi))
+        f_t = points(t)[rows, ax] - lv
+        if np.all(np.abs(f_t) <= 1e-14 * (1.0 + np.abs(lv))):
+            break
+        same = np.sign(f_t) == np.sign(f_hi)
+        # the end that moves takes the new value; the one that stays is halved (Illinois)
+        f_lo = np.where(same, 0.5 * f_lo, f_hi)
+        lo = np.where(same, lo, hi)
+        hi, f_hi = t, f_t
+    return t
+
+
+def _wire_loop(wire, face, sampler: _EdgeSampler, outer: bool, uv: _UVBoundary | None, forward) -> LoopRec:
+    """One boundary loop of `face` in order; its pcurves go to `uv` as the `forward` face sees them
+    (an edge's own orientation, turned once more when the face is reversed)."""
     edges: list[int] = []
     chunks: list[np.ndarray] = []
+    face_reversed = face.Orientation() == TopAbs_REVERSED
     exp = BRepTools_WireExplorer(wire, face)
     while exp.More():
         edge = exp.Current()
+        reverse = exp.Orientation() == TopAbs_REVERSED
         rec = sampler.record(edge)
         edges.append(rec.index)
+        if uv is not None:
+            on_forward = TopoDS.Edge_s(edge.Reversed()) if face_reversed else edge
+            straight = rec.index in sampler.analytic and rec.kind in uv.straight_kinds
+            uv.add(on_forward, forward, on_forward.Orientation() == TopAbs_REVERSED, straight)
         pts = rec.points
         if len(pts):
-            if exp.Orientation() == TopAbs_REVERSED:
+            if reverse:
                 pts = pts[::-1]
             chunks.append(pts[:-1] if len(pts) > 1 else pts)
         exp.Next()
@@ -180,9 +449,6 @@ def _wire_loop(wire, face, sampler: _EdgeSampler, outer: bool) -> LoopRec:
 
 def _as_analytic(surface):
     """A B-spline / offset surface converted to its analytic form when it is one, else None."""
-    from OCP.GeomConvert import GeomConvert_SurfToAnaSurf
-    from OCP.GeomLib import GeomLib_IsPlanarSurface
-
     planar = GeomLib_IsPlanarSurface(surface, _ANALYTIC_TOL_MM)
     if planar.IsPlanar():
         return "plane", planar.Plan()
@@ -190,9 +456,6 @@ def _as_analytic(surface):
     analytic = conv.ConvertToAnalytical(_ANALYTIC_TOL_MM)
     if analytic is None:
         return None
-    from OCP.GeomAbs import GeomAbs_Cone, GeomAbs_Cylinder, GeomAbs_Plane, GeomAbs_Sphere, GeomAbs_Torus
-    from OCP.GeomAdaptor import GeomAdaptor_Surface
-
     ad = GeomAdaptor_Surface(analytic)
     t = ad.GetType()
     if t == GeomAbs_Plane:
@@ -208,47 +471,120 @@ def _as_analytic(surface):
     return None
 
 
-def _face_record(index: int, face, sampler: _EdgeSampler) -> FaceRec:
-    from OCP.BRep import BRep_Tool
-    from OCP.BRepAdaptor import BRepAdaptor_Surface
-    from OCP.BRepGProp import BRepGProp
-    from OCP.BRepLProp import BRepLProp_SLProps
-    from OCP.BRepTools import BRepTools
-    from OCP.GeomAbs import (
-        GeomAbs_BezierSurface,
-        GeomAbs_BSplineSurface,
-        GeomAbs_Cone,
-        GeomAbs_Cylinder,
-        GeomAbs_OffsetSurface,
-        GeomAbs_Plane,
-        GeomAbs_Sphere,
-        GeomAbs_SurfaceOfRevolution,
-        GeomAbs_Torus,
+def _frame(position, **extra: float) -> Frame:
+    return Frame(
+        _pnt(position.Location()),
+        _dir(position.XDirection()),
+        _dir(position.YDirection()),
+        _dir(position.Direction()),
+        **extra,
     )
-    from OCP.GProp import GProp_GProps
-    from OCP.TopAbs import TopAbs_REVERSED, TopAbs_WIRE
-    from OCP.TopExp import TopExp_Explorer
-    from OCP.TopoDS import TopoDS
 
-    adaptor = BRepAdaptor_Surface(face, True)
-    u0, u1, v0, v1 = BRepTools.UVBounds_s(face)
-    props = BRepLProp_SLProps(adaptor, 0.5 * (u0 + u1), 0.5 * (v0 + v1), 1, 1e-9)
-    sample = _pnt(props.Value()) * MM
-    normal = _dir(props.Normal()) if props.IsNormalDefined() else np.zeros(3)
-    if face.Orientation() == TopAbs_REVERSED:
-        normal = -normal
 
-    gp = GProp_GProps()
-    BRepGProp.SurfaceProperties_s(face, gp)
-    area = gp.Mass() * MM * MM
-    centroid = _pnt(gp.CentreOfMass()) * MM
+def _integration_surface(adaptor, stype):
+    """The face's surface as `cad.integrals` evaluates it (in its own parametrisation), with its knots
+    in u and v (where it is only piecewise smooth)."""
+    none = np.zeros(0)
+    if stype == GeomAbs_Plane:
+        return "plane", _frame(adaptor.Plane().Position()), none, none
+    if stype == GeomAbs_Cylinder:
+        g = adaptor.Cylinder()
+        return "cylinder", _frame(g.Position(), radius=g.Radius()), none, none
+    if stype == GeomAbs_Cone:
+        g = adaptor.Cone()
+        return "cone", _frame(g.Position(), radius=g.RefRadius(), angle=g.SemiAngle()), none, none
+    if stype == GeomAbs_Sphere:
+        g = adaptor.Sphere()
+        return "sphere", _frame(g.Position(), radius=g.Radius()), none, none
+    if stype == GeomAbs_Torus:
+        g = adaptor.Torus()
+        return "torus", _frame(g.Position(), radius=g.MajorRadius(), minor=g.MinorRadius()), none, none
+    if stype == GeomAbs_BSplineSurface:
+        b = adaptor.BSpline()
+        if not (b.IsUPeriodic() or b.IsVPeriodic()):
+            surface = _bspline_surface(b)
+            return "bspline", surface, _inner_knots(surface.tu), _inner_knots(surface.tv)
+    return "kernel", _KernelSurface(adaptor), _intervals(adaptor, True), _intervals(adaptor, False)
 
+
+def _inner_knots(knots: np.ndarray) -> np.ndarray:
+    k = np.unique(knots)
+    return k[1:-1]
+
+
+def _intervals(adaptor, along_u: bool) -> np.ndarray:
+    """The interior bounds of a surface's smooth pieces in u (or v), by the kernel."""
+    n = adaptor.NbUIntervals(GeomAbs_CN) if along_u else adaptor.NbVIntervals(GeomAbs_CN)
+    bounds = TColStd_Array1OfReal(1, n + 1)
+    if along_u:
+        adaptor.UIntervals(bounds, GeomAbs_CN)
+    else:
+        adaptor.VIntervals(bounds, GeomAbs_CN)
+    return np.array([bounds.Value(i) for i in range(2, n + 1)])
+
+
+class _KernelSurface:
+    """Any other surface, evaluated by the kernel one point at a time (slow: for rare faces)."""
+
+    def __init__(self, adaptor) -> None:
+        self.adaptor = adaptor
+
+    def __call__(self, s: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        out = np.empty((*s.shape, 3, 3))
+        p, du, dv = gp_Pnt(), gp_Vec(), gp_Vec()
+        flat = out.reshape(-1, 3, 3)
+        for k, (a, b) in enumerate(zip(s.ravel(), v.ravel(), strict=True)):
+            self.adaptor.D1(float(a), float(b), p, du, dv)
+            flat[k] = (p.Coord(), du.Coord(), dv.Coord())
+        return out[..., 0, :], out[..., 1, :], out[..., 2, :]
+
+
+def _bspline_surface(b) -> BSplineSurface:
+    """The poles, knots and degrees of a B-spline surface (the adaptor's: the face's location applied)."""
+    nu, nv = b.NbUPoles(), b.NbVPoles()
+    poles = np.empty((nu, nv, 4))
+    rational = b.IsURational() or b.IsVRational()
+    for i in range(1, nu + 1):
+        for j in range(1, nv + 1):
+            w = b.Weight(i, j) if rational else 1.0
+            x, y, z = b.Pole(i, j).Coord()
+            poles[i - 1, j - 1] = (w * x, w * y, w * z, w)
+    uk, vk = b.UKnotSequence(), b.VKnotSequence()
+    tu = np.array([uk.Value(i) for i in range(uk.Lower(), uk.Upper() + 1)])
+    tv = np.array([vk.Value(i) for i in range(vk.Lower(), vk.Upper() + 1)])
+    return BSplineSurface(tu, tv, b.UDegree(), b.VDegree(), poles)
+
+
+#: 3-D edges whose pcurves on a surface of this kind are straight lines in (u, v)
+_STRAIGHT_ON = {"plane": ("line",), "cylinder": ("line", "circle"), "cone": ("line", "circle")}
+
+
+def _face_record(index: int, face, sampler: _EdgeSampler) -> tuple[FaceRec, FaceBoundary | None]:
+    adaptor = BRepAdaptor_Surface(face, False)
+    stype = adaptor.GetType()
+    reversed_face = face.Orientation() == TopAbs_REVERSED
+    if stype == GeomAbs_Plane:
+        # S_u x S_v is the frame's z for a right-handed frame, -z for a left-handed one
+        position = adaptor.Plane().Position()
+        sample = _pnt(position.Location()) * MM
+        z = _dir(position.Direction())
+        normal = z if position.Direct() != reversed_face else -z
+    else:  # the normal at the middle of the face's parameter box
+        u0, u1, v0, v1 = BRepTools.UVBounds_s(face)
+        props = BRepLProp_SLProps(adaptor, 0.5 * (u0 + u1), 0.5 * (v0 + v1), 1, 1e-9)
+        sample = _pnt(props.Value()) * MM
+        normal = _dir(props.Normal()) if props.IsNormalDefined() else np.zeros(3)
+        if reversed_face:
+            normal = -normal
+    surface = _integration_surface(adaptor, stype)
+    uv = _UVBoundary(surface[0], surface[2], surface[3]) if surface is not None else None
     outer_wire = BRepTools.OuterWire_s(face)
+    forward = TopoDS.Face_s(face.Oriented(TopAbs_FORWARD)) if uv is not None else None
     loops: list[LoopRec] = []
     exp = TopExp_Explorer(face, TopAbs_WIRE)
     while exp.More():
         wire = TopoDS.Wire_s(exp.Current())
-        loops.append(_wire_loop(wire, face, sampler, wire.IsSame(outer_wire)))
+        loops.append(_wire_loop(wire, face, sampler, wire.IsSame(outer_wire), uv, forward))
         exp.Next()
     loops.sort(key=lambda lp: not lp.outer)
     for lp in loops:
@@ -256,9 +592,25 @@ def _face_record(index: int, face, sampler: _EdgeSampler) -> FaceRec:
             faces = sampler.records[e].faces
             if not faces or faces[-1] != index:
                 faces.append(index)
+    boundary = None
+    if surface is not None and uv is not None:
+        kind, geometry, breaks_u, breaks_v = surface
+        angular = kind in ("cylinder", "cone", "sphere", "torus"), kind in ("sphere", "torus")
+        inner_v = len(breaks_v) < len(breaks_u)  # the inner rule restarts at each knot: the fewer, the cheaper
+        u, v, du, dv = uv.arrays(*angular, inner_v and kind != "plane")
+        boundary = FaceBoundary(
+            kind,
+            geometry,
+            -1.0 if reversed_face else 1.0,
+            u,
+            v,
+            du,
+            dv,
+            "v" if inner_v else "u",
+            breaks_v if inner_v else breaks_u,
+        )
 
-    rec = FaceRec(index, "other", area, centroid, sample, normal, loops)
-    stype = adaptor.GetType()
+    rec = FaceRec(index, "other", 0.0, np.zeros(3), sample, normal, loops)
     geom = None
     if stype == GeomAbs_Plane:
         geom = ("plane", adaptor.Plane())
@@ -277,9 +629,9 @@ def _face_record(index: int, face, sampler: _EdgeSampler) -> FaceRec:
         rec.kind = "revolution"
         rec.axis_point = _pnt(ax.Location()) * MM
         rec.axis_dir = _dir(ax.Direction())
-        return rec
+        return rec, boundary
     if geom is None:
-        return rec
+        return rec, boundary
     kind, g = geom
     rec.kind = kind
     if kind == "plane":
@@ -290,12 +642,13 @@ def _face_record(index: int, face, sampler: _EdgeSampler) -> FaceRec:
             n = -n
         rec.normal = n
         rec.axis_point = _pnt(g.Location()) * MM
-        return rec
+        return rec, boundary
     if kind == "sphere":
         rec.axis_point = _pnt(g.Location()) * MM
         rec.radius = g.Radius() * MM
-        return rec
-    ax = g.Axis() if kind != "torus" else g.Axis()
+        return rec, boundary
+    # gp_Cylinder, gp_Cone and gp_Torus all give their axis of revolution as Axis()
+    ax = g.Axis()
     rec.axis_point = _pnt(ax.Location()) * MM
     rec.axis_dir = _dir(ax.Direction())
     if kind == "cylinder":
@@ -310,28 +663,40 @@ def _face_record(index: int, face, sampler: _EdgeSampler) -> FaceRec:
         radial = sample - rec.axis_point
         radial -= (radial @ rec.axis_dir) * rec.axis_dir
         rec.concave = bool(normal @ radial < 0)
-    return rec
+    return rec, boundary
 
 
 def brep_records(shape, deflection_mm: float = 0.05) -> BrepRecords:
     """Face and edge records of a kernel shape (in kernel units) as plain numpy data in metres."""
-    from OCP.Bnd import Bnd_Box
-    from OCP.BRepBndLib import BRepBndLib
-    from OCP.TopAbs import TopAbs_FACE
-    from OCP.TopExp import TopExp_Explorer
-    from OCP.TopoDS import TopoDS
-
-    sampler = _EdgeSampler(deflection_mm)
-    faces: list[FaceRec] = []
-    exp = TopExp_Explorer(shape, TopAbs_FACE)
-    while exp.More():
-        faces.append(_face_record(len(faces), TopoDS.Face_s(exp.Current()), sampler))
-        exp.Next()
-    edges = [sampler.records[i] for i in sorted(sampler.records)]
     box = Bnd_Box()
     BRepBndLib.Add_s(shape, box, False)
-    bb = np.array(box.Get()).reshape(2, 3) * MM
-    return BrepRecords(faces, edges, float(np.linalg.norm(bb[1] - bb[0])), bb)
+    bb = np.array(box.Get()).reshape(2, 3)
+    reference = 0.5 * (bb[0] + bb[1])
+    sampler = _EdgeSampler(deflection_mm)
+    faces: list[FaceRec] = []
+    shapes = []
+    boundaries: list[FaceBoundary | None] = []
+    exp = TopExp_Explorer(shape, TopAbs_FACE)
+    while exp.More():
+        face = TopoDS.Face_s(exp.Current())
+        rec, boundary = _face_record(len(faces), face, sampler)
+        faces.append(rec)
+        shapes.append(face)
+        boundaries.append(boundary)
+        exp.Next()
+    todo = [i for i, b in enumerate(boundaries) if b is not None]
+    integrals = np.full((len(faces), N_TERMS), np.nan)
+    if todo:
+        integrals[todo] = face_integrals([boundaries[i] for i in todo], reference)  # type: ignore[misc]
+    if np.isnan(integrals[:, 0]).any():
+        bad = np.flatnonzero(np.isnan(integrals[:, 0]))
+        raise ValueError(f"faces {bad.tolist()} have no boundary enclosing an area in their parameter space")
+    for f, q in zip(faces, integrals, strict=True):
+        f.area = float(q[0]) * MM * MM
+        f.centroid = (q[1:4] / q[0] + reference) * MM if q[0] > 0 else reference * MM
+    edges = [sampler.records[i] for i in sorted(sampler.records)]
+    bb = bb * MM
+    return BrepRecords(faces, edges, float(np.linalg.norm(bb[1] - bb[0])), bb, integrals, reference)
 
 
 def _inside_loops(xy: np.ndarray, loops: list[np.ndarray]) -> bool:

@@ -99,7 +99,7 @@ def extract_shape(shape, options: ExtractOptions = ExtractOptions()) -> PartFeat
     probe = SegmentProbe(shape, rec)
     segments = revolution_segments(rec, tol)
     rings = prism_rings(rec, tol)
-    mass = mass_properties(shape)
+    mass = mass_properties(rec)
     groups = plane_groups(rec, tol)
 
     planes = tuple(Plane(f"plane{k}", g.normal, g.point, g.area, g.loops, g.face_loops) for k, g in enumerate(groups))

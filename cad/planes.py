@@ -48,7 +48,9 @@ def plane_groups(rec: BrepRecords, tol: float) -> list[PlaneGroup]:
         out.append(
             PlaneGroup(normal, point, area, loops, tuple(len(f.loops) for f in faces), tuple(f.index for f in faces))
         )
-    out.sort(key=lambda g: (-round(g.area, 12), tuple(np.round(g.normal, 9)), round(float(g.normal @ g.point), 9)))
+    # Areas to 9 significant digits: mirror-image faces tie (rounding and the model's own gaps differ
+    # in the digits after), and the tie goes to the normal, then the offset.
+    out.sort(key=lambda g: (-float(f"{g.area:.9g}"), tuple(np.round(g.normal, 9)), round(float(g.normal @ g.point), 9)))
     return out
 
 
