@@ -7,9 +7,10 @@ B-spline faces that are in fact planes, cylinders or cones are recognised as suc
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Literal
+from typing import Literal, TypeAlias, TypeVar
 
 import numpy as np
 from OCP.Bnd import Bnd_Box
@@ -19,6 +20,8 @@ from OCP.BRepBndLib import BRepBndLib
 from OCP.BRepLProp import BRepLProp_SLProps
 from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
 from OCP.GCPnts import GCPnts_QuasiUniformDeflection
+from OCP.Geom import Geom_BSplineSurface, Geom_Surface
+from OCP.Geom2d import Geom2d_BSplineCurve
 from OCP.GeomAbs import (
     GeomAbs_BezierSurface,
     GeomAbs_BSplineCurve,
@@ -32,26 +35,52 @@ from OCP.GeomAbs import (
     GeomAbs_Plane,
     GeomAbs_Sphere,
     GeomAbs_SurfaceOfRevolution,
+    GeomAbs_SurfaceType,
     GeomAbs_Torus,
 )
 from OCP.GeomAdaptor import GeomAdaptor_Surface
 from OCP.GeomConvert import GeomConvert_SurfToAnaSurf
 from OCP.GeomLib import GeomLib_IsPlanarSurface
-from OCP.gp import gp_Pnt, gp_Pnt2d, gp_Vec, gp_Vec2d
+from OCP.gp import (
+    gp_Ax3,
+    gp_Cone,
+    gp_Cylinder,
+    gp_Dir,
+    gp_Lin,
+    gp_Pln,
+    gp_Pnt,
+    gp_Pnt2d,
+    gp_Sphere,
+    gp_Torus,
+    gp_Vec,
+    gp_Vec2d,
+)
+from OCP.IntCurvesFace import IntCurvesFace_Intersector
 from OCP.TColStd import TColStd_Array1OfReal
 from OCP.TopAbs import TopAbs_FACE, TopAbs_FORWARD, TopAbs_REVERSED, TopAbs_WIRE
 from OCP.TopExp import TopExp_Explorer
-from OCP.TopoDS import TopoDS
+from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face, TopoDS_Shape, TopoDS_Wire
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from .bspline import curve as bspline_curve
-from .integrals import N_TERMS, BSplineSurface, FaceBoundary, Frame, face_integrals, gauss
+from .integrals import (
+    N_TERMS,
+    BSplineSurface,
+    FaceBoundary,
+    Frame,
+    SurfaceEvaluator,
+    SurfaceKind,
+    face_integrals,
+    gauss,
+)
 from .step_import import MM
 
 #: what a face's surface is, once B-spline faces that are analytic are recognised
 FaceKind = Literal["plane", "cylinder", "cone", "torus", "sphere", "revolution", "other"]
 #: what an edge's curve is ("line" also for a straight B-spline; "degenerate": a point, at a pole)
 EdgeKind = Literal["line", "circle", "other", "degenerate"]
+#: an analytic surface of the kernel (OCP's gp_ types carry no type information for mypy)
+_AnalyticSurface: TypeAlias = "gp_Pln | gp_Cylinder | gp_Cone | gp_Torus | gp_Sphere"
 
 # Tolerances for recognising analytic surfaces inside B-spline faces (kernel units, mm).
 _ANALYTIC_TOL_MM = 1e-4
@@ -128,11 +157,21 @@ class BrepRecords:
     reference: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
-def _pnt(p) -> np.ndarray:
+T = TypeVar("T")
+
+
+def need(value: T | None, what: str) -> T:
+    """`value`, which the record's kind guarantees is set (a cylinder's axis, a circle's centre)."""
+    if value is None:
+        raise ValueError(f"{what} is missing")
+    return value
+
+
+def _pnt(p: gp_Pnt) -> np.ndarray:
     return np.array(p.Coord())
 
 
-def _dir(d) -> np.ndarray:
+def _dir(d: gp_Dir) -> np.ndarray:
     return np.array(d.Coord())
 
 
@@ -145,7 +184,7 @@ class _EdgeSampler:
         self.deflection = deflection_mm
         self.analytic: set[int] = set()  # edges whose curve is a line or a circle (not merely close to one)
 
-    def record(self, edge) -> EdgeRec:
+    def record(self, edge: TopoDS_Edge) -> EdgeRec:
         idx = self.map.FindIndex(edge)
         if idx == 0:
             idx = self.map.Add(edge)
@@ -222,7 +261,7 @@ class _UVBoundary:
         self.free_form = False  # a pcurve other than a line or circle: its ends may leave gaps
         self._p, self._d = gp_Pnt2d(), gp_Vec2d()
 
-    def add(self, edge, face, reverse: bool, straight: bool = False) -> None:
+    def add(self, edge: TopoDS_Edge, face: TopoDS_Face, reverse: bool, straight: bool = False) -> None:
         """One pcurve of the face; `straight` when it is known to be a line in (u, v) (a line on a
         plane, a generator or a parallel circle of a cylinder or cone), whatever the kernel stores."""
         curve = BRepAdaptor_Curve2d(edge, face)
@@ -257,13 +296,13 @@ class _UVBoundary:
                 n_int = curve.NbIntervals(GeomAbs_CN)
                 knots = TColStd_Array1OfReal(1, n_int + 1)
                 curve.Intervals(knots, GeomAbs_CN)
-                bounds = [knots.Value(i) for i in range(1, n_int + 2)]
+                ends = [knots.Value(i) for i in range(1, n_int + 2)]
                 if bspline is not None:  # periodic: its knots, in and beyond the first period
                     period = bspline.LastParameter() - bspline.FirstParameter()
                     k = np.array([bspline.Knot(i) for i in range(1, bspline.NbKnots() + 1)])
                     k = np.concatenate([k + j * period for j in range(-2, 3)])
-                    bounds += k[(k > t0) & (k < t1)].tolist()
-                bounds = np.unique(bounds)
+                    ends += k[(k > t0) & (k < t1)].tolist()
+                bounds = np.unique(ends)
                 if len(self.breaks[0]) or len(self.breaks[1]):
 
                     def points(ts: np.ndarray) -> np.ndarray:
@@ -335,7 +374,7 @@ class _UVBoundary:
         return [(*ends[i, 2:], *ends[j, :2]) for i, j in enumerate(nearest) if gap[i, j] > 0]
 
 
-def _straight(curve, tol: float = 1e-12) -> bool:
+def _straight(curve: Geom2d_BSplineCurve, tol: float = 1e-12) -> bool:
     """Whether a 2-D B-spline's poles lie on one line (to `tol` relative to its extent): then so does
     the curve, and a loop integral along it needs only its ends."""
     n = curve.NbPoles()
@@ -357,7 +396,7 @@ def _span_nodes(bounds: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _bspline_nodes(
-    curve, t0: float, t1: float, breaks: tuple[np.ndarray, np.ndarray], nodes: int
+    curve: Geom2d_BSplineCurve, t0: float, t1: float, breaks: tuple[np.ndarray, np.ndarray], nodes: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nodes on a 2-D B-spline curve between t0 and t1, evaluated in numpy (`cad.bspline`): the
     points and first derivatives there (k, 4: u, v, du/dt, dv/dt) with the quadrature weights.
@@ -384,12 +423,17 @@ def _bspline_nodes(
     return t, w, np.column_stack([pts, der])
 
 
-def _crossings(points, bounds: np.ndarray, breaks: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+def _crossings(
+    points: Callable[[np.ndarray], np.ndarray], bounds: np.ndarray, breaks: tuple[np.ndarray, np.ndarray]
+) -> np.ndarray:
     """Parameters where a curve (`points(t)` -> (k, 2)) crosses u = b or v = b for the b in `breaks`,
     bracketed on a grid of 8 samples per interval of `bounds` and found by bisection."""
     grid = np.unique(np.concatenate([np.linspace(a, b, 9) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]))
     values = points(grid)
-    lo_t, hi_t, axis, level = [], [], [], []
+    lo_t: list[float] = []
+    hi_t: list[float] = []
+    axis: list[int] = []
+    level: list[float] = []
     for k in (0, 1):
         for b in breaks[k]:
             side = values[:, k] > b
@@ -418,10 +462,17 @@ def _crossings(points, bounds: np.ndarray, breaks: tuple[np.ndarray, np.ndarray]
         f_lo = np.where(same, 0.5 * f_lo, f_hi)
         lo = np.where(same, lo, hi)
         hi, f_hi = t, f_t
-    return t
+    return np.asarray(t)
 
 
-def _wire_loop(wire, face, sampler: _EdgeSampler, outer: bool, uv: _UVBoundary | None, forward) -> LoopRec:
+def _wire_loop(
+    wire: TopoDS_Wire,
+    face: TopoDS_Face,
+    sampler: _EdgeSampler,
+    outer: bool,
+    uv: _UVBoundary | None,
+    forward: TopoDS_Face | None,
+) -> LoopRec:
     """One boundary loop of `face` in order; its pcurves go to `uv` as the `forward` face sees them
     (an edge's own orientation, turned once more when the face is reversed)."""
     edges: list[int] = []
@@ -447,7 +498,7 @@ def _wire_loop(wire, face, sampler: _EdgeSampler, outer: bool, uv: _UVBoundary |
     return LoopRec(outer, edges, points)
 
 
-def _as_analytic(surface):
+def _as_analytic(surface: Geom_Surface) -> tuple[FaceKind, _AnalyticSurface] | None:
     """A B-spline / offset surface converted to its analytic form when it is one, else None."""
     planar = GeomLib_IsPlanarSurface(surface, _ANALYTIC_TOL_MM)
     if planar.IsPlanar():
@@ -471,7 +522,7 @@ def _as_analytic(surface):
     return None
 
 
-def _frame(position, **extra: float) -> Frame:
+def _frame(position: gp_Ax3, **extra: float) -> Frame:
     return Frame(
         _pnt(position.Location()),
         _dir(position.XDirection()),
@@ -481,7 +532,9 @@ def _frame(position, **extra: float) -> Frame:
     )
 
 
-def _integration_surface(adaptor, stype):
+def _integration_surface(
+    adaptor: BRepAdaptor_Surface, stype: GeomAbs_SurfaceType
+) -> tuple[SurfaceKind, Frame | BSplineSurface | SurfaceEvaluator, np.ndarray, np.ndarray]:
     """The face's surface as `cad.integrals` evaluates it (in its own parametrisation), with its knots
     in u and v (where it is only piecewise smooth)."""
     none = np.zeros(0)
@@ -512,7 +565,7 @@ def _inner_knots(knots: np.ndarray) -> np.ndarray:
     return k[1:-1]
 
 
-def _intervals(adaptor, along_u: bool) -> np.ndarray:
+def _intervals(adaptor: BRepAdaptor_Surface, along_u: bool) -> np.ndarray:
     """The interior bounds of a surface's smooth pieces in u (or v), by the kernel."""
     n = adaptor.NbUIntervals(GeomAbs_CN) if along_u else adaptor.NbVIntervals(GeomAbs_CN)
     bounds = TColStd_Array1OfReal(1, n + 1)
@@ -526,7 +579,7 @@ def _intervals(adaptor, along_u: bool) -> np.ndarray:
 class _KernelSurface:
     """Any other surface, evaluated by the kernel one point at a time (slow: for rare faces)."""
 
-    def __init__(self, adaptor) -> None:
+    def __init__(self, adaptor: BRepAdaptor_Surface) -> None:
         self.adaptor = adaptor
 
     def __call__(self, s: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -539,7 +592,7 @@ class _KernelSurface:
         return out[..., 0, :], out[..., 1, :], out[..., 2, :]
 
 
-def _bspline_surface(b) -> BSplineSurface:
+def _bspline_surface(b: Geom_BSplineSurface) -> BSplineSurface:
     """The poles, knots and degrees of a B-spline surface (the adaptor's: the face's location applied)."""
     nu, nv = b.NbUPoles(), b.NbVPoles()
     poles = np.empty((nu, nv, 4))
@@ -559,7 +612,7 @@ def _bspline_surface(b) -> BSplineSurface:
 _STRAIGHT_ON = {"plane": ("line",), "cylinder": ("line", "circle"), "cone": ("line", "circle")}
 
 
-def _face_record(index: int, face, sampler: _EdgeSampler) -> tuple[FaceRec, FaceBoundary | None]:
+def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[FaceRec, FaceBoundary | None]:
     adaptor = BRepAdaptor_Surface(face, False)
     stype = adaptor.GetType()
     reversed_face = face.Orientation() == TopAbs_REVERSED
@@ -611,7 +664,7 @@ def _face_record(index: int, face, sampler: _EdgeSampler) -> tuple[FaceRec, Face
         )
 
     rec = FaceRec(index, "other", 0.0, np.zeros(3), sample, normal, loops)
-    geom = None
+    geom: tuple[FaceKind, _AnalyticSurface] | None = None
     if stype == GeomAbs_Plane:
         geom = ("plane", adaptor.Plane())
     elif stype == GeomAbs_Cylinder:
@@ -632,9 +685,9 @@ def _face_record(index: int, face, sampler: _EdgeSampler) -> tuple[FaceRec, Face
         return rec, boundary
     if geom is None:
         return rec, boundary
-    kind, g = geom
-    rec.kind = kind
-    if kind == "plane":
+    rec.kind, g = geom
+    face_kind = rec.kind
+    if face_kind == "plane":
         n = _dir(g.Axis().Direction())
         # The plane's outward normal: the sign of the sampled face normal (it accounts for the
         # face's orientation and a left-handed plane frame alike).
@@ -643,7 +696,7 @@ def _face_record(index: int, face, sampler: _EdgeSampler) -> tuple[FaceRec, Face
         rec.normal = n
         rec.axis_point = _pnt(g.Location()) * MM
         return rec, boundary
-    if kind == "sphere":
+    if face_kind == "sphere":
         rec.axis_point = _pnt(g.Location()) * MM
         rec.radius = g.Radius() * MM
         return rec, boundary
@@ -651,22 +704,22 @@ def _face_record(index: int, face, sampler: _EdgeSampler) -> tuple[FaceRec, Face
     ax = g.Axis()
     rec.axis_point = _pnt(ax.Location()) * MM
     rec.axis_dir = _dir(ax.Direction())
-    if kind == "cylinder":
+    if face_kind == "cylinder":
         rec.radius = g.Radius() * MM
-    elif kind == "cone":
+    elif face_kind == "cone":
         rec.radius = g.RefRadius() * MM
         rec.half_angle = abs(g.SemiAngle())
         rec.apex = _pnt(g.Apex()) * MM
-    elif kind == "torus":
+    elif face_kind == "torus":
         rec.radius = g.MajorRadius() * MM
-    if kind in ("cylinder", "cone"):
+    if face_kind in ("cylinder", "cone"):
         radial = sample - rec.axis_point
         radial -= (radial @ rec.axis_dir) * rec.axis_dir
         rec.concave = bool(normal @ radial < 0)
     return rec, boundary
 
 
-def brep_records(shape, deflection_mm: float = 0.05) -> BrepRecords:
+def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecords:
     """Face and edge records of a kernel shape (in kernel units) as plain numpy data in metres."""
     box = Bnd_Box()
     BRepBndLib.Add_s(shape, box, False)
@@ -722,7 +775,7 @@ class SegmentProbe:
     apex; any other curved face is intersected exactly by the kernel, one face at a time.
     """
 
-    def __init__(self, shape, rec: BrepRecords) -> None:
+    def __init__(self, shape: TopoDS_Shape, rec: BrepRecords) -> None:
         from OCP.TopAbs import TopAbs_FACE
         from OCP.TopExp import TopExp_Explorer
         from OCP.TopoDS import TopoDS
@@ -737,10 +790,10 @@ class SegmentProbe:
         pad = 1e-6
         self._lo = np.array([b.min(axis=0) if len(b) else np.full(3, np.inf) for b in bounds]) - pad
         self._hi = np.array([b.max(axis=0) if len(b) else np.full(3, -np.inf) for b in bounds]) + pad
-        self._planar_loops: dict[int, tuple] = {}
-        self._intersectors: dict[int, object] = {}
+        self._planar_loops: dict[int, tuple[np.ndarray, np.ndarray, list[np.ndarray]]] = {}
+        self._intersectors: dict[int, IntCurvesFace_Intersector] = {}
 
-    def _loops2d(self, f: FaceRec) -> tuple:
+    def _loops2d(self, f: FaceRec) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
         cached = self._planar_loops.get(f.index)
         if cached is None:
             from .geometry import perpendicular_basis
@@ -752,15 +805,12 @@ class SegmentProbe:
         return cached
 
     def _kernel_hits(self, index: int, start: np.ndarray, direction: np.ndarray, length: float) -> int:
-        from OCP.gp import gp_Dir, gp_Lin, gp_Pnt
-        from OCP.IntCurvesFace import IntCurvesFace_Intersector
-
         inter = self._intersectors.get(index)
         if inter is None:
             inter = IntCurvesFace_Intersector(self._faces[index], 1e-7)
             self._intersectors[index] = inter
         inter.Perform(gp_Lin(gp_Pnt(*(start / MM)), gp_Dir(*direction)), 0.0, length / MM)
-        return inter.NbPnt() if inter.IsDone() else 0
+        return int(inter.NbPnt()) if inter.IsDone() else 0
 
     def _plane_hit(self, f: FaceRec, start: np.ndarray, end: np.ndarray) -> bool:
         n = f.normal
@@ -796,9 +846,9 @@ class SegmentProbe:
                     if f.kind == "cone":
                         s_apex = float((f.apex - start) @ seg_dir)
                         if -1e-9 <= s_apex <= seg_len + 1e-9:
-                            apexes.append(f.apex)
+                            apexes.append(need(f.apex, "cone apex"))
                     continue
-            count += self._kernel_hits(i, start, seg_dir, seg_len)
+            count += self._kernel_hits(int(i), start, seg_dir, seg_len)
         if apexes:
             count += len(np.unique(np.round(np.array(apexes) / 1e-7).astype(np.int64), axis=0))
         return count % 2 == 1

@@ -22,7 +22,6 @@ extended), and raises `CodecError` naming the path of the first value that does 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -42,9 +41,14 @@ class CodecError(ValueError):
     """A document that does not fit the type it is read as; the message names the path."""
 
 
-@functools.cache
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
 def _hints(cls: type) -> dict[str, Any]:
-    return typing.get_type_hints(cls)
+    hints = _HINTS.get(cls)
+    if hints is None:
+        hints = _HINTS[cls] = typing.get_type_hints(cls)
+    return hints
 
 
 def _fields(cls: type) -> tuple[dataclasses.Field[Any], ...]:

@@ -19,11 +19,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .model import PartFeatures, Pose
+
+if TYPE_CHECKING:  # build123d's types, for annotations only
+    from collections.abc import Callable
+
+    from build123d import BuildPart, Edge, Part
 
 
 @dataclass(frozen=True)
@@ -87,22 +93,36 @@ class CranfieldDims:
 # ----------------------------------------------------------------------------------------- parts
 
 
-def _chamfer_hole_edges(part, dims: CranfieldDims, z_faces: tuple[float, float], keep_outline: bool = True):
+def _built(bp: BuildPart) -> Part:
+    """The part a builder made (build123d types it as optional)."""
+    return _part(bp.part)
+
+
+def _part(shape: object) -> Part:
+    from build123d import Part
+
+    assert isinstance(shape, Part), f"expected a Part, got {type(shape).__name__}"
+    return shape
+
+
+def _chamfer_hole_edges(
+    part: Part, dims: CranfieldDims, z_faces: tuple[float, float], keep_outline: bool = True
+) -> Part:
     """Chamfer every inner (hole) edge lying on the planar faces z = z_faces."""
     from build123d import Axis as BAxis
     from build123d import chamfer
 
-    edges = []
+    edges: list[Edge] = []
     for face in part.faces().filter_by(BAxis.Z):
         z = face.center().Z
         if min(abs(z - zf) for zf in z_faces) > 1e-6:
             continue
         for wire in face.inner_wires():
             edges.extend(wire.edges())
-    return chamfer(edges, dims.chamfer) if edges else part
+    return _part(chamfer(edges, dims.chamfer)) if edges else part
 
 
-def face_plate(dims: CranfieldDims = CranfieldDims()):
+def face_plate(dims: CranfieldDims = CranfieldDims()) -> Part:
     """One face plate (top and bottom are the same part)."""
     from build123d import Axis as BAxis
     from build123d import (
@@ -151,10 +171,10 @@ def face_plate(dims: CranfieldDims = CranfieldDims()):
                 Cylinder(dims.round_hole / 2, t, mode=Mode.SUBTRACT)
             with Locations((sx * dims.square_holes_at[0], dims.square_holes_at[1], t / 2)):
                 Box(dims.square_hole, dims.square_hole, t, mode=Mode.SUBTRACT)
-    return _chamfer_hole_edges(bp.part, dims, (0.0, t))
+    return _chamfer_hole_edges(_built(bp), dims, (0.0, t))
 
 
-def _stack(sections):
+def _stack(sections: list[tuple[Callable[[], object], float]]) -> Part:
     """Stack prisms along +z: each section is (sketch builder, length)."""
     from build123d import BuildPart, BuildSketch, extrude
     from build123d import Plane as BPlane
@@ -166,34 +186,34 @@ def _stack(sections):
                 make()
             extrude(sk.sketch, length)
             z += length
-    return bp.part
+    return _built(bp)
 
 
-def _circle(d):
+def _circle(d: float) -> Callable[[], object]:
     from build123d import Circle
 
     return lambda: Circle(d / 2)
 
 
-def _square(a, r=0.0):
+def _square(a: float, r: float = 0.0) -> Callable[[], object]:
     from build123d import Rectangle, RectangleRounded
 
     return (lambda: RectangleRounded(a, a, r)) if r > 0 else (lambda: Rectangle(a, a))
 
 
-def round_peg(dims: CranfieldDims = CranfieldDims()):
+def round_peg(dims: CranfieldDims = CranfieldDims()) -> Part:
     return _stack(
         [(_circle(dims.round_end), 30.0), (_circle(dims.round_collar), 30.0), (_circle(dims.round_end), 30.0)]
     )
 
 
-def square_peg(dims: CranfieldDims = CranfieldDims()):
+def square_peg(dims: CranfieldDims = CranfieldDims()) -> Part:
     return _stack(
         [(_square(dims.square_end), 30.0), (_square(dims.square_collar), 30.0), (_square(dims.square_end), 30.0)]
     )
 
 
-def shaft(dims: CranfieldDims = CranfieldDims()):
+def shaft(dims: CranfieldDims = CranfieldDims()) -> Part:
     return _stack(
         [
             (_circle(dims.shaft_end), 30.0),
@@ -203,7 +223,7 @@ def shaft(dims: CranfieldDims = CranfieldDims()):
     )
 
 
-def separator(dims: CranfieldDims = CranfieldDims()):
+def separator(dims: CranfieldDims = CranfieldDims()) -> Part:
     from build123d import Axis as BAxis
     from build123d import Box, BuildPart, Locations, Mode, chamfer
 
@@ -220,10 +240,10 @@ def separator(dims: CranfieldDims = CranfieldDims()):
         for sx in (-1, 1):
             with Locations((sx * dims.separator_pitch / 2, 0, t / 2)):
                 Box(dims.separator_hole, dims.separator_hole, t, mode=Mode.SUBTRACT)
-    return _chamfer_hole_edges(bp.part, dims, (0.0, t))
+    return _chamfer_hole_edges(_built(bp), dims, (0.0, t))
 
 
-def pendulum(dims: CranfieldDims = CranfieldDims()):
+def pendulum(dims: CranfieldDims = CranfieldDims()) -> Part:
     from build123d import (
         Box,
         BuildPart,
@@ -249,10 +269,10 @@ def pendulum(dims: CranfieldDims = CranfieldDims()):
         with Locations((0, dims.rod_length + dims.pin_length / 2, t / 2)):
             with Locations(Rot(90, 0, 0)):
                 Cylinder(dims.pin_diameter / 2, dims.pin_length)
-    return bp.part
+    return _built(bp)
 
 
-def pendulum_head(dims: CranfieldDims = CranfieldDims()):
+def pendulum_head(dims: CranfieldDims = CranfieldDims()) -> Part:
     from build123d import Align, BuildPart, Cylinder, Mode, chamfer
 
     with BuildPart() as bp:
@@ -263,13 +283,13 @@ def pendulum_head(dims: CranfieldDims = CranfieldDims()):
             align=(Align.CENTER, Align.CENTER, Align.MIN),
             mode=Mode.SUBTRACT,
         )
-    part = bp.part
+    part = _built(bp)
     rim = [
         e
         for e in part.edges()
         if abs(e.center().Z) < 1e-6 and e.geom_type.name == "CIRCLE" and abs(e.radius - dims.pin_diameter / 2) < 1e-6
     ]
-    return chamfer(rim, dims.head_countersink)
+    return _part(chamfer(rim, dims.head_countersink))
 
 
 # -------------------------------------------------------------------------------------- assembly
@@ -368,24 +388,26 @@ def cranfield_features(dims: CranfieldDims = CranfieldDims(), timeout: float = 3
     written to, by product name. The kernel runs in a child process (`sandbox`)."""
     from .sandbox import run_in_child
 
-    return run_in_child({"task": "cranfield", "dims": dims}, "cranfield", timeout)
+    features: dict[str, PartFeatures] = run_in_child({"task": "cranfield", "dims": dims}, "cranfield", timeout)
+    return features
 
 
 def cranfield_step_files(dims: CranfieldDims = CranfieldDims(), timeout: float = 300.0) -> dict[str, bytes]:
     """The STEP bytes of every Cranfield product (and "assembly"), written in a child process."""
     from .sandbox import run_in_child
 
-    return run_in_child({"task": "cranfield_files", "dims": dims}, "cranfield", timeout)
+    files: dict[str, bytes] = run_in_child({"task": "cranfield_files", "dims": dims}, "cranfield", timeout)
+    return files
 
 
-def _cranfield_files_task(dims: CranfieldDims) -> dict:
+def _cranfield_files_task(dims: CranfieldDims) -> dict[str, bytes]:
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
         return {name: path.read_bytes() for name, path in write_cranfield(tmp, dims).items()}
 
 
-def _cranfield_task(dims: CranfieldDims) -> dict:
+def _cranfield_task(dims: CranfieldDims) -> dict[str, PartFeatures]:
     """Child-process side of `cranfield_features`."""
     import tempfile
 

@@ -6,22 +6,26 @@ Runs in the calling process; `cad.sandbox` runs the same in a child process with
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .brep import BrepRecords, SegmentProbe, brep_records
 from .errors import CadError, FeatureExtractionError
 from .geometry import canonical, cluster_lines
-from .holes import HoleCandidate, material_beyond, probe_offset, round_holes
+from .holes import HoleCandidate, Probe, material_beyond, probe_offset, round_holes
 from .mass import mass_properties
 from .mesh import tessellate
-from .model import Axis, AxisLine, Countersink, Opening, PartFeatures, Peg, Plane, PolygonalHole, RoundHole
+from .model import Axis, AxisKind, AxisLine, Countersink, Opening, PartFeatures, Peg, Plane, PolygonalHole, RoundHole
 from .planes import plane_groups, resting_planes
 from .prisms import Ring, chamfer_faces, prism_rings
 from .revolution import Segment, revolution_segments
 from .step_import import StepDocument, StepInstance, read_step_bytes
 from .symmetry import symmetry
+
+if TYPE_CHECKING:
+    from OCP.TopoDS import TopoDS_Shape
 
 #: every part id matches this: URL-safe (RFC 3986 unreserved characters and ":"), at most 128 long
 PART_ID_PATTERN = re.compile(r"^[A-Za-z0-9._:~-]{1,128}$")
@@ -78,8 +82,6 @@ def extract_document(doc: StepDocument, source: str, options: ExtractOptions = E
 
 
 def _instance_features(proto: PartFeatures, inst: StepInstance, doc: StepDocument) -> PartFeatures:
-    from dataclasses import replace
-
     return replace(
         proto,
         id=part_id(doc.sha256, inst.path),
@@ -90,7 +92,7 @@ def _instance_features(proto: PartFeatures, inst: StepInstance, doc: StepDocumen
     )
 
 
-def extract_shape(shape, options: ExtractOptions = ExtractOptions()) -> PartFeatures:
+def extract_shape(shape: TopoDS_Shape, options: ExtractOptions = ExtractOptions()) -> PartFeatures:
     """Features of one kernel shape in its own frame (id, name and placement left to the caller)."""
     from .model import Pose
 
@@ -128,8 +130,8 @@ def extract_shape(shape, options: ExtractOptions = ExtractOptions()) -> PartFeat
     )
 
 
-def _point_key(p: np.ndarray) -> tuple:
-    return tuple(np.round(np.asarray(p), 7))
+def _point_key(p: np.ndarray) -> tuple[float, ...]:
+    return tuple(float(x) for x in np.round(np.asarray(p), 7))
 
 
 def _name_holes(cands: list[HoleCandidate]) -> tuple[RoundHole, ...]:
@@ -138,7 +140,7 @@ def _name_holes(cands: list[HoleCandidate]) -> tuple[RoundHole, ...]:
 
 
 def _ends_in_material(
-    center: np.ndarray, d: np.ndarray, t0: float, t1: float, size: float, probe, start_in_material: bool
+    center: np.ndarray, d: np.ndarray, t0: float, t1: float, size: float, probe: Probe, start_in_material: bool
 ) -> tuple[bool, bool]:
     """Whether there is material just beyond the t1 end and the t0 end of a feature on the line
     (center, d); `start_in_material` says what is inside the feature (a peg's material or a hole's air)."""
@@ -149,7 +151,7 @@ def _ends_in_material(
     )
 
 
-def _polygonal_holes(rec: BrepRecords, rings: list[Ring], probe, tol: float) -> tuple[PolygonalHole, ...]:
+def _polygonal_holes(rec: BrepRecords, rings: list[Ring], probe: Probe, tol: float) -> tuple[PolygonalHole, ...]:
     items = []
     for ring in rings:
         d = ring.direction
@@ -205,7 +207,7 @@ def _peg_direction(d: np.ndarray, attached_hi: bool, attached_lo: bool) -> np.nd
     return canonical(d)
 
 
-def _is_polygon_peg(r: Ring, hi: bool, lo: bool, probe, tol: float) -> bool:
+def _is_polygon_peg(r: Ring, hi: bool, lo: bool, probe: Probe, tol: float) -> bool:
     """A convex prismatic ring is a peg when it protrudes from a shoulder (material beyond one end,
     just outside its section), when it is a collar (more material under its section beyond both
     ends), or when it is a free square or rectangular bar at least twice as long as it is wide."""
@@ -222,25 +224,18 @@ def _is_polygon_peg(r: Ring, hi: bool, lo: bool, probe, tol: float) -> bool:
     return not hi and not lo and r.full_extent and r.sides == 4 and r.length >= 2 * max(r.width, r.height) - tol
 
 
-def _pegs(segments: list[Segment], rings: list[Ring], probe, tol: float) -> tuple[Peg, ...]:
-    pegs = []
+def _pegs(segments: list[Segment], rings: list[Ring], probe: Probe, tol: float) -> tuple[Peg, ...]:
+    pegs: list[tuple[tuple[str, float, float, tuple[float, ...]], Peg]] = []  # (sort key, peg without its id)
     for s in segments:
         if s.concave or not s.full or s.kind != "cylinder":
             continue
         hi, lo = _ends_in_material(s.axis_point, s.axis_dir, s.t0, s.t1, s.radius, probe, True)
         mid = s.axis_point + 0.5 * (s.t0 + s.t1) * s.axis_dir
+        axis = Axis(mid, _peg_direction(s.axis_dir, hi, lo))
         pegs.append(
             (
-                "round",
-                s.radius,
-                0.0,
-                mid,
-                {
-                    "axis": Axis(mid, _peg_direction(s.axis_dir, hi, lo)),
-                    "shape": "round",
-                    "length": s.length,
-                    "radius": s.radius,
-                },
+                ("round", round(s.radius, 7), 0.0, _point_key(mid)),
+                Peg("", axis, "round", radius=s.radius, length=s.length),
             )
         )
     for r in rings:
@@ -248,44 +243,43 @@ def _pegs(segments: list[Segment], rings: list[Ring], probe, tol: float) -> tupl
         if not _is_polygon_peg(r, hi, lo, probe, tol):
             continue  # the outline of a plate, not a protrusion
         mid = r.center + 0.5 * (r.t0 + r.t1) * r.direction
-        pegs.append(
-            (
-                "polygon",
-                r.width,
-                r.height,
-                mid,
-                {
-                    "axis": Axis(mid, _peg_direction(r.direction, hi, lo)),
-                    "shape": "polygon",
-                    "length": r.length,
-                    "width": r.width,
-                    "height": r.height,
-                    "x_dir": r.x_dir,
-                    "sides": r.sides,
-                    "corner_radius": r.corner_radius,
-                },
-            )
+        peg = Peg(
+            "",
+            Axis(mid, _peg_direction(r.direction, hi, lo)),
+            "polygon",
+            width=r.width,
+            height=r.height,
+            x_dir=r.x_dir,
+            length=r.length,
+            sides=r.sides,
+            corner_radius=r.corner_radius,
         )
-    pegs.sort(key=lambda p: (p[0], round(p[1], 7), round(p[2], 7), _point_key(p[3])))
-    return tuple(Peg(id=f"peg{k}", **p[4]) for k, p in enumerate(pegs))
+        pegs.append((("polygon", round(r.width, 7), round(r.height, 7), _point_key(mid)), peg))
+    pegs.sort(key=lambda p: p[0])
+    return tuple(replace(p, id=f"peg{k}") for k, (_, p) in enumerate(pegs))
 
 
-def _axes(holes, poly_holes, pegs, segments: list[Segment], tol: float) -> tuple[AxisLine, ...]:
-    lines = []  # (point, direction, kind, feature id)
-    for h in holes:
-        lines.append((h.axis.point, h.axis.direction, "hole", h.id))
-    for h in poly_holes:
-        lines.append((h.axis.point, h.axis.direction, "hole", h.id))
-    for p in pegs:
-        lines.append((p.axis.point, p.axis.direction, "peg", p.id))
+def _axes(
+    holes: tuple[RoundHole, ...],
+    poly_holes: tuple[PolygonalHole, ...],
+    pegs: tuple[Peg, ...],
+    segments: list[Segment],
+    tol: float,
+) -> tuple[AxisLine, ...]:
+    lines: list[tuple[np.ndarray, np.ndarray, AxisKind, str | None]] = []  # point, direction, kind, feature id
+    every_hole: list[RoundHole | PolygonalHole] = [*holes, *poly_holes]
+    for hole in every_hole:
+        lines.append((hole.axis.point, hole.axis.direction, "hole", hole.id))
+    for peg in pegs:
+        lines.append((peg.axis.point, peg.axis.direction, "peg", peg.id))
     for s in segments:
         if s.span >= np.pi - 1e-6:
             lines.append((s.axis_point + 0.5 * (s.t0 + s.t1) * s.axis_dir, s.axis_dir, "revolution", None))
     if not lines:
         return ()
     labels = cluster_lines(np.array([x[0] for x in lines]), np.array([x[1] for x in lines]), tol)
-    rank = {"hole": 0, "peg": 1, "revolution": 2}
-    out = []
+    rank: dict[AxisKind, int] = {"hole": 0, "peg": 1, "revolution": 2}
+    out: list[tuple[AxisKind, np.ndarray, np.ndarray, tuple[str, ...]]] = []
     for lab in range(labels.max() + 1):
         members = [lines[i] for i in range(len(lines)) if labels[i] == lab]
         d = canonical(members[0][1])
@@ -294,6 +288,6 @@ def _axes(holes, poly_holes, pegs, segments: list[Segment], tol: float) -> tuple
         t = (pts - p) @ d
         point = p + t.mean() * d
         kind = min((m[2] for m in members), key=rank.__getitem__)
-        out.append((kind, point, d, tuple(sorted({m[3] for m in members if m[3]}))))
+        out.append((kind, point, d, tuple(sorted({m[3] for m in members if m[3] is not None}))))
     out.sort(key=lambda x: (rank[x[0]], _point_key(x[1]), _point_key(x[2])))
     return tuple(AxisLine(f"axis{k}", p, d, kind, feats) for k, (kind, p, d, feats) in enumerate(out))

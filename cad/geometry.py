@@ -40,7 +40,7 @@ def line_distance(p: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> f
 
 def foot_point(origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
     """The point of the line nearest the coordinate origin: a canonical point for a line."""
-    return origin - (origin @ direction) * direction
+    return np.asarray(origin - (origin @ direction) * direction)
 
 
 def same_line(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray, tol: float) -> bool:

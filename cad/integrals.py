@@ -150,13 +150,24 @@ def _pack(w: np.ndarray, x: np.ndarray, flux: np.ndarray) -> np.ndarray:
     return np.stack(cols, axis=-1)
 
 
+def _frames(group: list[FaceBoundary]) -> list[Frame]:
+    frames = [f.frame for f in group if isinstance(f.frame, Frame)]
+    assert len(frames) == len(group), "a group of analytic faces holds only frames"
+    return frames
+
+
+def _column(frames: list[Frame], name: str, owner: np.ndarray) -> np.ndarray:
+    """One field of the faces' frames, per node (the node's face is `owner`)."""
+    return np.asarray(np.array([getattr(x, name) for x in frames])[owner])
+
+
 def _plane_terms(
     group: list[FaceBoundary], owner: np.ndarray, u: np.ndarray, v: np.ndarray, reference: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """F in closed form on planes: x = a + s X with a = L + v Y - P, x . n constant."""
-    loc = np.array([f.frame.loc for f in group])[owner] - reference
-    ex = np.array([f.frame.x for f in group])[owner]
-    ey = np.array([f.frame.y for f in group])[owner]
+    fr = _frames(group)
+    loc = _column(fr, "loc", owner) - reference
+    ex, ey = _column(fr, "x", owner), _column(fr, "y", owner)
     normal = np.cross(ex, ey) * np.array([f.sense for f in group])[owner, None]
     a = loc + v[:, None] * ey
     d = np.einsum("ij,ij->i", loc, normal)  # x . n, the same all over the plane
@@ -180,10 +191,10 @@ def _revolution_terms(
     cos u X + sin u Y, so along u every integrand is a trigonometric polynomial of degree 3 at most
     (written in the basis 1, cos u, sin u, cos 2u, sin 2u, cos 3u, sin 3u) and its integral is exact."""
     kind = group[0].kind
-    fr = [f.frame for f in group]
+    fr = _frames(group)
 
     def col(name: str) -> np.ndarray:
-        return np.array([getattr(x, name) for x in fr])[owner]
+        return _column(fr, name, owner)
 
     loc, ex, ey, ez = col("loc"), col("x"), col("y"), col("z")
     r = col("radius")
@@ -302,14 +313,13 @@ def _evaluate(
         (f,) = group
         assert callable(f.frame)
         return f.frame(u, v)
-    fr = [f.frame for f in group]
-    assert all(isinstance(x, Frame) for x in fr)
+    fr = _frames(group)
 
     def col(name: str) -> np.ndarray:
-        return np.array([getattr(x, name) for x in fr])[owner][:, None, :]
+        return _column(fr, name, owner)[:, None, :]
 
     def scalar(name: str) -> np.ndarray:
-        return np.array([getattr(x, name) for x in fr])[owner][:, None, None]
+        return _column(fr, name, owner)[:, None, None]
 
     loc, ex, ey, ez = col("loc"), col("x"), col("y"), col("z")
     cu, su_ = np.cos(u)[..., None], np.sin(u)[..., None]

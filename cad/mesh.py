@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .model import Mesh
+
+if TYPE_CHECKING:
+    from OCP.TopoDS import TopoDS_Shape
 from .step_import import MM
 
 
-def tessellate(shape, linear_deflection: float = 2e-4, angular_deflection: float = 0.35) -> Mesh:
+def tessellate(shape: TopoDS_Shape, linear_deflection: float = 2e-4, angular_deflection: float = 0.35) -> Mesh:
     """Mesh a kernel shape; `linear_deflection` in metres, `angular_deflection` in radians.
 
     Vertices shared by neighbouring faces are merged, so a closed solid gives a closed mesh.

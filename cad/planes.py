@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
@@ -29,7 +30,7 @@ class PlaneGroup:
 
 def plane_groups(rec: BrepRecords, tol: float) -> list[PlaneGroup]:
     """Group the planar faces by (outward normal, offset), largest area first."""
-    groups: list[list] = []
+    groups: list[list[Any]] = []
     for f in rec.faces:
         if f.kind != "plane" or f.area <= 0:
             continue

@@ -6,10 +6,11 @@ direction on both faces' outer boundaries."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from .brep import BrepRecords, FaceRec
+from .brep import BrepRecords, FaceRec, need
 from .geometry import canonical, parallel, perpendicular, perpendicular_basis, unit
 
 _CHAMFER_MIN, _CHAMFER_MAX = np.radians(10.0), np.radians(80.0)
@@ -46,7 +47,7 @@ def _compatible(f: FaceRec, u: np.ndarray) -> bool:
     if f.kind == "plane":
         return perpendicular(f.normal, u, 1e-5)
     if f.kind == "cylinder":
-        return parallel(f.axis_dir, u, 1e-5)
+        return parallel(need(f.axis_dir, "cylinder axis"), u, 1e-5)
     return False
 
 
@@ -119,13 +120,13 @@ def _ring(rec: BrepRecords, comp: list[int], d: np.ndarray, tol: float) -> Ring 
     sec = pts - np.outer(t_all, d)
     c = 0.5 * (sec.min(axis=0) + sec.max(axis=0))
     c = c - (c @ d) * d
-    signs = []
+    cosines = []
     for f in faces:
         x = f.centroid if f.kind == "plane" else f.sample
         n = f.normal - (f.normal @ d) * d
         to_c = c - (x - (x @ d) * d)
-        signs.append(float(unit(n) @ unit(to_c)))
-    signs = np.array(signs)
+        cosines.append(float(unit(n) @ unit(to_c)))
+    signs = np.array(cosines)
     if np.all(signs > 1e-3):
         concave = True
     elif np.all(signs < -1e-3):
@@ -149,7 +150,7 @@ def _ring(rec: BrepRecords, comp: list[int], d: np.ndarray, tol: float) -> Ring 
     height = float(np.ptp(sec @ y_dir))
     sx, sy = sec @ x_dir, sec @ y_dir
     center = 0.5 * (sx.max() + sx.min()) * x_dir + 0.5 * (sy.max() + sy.min()) * y_dir
-    corners = [f.radius for f in faces if f.kind == "cylinder"]
+    corners = [need(f.radius, "corner radius") for f in faces if f.kind == "cylinder"]
     return Ring(
         tuple(comp),
         d,
@@ -167,7 +168,7 @@ def _ring(rec: BrepRecords, comp: list[int], d: np.ndarray, tol: float) -> Ring 
 
 
 def _merge_walls(planes: list[FaceRec], d: np.ndarray, tol: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
-    walls: list[list] = []
+    walls: list[list[Any]] = []
     for f in planes:
         t = f.boundary @ d
         length = max(float(np.ptp(t)), tol)

@@ -4,10 +4,11 @@ however many faces (half cylinders, B-spline patches) the exporter split it into
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 
-from .brep import BrepRecords
+from .brep import BrepRecords, need
 from .geometry import angular_span, canonical, cluster_lines, foot_point, perpendicular_basis
 
 #: a segment covering at least this much of the circle is a full ring (boundary sampled every 10 deg)
@@ -22,7 +23,7 @@ class Segment:
     t0 and t1 (equal for a cylinder); `span` the angle it covers (rad); `concave`: material outside.
     """
 
-    kind: str
+    kind: Literal["cylinder", "cone"]
     axis_point: np.ndarray
     axis_dir: np.ndarray
     line: int
@@ -38,7 +39,7 @@ class Segment:
 
     @property
     def full(self) -> bool:
-        return self.span >= FULL_SPAN
+        return bool(self.span >= FULL_SPAN)
 
     @property
     def radius(self) -> float:
@@ -55,8 +56,8 @@ def revolution_segments(rec: BrepRecords, tol: float) -> list[Segment]:
     faces = [f for f in rec.faces if f.kind in ("cylinder", "cone") and f.concave is not None]
     if not faces:
         return []
-    dirs = np.array([canonical(f.axis_dir) for f in faces])
-    feet = np.array([foot_point(f.axis_point, d) for f, d in zip(faces, dirs, strict=True)])
+    dirs = np.array([canonical(need(f.axis_dir, "axis")) for f in faces])
+    feet = np.array([foot_point(need(f.axis_point, "axis point"), d) for f, d in zip(faces, dirs, strict=True)])
     labels = cluster_lines(feet, dirs, tol)
     segments: list[Segment] = []
     for line in range(labels.max() + 1):
@@ -85,17 +86,17 @@ def revolution_segments(rec: BrepRecords, tol: float) -> list[Segment]:
     return segments
 
 
-def _key_matches(a: dict, b: dict, tol: float) -> bool:
+def _key_matches(a: dict[str, Any], b: dict[str, Any], tol: float) -> bool:
     fa, fb = a["face"], b["face"]
     if fa.kind != fb.kind or fa.concave != fb.concave:
         return False
     if fa.kind == "cylinder":
-        return abs(fa.radius - fb.radius) < tol
-    return abs(fa.half_angle - fb.half_angle) < 1e-4 and np.linalg.norm(fa.apex - fb.apex) < tol
+        return bool(abs(fa.radius - fb.radius) < tol)
+    return bool(abs(fa.half_angle - fb.half_angle) < 1e-4 and np.linalg.norm(fa.apex - fb.apex) < tol)
 
 
-def _merge_line(items: list[dict], p0: np.ndarray, d: np.ndarray, line: int, tol: float) -> list[Segment]:
-    groups: list[list[dict]] = []
+def _merge_line(items: list[dict[str, Any]], p0: np.ndarray, d: np.ndarray, line: int, tol: float) -> list[Segment]:
+    groups: list[list[dict[str, Any]]] = []
     for it in sorted(items, key=lambda x: (x["t0"], x["t1"])):
         for g in groups:
             if (

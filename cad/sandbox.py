@@ -13,7 +13,9 @@ import pickle
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from .errors import ERROR_TYPES, FeatureExtractionError, KernelCrash, KernelMemoryError, KernelTimeout, StepFileNotFound
 from .features import ExtractOptions
@@ -25,7 +27,7 @@ DEFAULT_MEMORY_MB = 4096
 DEFAULT_OPTIONS = ExtractOptions()
 
 
-def _limit_memory(memory_mb: int):
+def _limit_memory(memory_mb: int) -> Callable[[], None]:
     def apply() -> None:
         import resource
 
@@ -45,16 +47,20 @@ def extract_sandboxed(
 ) -> list[PartFeatures]:
     """`features.extract_step_bytes` in a child process; the same result or the same `CadError`."""
     request = {"data": data, "source": source, "options": options}
-    return run_in_child(request, source, timeout, memory_mb)
+    parts = run_in_child(request, source, timeout, memory_mb)
+    assert isinstance(parts, list)
+    return parts
 
 
-def run_in_child(request: dict, source: str, timeout: float = DEFAULT_TIMEOUT, memory_mb: int = DEFAULT_MEMORY_MB):
-    """Run one worker request (see `worker.main`) in a fresh, limited child process."""
-    request = pickle.dumps(request)
+def run_in_child(
+    request: dict[str, Any], source: str, timeout: float = DEFAULT_TIMEOUT, memory_mb: int = DEFAULT_MEMORY_MB
+) -> Any:
+    """Run one worker request (see `worker.main`) in a fresh, limited child process; its answer (what
+    the task returns: the parts, or the Cranfield task's dict)."""
     try:
         proc = subprocess.run(
             [sys.executable, "-m", "cadloc.cad.worker"],
-            input=request,
+            input=pickle.dumps(request),
             capture_output=True,
             timeout=timeout,
             preexec_fn=_limit_memory(memory_mb),

@@ -4,14 +4,20 @@ placements, and the file's length unit)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .model import Pose
+
+if TYPE_CHECKING:  # the kernel's types, for annotations only
+    from OCP.TDF import TDF_Label
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.TopoDS import TopoDS_Shape
 from .step_import import quiet_stdout
 
 _UNITS = {"mm": "MM", "m": "M", "cm": "CM", "inch": "INCH", "ft": "FT"}
 
 
-def _location(pose: Pose):
+def _location(pose: Pose) -> TopLoc_Location:
     from OCP.gp import gp_Quaternion, gp_Trsf, gp_Vec
     from OCP.TopLoc import TopLoc_Location
 
@@ -22,7 +28,7 @@ def _location(pose: Pose):
     return TopLoc_Location(trsf)
 
 
-def _set_name(label, name: str) -> None:
+def _set_name(label: TDF_Label, name: str) -> None:
     from OCP.TCollection import TCollection_ExtendedString
     from OCP.TDataStd import TDataStd_Name
 
@@ -31,7 +37,7 @@ def _set_name(label, name: str) -> None:
 
 def write_step(
     path: str | Path,
-    products: dict[str, object],
+    products: dict[str, TopoDS_Shape],
     instances: list[tuple[str, str, Pose]] | None = None,
     unit: str = "mm",
     assembly_name: str = "assembly",

@@ -12,13 +12,22 @@ import os
 import re
 import sys
 import tempfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import EmptyStepFile, NoSolidError, NotStepFile, StepReadError, TruncatedStepFile
 from .model import Pose
+
+if TYPE_CHECKING:  # the kernel's types, for annotations only (OCP has no type information)
+    from OCP.STEPCAFControl import STEPCAFControl_Reader
+    from OCP.TDF import TDF_Label
+    from OCP.TDocStd import TDocStd_Document
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.TopoDS import TopoDS_Shape
 
 #: metres per kernel length unit (the session unit is pinned to millimetres below)
 MM = 1e-3
@@ -43,7 +52,7 @@ class StepInstance:
     name: str
     product: str
     placement: Pose
-    shape: object
+    shape: TopoDS_Shape
     prototype_key: int
 
 
@@ -57,7 +66,7 @@ class StepDocument:
 
 
 @contextmanager
-def quiet_stdout():
+def quiet_stdout() -> Iterator[None]:
     """Send what the kernel prints to stdout (transfer statistics) to stderr for the duration."""
     sys.stdout.flush()
     saved = os.dup(1)
@@ -106,7 +115,7 @@ def _unit_name(raw: str) -> str:
     return table.get(raw, raw or "mm")
 
 
-def _label_name(label) -> str:
+def _label_name(label: TDF_Label) -> str:
     """The label's own name, or "" when it has none (a kernel auto-name such as `=>[0:1:1:2]` is none)."""
     from OCP.TDataStd import TDataStd_Name
 
@@ -118,7 +127,7 @@ def _label_name(label) -> str:
     return "" if _AUTO_NAME.fullmatch(name) else name
 
 
-def _location_pose(loc) -> Pose:
+def _location_pose(loc: TopLoc_Location) -> Pose:
     trsf = loc.Transformation()
     m = np.eye(4)
     for i in range(3):
@@ -128,7 +137,7 @@ def _location_pose(loc) -> Pose:
     return Pose.from_matrix(m)
 
 
-def _solids(shape) -> list:
+def _solids(shape: TopoDS_Shape) -> list[TopoDS_Shape]:
     from OCP.TopAbs import TopAbs_SOLID
     from OCP.TopExp import TopExp_Explorer
 
@@ -209,7 +218,7 @@ def _read_path(path: str, data: bytes, source: str) -> StepDocument:
     return StepDocument(sha, _unit_name(units[0]) if units else "mm", instances)
 
 
-def _transfer_without_auto_names(reader, doc) -> bool:
+def _transfer_without_auto_names(reader: STEPCAFControl_Reader, doc: TDocStd_Document) -> bool:
     """Transfer with XDE's auto-naming off, so that an unnamed component or shape stays unnamed
     (instead of `=>[0:1:1:2]` or `SOLID`) and our naming rule can apply."""
     from OCP.XCAFDoc import XCAFDoc_ShapeTool
@@ -222,7 +231,7 @@ def _transfer_without_auto_names(reader, doc) -> bool:
         XCAFDoc_ShapeTool.SetAutoNaming_s(saved)
 
 
-def _unnamed_occurrence_ids(reader) -> set[str]:
+def _unnamed_occurrence_ids(reader: STEPCAFControl_Reader) -> set[str]:
     """The ids of the file's assembly usage occurrences (NAUO) that have neither a description nor a
     name: the kernel names such an instance by its id (`NAUO3`, `14`), which is no name."""
     from OCP.StepRepr import StepRepr_NextAssemblyUsageOccurrence
@@ -241,7 +250,13 @@ def _unnamed_occurrence_ids(reader) -> set[str]:
 
 
 def _walk(
-    label, location, path: str, own_name: str, product_hint: str, id_names: set[str], out: list[StepInstance]
+    label: TDF_Label,
+    location: TopLoc_Location | None,
+    path: str,
+    own_name: str,
+    product_hint: str,
+    id_names: set[str],
+    out: list[StepInstance],
 ) -> None:
     """Flatten the assembly tree below `label`, composing locations.
 
@@ -290,9 +305,9 @@ def _walk(
         )
 
 
-def _shape_key(shape) -> int:
+def _shape_key(shape: TopoDS_Shape) -> int:
     """Identity of the underlying geometry, so that repeated instances of a product share extraction."""
-    return shape.TShape().__hash__()
+    return int(shape.TShape().__hash__())
 
 
 def unique_names(names: list[str]) -> list[str]:

@@ -43,7 +43,7 @@ def _elements(groups: list[PlaneGroup], segments: list[Segment], rec: BrepRecord
         dirs.append(g.normal)
         signed.append(True)
         sizes.append((g.area, 0.0))
-    used = set()
+    used: set[int] = set()
     for s in segments:
         kinds.append(1 if s.kind == "cylinder" else 2)
         pts.append(s.centroid)
@@ -86,7 +86,7 @@ def _maps_onto_itself(el: _Elements, rot: Rotation, center: np.ndarray, tol: flo
 
 
 def _same(a: Rotation, b: Rotation) -> bool:
-    return (a * b.inv()).magnitude() < 1e-6
+    return bool((a * b.inv()).magnitude() < 1e-6)
 
 
 def symmetry(
@@ -153,7 +153,7 @@ def _closure(generators: list[Rotation], limit: int = 120) -> list[Rotation]:
     group = [Rotation.identity()]
     frontier = list(group)
     while frontier and len(group) < limit:
-        new = []
+        new: list[Rotation] = []
         for g in frontier:
             for h in generators:
                 r = h * g

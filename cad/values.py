@@ -30,7 +30,7 @@ def frozen_array(values: Any, shape: tuple[int, ...], dtype: type = float) -> np
     Read-only: scipy 1.17's `Rotation.apply` and `Rotation.from_rotvec` refuse such buffers
     (scipy issue 24751), so code that hands these arrays to them copies first (`np.array(a)`).
     """
-    a = np.array(values, dtype=dtype).reshape(shape)
+    a: np.ndarray = np.array(values, dtype=dtype).reshape(shape)
     a.flags.writeable = False
     return a
 
@@ -41,7 +41,7 @@ class Value:
     def __eq__(self, other: object) -> bool:
         if type(other) is not type(self):
             return NotImplemented
-        return all(_equal(getattr(self, f.name), getattr(other, f.name)) for f in dataclasses.fields(self) if f.compare)
+        return all(_equal(getattr(self, f.name), getattr(other, f.name)) for f in _compared(self))
 
     def __hash__(self) -> int:
         return hash((type(self).__name__, *(_hashable(getattr(self, f.name)) for f in _compared(self))))

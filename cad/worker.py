@@ -18,6 +18,7 @@ def main() -> int:
     from .errors import CadError
     from .features import extract_step_bytes
 
+    result: tuple[str, object]
     try:
         if request.get("task") == "cranfield":
             from .cranfield import _cranfield_task

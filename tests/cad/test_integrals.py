@@ -149,3 +149,17 @@ def test_b_spline_faces_of_an_exact_nurbs_cylinder():
     assert sum(f.area for f in rec.faces) == pytest.approx((2 * np.pi * r * h + 2 * np.pi * r**2) * MM**2, rel=REL)
     box = BRepBuilderAPI_NurbsConvert(Box(10, 20, 30).wrapped, True).Shape()
     _check(box, 6000 * MM**3, [0, 0, 0], np.diag([20**2 + 30**2, 10**2 + 30**2, 10**2 + 20**2]) * 500 * MM**5)
+
+
+def test_torus_record_carries_its_axis_of_revolution():
+    """brep.py once read a torus's axis through a branch that did the same either way: it is Axis()."""
+    from build123d import Location, Torus
+
+    loc = Location((3.0, 4.0, 5.0), (30.0, 40.0, 0.0))
+    rec = _rec(Torus(10.0, 3.0).moved(loc))
+    (face,) = rec.faces
+    trsf = loc.wrapped.Transformation()
+    axis = np.array([trsf.Value(i, 3) for i in (1, 2, 3)])  # the moved z axis
+    assert face.kind == "torus" and face.radius == pytest.approx(10.0 * MM)
+    assert abs(face.axis_dir @ axis) == pytest.approx(1.0, abs=1e-12)
+    assert face.axis_point == pytest.approx(np.array([3.0, 4.0, 5.0]) * MM, abs=1e-12)
