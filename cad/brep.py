@@ -63,6 +63,7 @@ from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face, TopoDS_Shape, TopoDS_Wi
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from .bspline import curve as bspline_curve
+from .geometry import cross
 from .integrals import (
     N_TERMS,
     BSplineSurface,
@@ -182,7 +183,10 @@ class _EdgeSampler:
         self.map = TopTools_IndexedMapOfShape()
         self.records: dict[int, EdgeRec] = {}
         self.deflection = deflection_mm
-        self.analytic: set[int] = set()  # edges whose curve is a line or a circle (not merely close to one)
+        # Edges whose curve is a line or a circle (not merely close to one), in kernel units: a line's
+        # ends, a circle's (centre, x, y, axis, radius, t0, t1).
+        self.lines: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.circles: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float, float]] = {}
 
     def record(self, edge: TopoDS_Edge) -> EdgeRec:
         idx = self.map.FindIndex(edge)
@@ -199,11 +203,12 @@ class _EdgeSampler:
         t0, t1 = curve.FirstParameter(), curve.LastParameter()
         ctype = curve.GetType()
         if ctype == GeomAbs_Line:
-            pts = np.array([curve.Value(t0).Coord(), curve.Value(t1).Coord()]) * MM
+            ends = np.array([curve.Value(t0).Coord(), curve.Value(t1).Coord()])
+            pts = ends * MM
             d = pts[1] - pts[0]
             n = np.linalg.norm(d)
             rec = EdgeRec(idx, "line", pts, direction=d / n if n > 0 else None)
-            self.analytic.add(idx)
+            self.lines[idx] = (ends[0], ends[1])
         elif ctype == GeomAbs_Circle:
             circ = curve.Circle()
             k = max(2, int(np.ceil((t1 - t0) / _CIRCLE_STEP)) + 1)
@@ -213,8 +218,9 @@ class _EdgeSampler:
             xd, yd = _dir(pos.XDirection()), _dir(pos.YDirection())
             r = circ.Radius()
             pts = (c + r * (np.cos(ts)[:, None] * xd + np.sin(ts)[:, None] * yd)) * MM
-            rec = EdgeRec(idx, "circle", pts, center=c * MM, axis=_dir(pos.Direction()), radius=r * MM)
-            self.analytic.add(idx)
+            axis = _dir(pos.Direction())
+            rec = EdgeRec(idx, "circle", pts, center=c * MM, axis=axis, radius=r * MM)
+            self.circles[idx] = (c, xd, yd, axis, r, t0, t1)
         else:
             sampler = GCPnts_QuasiUniformDeflection(curve, self.deflection, t0, t1)
             if sampler.IsDone() and sampler.NbPoints() >= 2:
@@ -279,11 +285,8 @@ class _UVBoundary:
             circ = curve.Circle()
             c = np.array(circ.Location().Coord())
             xd, yd = np.array(circ.XAxis().Direction().Coord()), np.array(circ.YAxis().Direction().Coord())
-            r = circ.Radius()
-            pieces = max(1, int(np.ceil((t1 - t0) / self._QUARTER)))
-            t, w = _span_nodes(np.linspace(t0, t1, pieces + 1), 10)
-            cos, sin = np.cos(t)[:, None], np.sin(t)[:, None]
-            uvd = np.column_stack([c + r * (cos * xd + sin * yd), r * (-sin * xd + cos * yd)])
+            self.add_arc(c, xd, yd, circ.Radius(), t0, t1, reverse)
+            return
         else:
             bspline = curve.BSpline() if ctype == GeomAbs_BSplineCurve else None
             if bspline is not None and _straight(bspline):
@@ -315,6 +318,18 @@ class _UVBoundary:
                 for i, ti in enumerate(t):
                     curve.D1(float(ti), p, d)
                     uvd[i] = (p.X(), p.Y(), d.X(), d.Y())
+        uvd[:, 2:] *= (-w if reverse else w)[:, None]
+        self.nodes.append(uvd)
+
+    def add_arc(
+        self, c: np.ndarray, xd: np.ndarray, yd: np.ndarray, r: float, t0: float, t1: float, reverse: bool
+    ) -> None:
+        """A circular arc in (u, v): c + r (cos t xd + sin t yd) for t from t0 to t1 (backwards when
+        `reverse`), by 10 nodes per quarter turn."""
+        pieces = max(1, int(np.ceil((t1 - t0) / self._QUARTER)))
+        t, w = _span_nodes(np.linspace(t0, t1, pieces + 1), 10)
+        cos, sin = np.cos(t)[:, None], np.sin(t)[:, None]
+        uvd = np.column_stack([c + r * (cos * xd + sin * yd), r * (-sin * xd + cos * yd)])
         uvd[:, 2:] *= (-w if reverse else w)[:, None]
         self.nodes.append(uvd)
 
@@ -470,11 +485,11 @@ def _wire_loop(
     face: TopoDS_Face,
     sampler: _EdgeSampler,
     outer: bool,
-    uv: _UVBoundary | None,
-    forward: TopoDS_Face | None,
+    uses: list[tuple[int, bool, TopoDS_Edge]],
 ) -> LoopRec:
-    """One boundary loop of `face` in order; its pcurves go to `uv` as the `forward` face sees them
-    (an edge's own orientation, turned once more when the face is reversed)."""
+    """One boundary loop of `face` in order. Each edge's use is appended to `uses`: its index,
+    whether the forward face runs it backwards (its own orientation, turned once more when the face
+    is reversed: the side the material is on), and the edge itself."""
     edges: list[int] = []
     chunks: list[np.ndarray] = []
     face_reversed = face.Orientation() == TopAbs_REVERSED
@@ -484,10 +499,7 @@ def _wire_loop(
         reverse = exp.Orientation() == TopAbs_REVERSED
         rec = sampler.record(edge)
         edges.append(rec.index)
-        if uv is not None:
-            on_forward = TopoDS.Edge_s(edge.Reversed()) if face_reversed else edge
-            straight = rec.index in sampler.analytic and rec.kind in uv.straight_kinds
-            uv.add(on_forward, forward, on_forward.Orientation() == TopAbs_REVERSED, straight)
+        uses.append((rec.index, (edge.Orientation() == TopAbs_REVERSED) != face_reversed, edge))
         pts = rec.points
         if len(pts):
             if reverse:
@@ -496,6 +508,131 @@ def _wire_loop(
         exp.Next()
     points = np.vstack(chunks) if chunks else np.zeros((0, 3))
     return LoopRec(outer, edges, points)
+
+
+def _in_travel_order(
+    uses: list[list[tuple[int, bool, TopoDS_Edge]]], sampler: _EdgeSampler
+) -> list[list[tuple[int, bool, TopoDS_Edge]]]:
+    """Each loop's uses in the order the forward face travels them: the wire explorer's order, or
+    its reverse when every edge runs against it."""
+    out = []
+    for loop in uses:
+        ends = []
+        for index, backwards, _ in loop:
+            a, b = _ends(index, sampler)
+            ends.append((b, a) if backwards else (a, b))
+        if len(loop) > 1 and np.linalg.norm(ends[0][1] - ends[1][0]) > np.linalg.norm(ends[1][1] - ends[0][0]):
+            loop = loop[::-1]
+        out.append(loop)
+    return out
+
+
+def _ends(index: int, sampler: _EdgeSampler) -> tuple[np.ndarray, np.ndarray]:
+    """The first and last point of a line or circle edge (kernel units)."""
+    if index in sampler.lines:
+        return sampler.lines[index]
+    c, xd, yd, _axis, r, t0, t1 = sampler.circles[index]
+    return c + r * (np.cos(t0) * xd + np.sin(t0) * yd), c + r * (np.cos(t1) * xd + np.sin(t1) * yd)
+
+
+def _walk_loop(
+    loop: list[tuple[int, bool, TopoDS_Edge]],
+    sampler: _EdgeSampler,
+    loc: np.ndarray,
+    ex: np.ndarray,
+    ey: np.ndarray,
+    ez: np.ndarray,
+    axial: float,
+    turn: float,
+) -> list[tuple[float, float, float, float]] | None:
+    """One loop of a cylinder or cone face in (u, v), from its first vertex; None when an edge is
+    neither a generator nor a parallel, or when the loop does not close (it winds about the axis)."""
+
+    def at(p: np.ndarray) -> tuple[float, float]:
+        r = p - loc
+        return float(np.arctan2(r @ ey, r @ ex)), float(r @ ez) / axial
+
+    out: list[tuple[float, float, float, float]] = []
+    u = v = u0 = v0 = 0.0
+    for k, (index, reverse, _) in enumerate(loop):
+        if index in sampler.lines:
+            a, b = sampler.lines[index]
+            start, end = (b, a) if reverse else (a, b)
+        else:
+            c, xd, yd, axis, r, t0, t1 = sampler.circles[index]
+            if abs(abs(axis @ ez) - 1.0) > 1e-9:
+                return None  # not a parallel
+            t_first = t1 if reverse else t0
+            start = end = c + r * (np.cos(t_first) * xd + np.sin(t_first) * yd)
+        su, sv = at(start)
+        if k == 0:
+            u, v = u0, v0 = su, sv
+        elif abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
+            return None
+        if index in sampler.lines:
+            v_end = at(end)[1]
+            out.append((u, v, u, v_end))
+            v = v_end
+        else:
+            sweep = (t1 - t0) * float(np.sign(axis @ ez)) * turn * (-1.0 if reverse else 1.0)
+            out.append((u, v, u + sweep, v))
+            u += sweep
+    if abs(u - u0) > 1e-9 or abs(v - v0) > 1e-7:
+        return None  # a loop that winds around the axis: the domain needs its seam
+    return out
+
+
+def _wrap(a: float) -> float:
+    """An angle difference brought into [-pi, pi)."""
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _walk_boundary(
+    uv: _UVBoundary,
+    kind: str,
+    frame: Frame | BSplineSurface | SurfaceEvaluator,
+    uses: list[list[tuple[int, bool, TopoDS_Edge]]],
+    sampler: _EdgeSampler,
+) -> bool:
+    """The face's boundary in (u, v) straight from its 3-D edges, without the kernel's pcurves: on a
+    plane by projection, on a cylinder or cone by walking each loop from its first vertex (a line is
+    a generator at constant u, a circle a parallel at constant v that turns u by its own sweep).
+    Only for loops of lines and circles; False (nothing added) when the face needs its pcurves."""
+    if kind not in ("plane", "cylinder", "cone") or not isinstance(frame, Frame):
+        return False
+    if not all(i in sampler.lines or i in sampler.circles for loop in uses for i, _, _ in loop):
+        return False
+    lines: list[tuple[float, float, float, float]] = []
+    arcs: list[tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float, bool]] = []
+    loc, ex, ey, ez = frame.loc, frame.x, frame.y, frame.z
+    if kind == "plane":
+        for loop in uses:
+            for index, reverse, _ in loop:
+                if index in sampler.lines:
+                    a, b = sampler.lines[index]
+                    if reverse:
+                        a, b = b, a
+                    lines.append(((a - loc) @ ex, (a - loc) @ ey, (b - loc) @ ex, (b - loc) @ ey))
+                elif index in sampler.circles:
+                    c, xd, yd, _axis, r, t0, t1 = sampler.circles[index]
+                    cuv = np.array([(c - loc) @ ex, (c - loc) @ ey])
+                    arcs.append((cuv, np.array([xd @ ex, xd @ ey]), np.array([yd @ ex, yd @ ey]), r, t0, t1, reverse))
+                else:
+                    return False
+    else:
+        axial = 1.0 if kind == "cylinder" else float(np.cos(frame.angle))  # v per unit of height
+        turn = float(np.sign(cross(ex, ey) @ ez))  # u turns about +z (right-handed) or -z
+
+        for loop in _in_travel_order(uses, sampler):
+            walked = _walk_loop(loop, sampler, loc, ex, ey, ez, axial, turn)
+            if walked is None:
+                return False
+            lines.extend(walked)
+    uv.lines.extend(lines)
+    uv.ends.extend(lines)
+    for c, xd, yd, r, t0, t1, reverse in arcs:
+        uv.add_arc(c, xd, yd, r, t0, t1, reverse)
+    return True
 
 
 def _as_analytic(surface: Geom_Surface) -> tuple[FaceKind, _AnalyticSurface] | None:
@@ -632,13 +769,24 @@ def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[
     surface = _integration_surface(adaptor, stype)
     uv = _UVBoundary(surface[0], surface[2], surface[3]) if surface is not None else None
     outer_wire = BRepTools.OuterWire_s(face)
-    forward = TopoDS.Face_s(face.Oriented(TopAbs_FORWARD)) if uv is not None else None
     loops: list[LoopRec] = []
+    uses: list[list[tuple[int, bool, TopoDS_Edge]]] = []
     exp = TopExp_Explorer(face, TopAbs_WIRE)
     while exp.More():
         wire = TopoDS.Wire_s(exp.Current())
-        loops.append(_wire_loop(wire, face, sampler, wire.IsSame(outer_wire), uv, forward))
+        uses.append([])
+        loops.append(_wire_loop(wire, face, sampler, wire.IsSame(outer_wire), uses[-1]))
         exp.Next()
+    if uv is not None and surface is not None and not _walk_boundary(uv, surface[0], surface[1], uses, sampler):
+        # The pcurves, as the forward face sees them: an edge's own orientation, turned once more
+        # when the face is reversed.
+        forward = TopoDS.Face_s(face.Oriented(TopAbs_FORWARD))
+        for loop in uses:
+            for edge_index, backwards, edge in loop:
+                on_forward = TopoDS.Edge_s(edge.Reversed()) if reversed_face else edge
+                analytic = edge_index in sampler.lines or edge_index in sampler.circles
+                straight = analytic and sampler.records[edge_index].kind in uv.straight_kinds
+                uv.add(on_forward, forward, backwards, straight)
     loops.sort(key=lambda lp: not lp.outer)
     for lp in loops:
         for e in lp.edges:
@@ -752,19 +900,16 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
     return BrepRecords(faces, edges, float(np.linalg.norm(bb[1] - bb[0])), bb, integrals, reference)
 
 
-def _inside_loops(xy: np.ndarray, loops: list[np.ndarray]) -> bool:
-    """Even-odd test of a 2-D point against closed polygon loops (each (k, 2))."""
-    crossings = 0
-    for loop in loops:
-        a = loop
-        b = np.roll(loop, -1, axis=0)
-        straddle = (a[:, 1] > xy[1]) != (b[:, 1] > xy[1])
-        if not straddle.any():
-            continue
-        a, b = a[straddle], b[straddle]
-        x_at = a[:, 0] + (xy[1] - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
-        crossings += int(np.count_nonzero(x_at > xy[0]))
-    return crossings % 2 == 1
+def _inside_loops(xy: np.ndarray, edges: np.ndarray) -> bool:
+    """Even-odd test of a 2-D point against closed polygon loops given as their edges (k, 4): the
+    start (x, y) and end (x, y) of every edge of every loop."""
+    y = xy[1]
+    straddle = (edges[:, 1] > y) != (edges[:, 3] > y)
+    if not straddle.any():
+        return False
+    e = edges[straddle]
+    x_at = e[:, 0] + (y - e[:, 1]) * (e[:, 2] - e[:, 0]) / (e[:, 3] - e[:, 1])
+    return int(np.count_nonzero(x_at > xy[0])) % 2 == 1
 
 
 class SegmentProbe:
@@ -790,17 +935,18 @@ class SegmentProbe:
         pad = 1e-6
         self._lo = np.array([b.min(axis=0) if len(b) else np.full(3, np.inf) for b in bounds]) - pad
         self._hi = np.array([b.max(axis=0) if len(b) else np.full(3, -np.inf) for b in bounds]) + pad
-        self._planar_loops: dict[int, tuple[np.ndarray, np.ndarray, list[np.ndarray]]] = {}
+        self._planar_loops: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._intersectors: dict[int, IntCurvesFace_Intersector] = {}
 
-    def _loops2d(self, f: FaceRec) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    def _loops2d(self, f: FaceRec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cached = self._planar_loops.get(f.index)
         if cached is None:
             from .geometry import perpendicular_basis
 
             u, v = perpendicular_basis(f.normal)
             loops = [np.column_stack([lp.points @ u, lp.points @ v]) for lp in f.loops if len(lp.points) >= 3]
-            cached = (u, v, loops)
+            edges = np.vstack([np.hstack([lp, np.roll(lp, -1, axis=0)]) for lp in loops]) if loops else np.zeros((0, 4))
+            cached = (u, v, edges)
             self._planar_loops[f.index] = cached
         return cached
 

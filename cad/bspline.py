@@ -19,21 +19,17 @@ def basis(knots: np.ndarray, degree: int, t: np.ndarray) -> tuple[np.ndarray, np
     p = degree
     n_basis = len(u) - p - 1
     span = np.clip(np.searchsorted(u, t, side="right") - 1, p, n_basis - 1)
-    left = np.empty((p + 1, len(t)))
-    right = np.empty((p + 1, len(t)))
-    table = [np.ones((1, len(t)))]  # table[j]: the j + 1 non-zero functions of degree j
+    n = len(t)
+    table = [np.ones((1, n))]  # table[j]: the j + 1 non-zero functions of degree j, (j + 1, n)
     for j in range(1, p + 1):
-        left[j] = t - u[span + 1 - j]
-        right[j] = u[span + j] - t
-        prev = table[-1]
-        cur = np.empty((j + 1, len(t)))
-        saved = np.zeros(len(t))
-        for r in range(j):
-            denom = right[r + 1] + left[j - r]
-            temp = np.divide(prev[r], denom, out=np.zeros(len(t)), where=denom != 0)
-            cur[r] = saved + right[r + 1] * temp
-            saved = left[j - r] * temp
-        cur[j] = saved
+        rows = np.arange(j)
+        left = t[None, :] - u[span[None, :] + 1 - (j - rows)[:, None]]  # left[j - r] for r = 0..j-1
+        right = u[span[None, :] + rows[:, None] + 1] - t[None, :]  # right[r + 1]
+        denom = right + left
+        temp = np.divide(table[-1], denom, out=np.zeros((j, n)), where=denom != 0)
+        cur = np.zeros((j + 1, n))
+        cur[:j] += right * temp
+        cur[1:] += left * temp
         table.append(cur)
     values = table[p].T
     if p == 0:

@@ -2,15 +2,29 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: angular tolerance for "parallel" and "perpendicular" (rad)
 ANGLE_TOL = 1e-4
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for two 3-vectors (numpy's cross costs microseconds of dispatch on vectors this small)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def norm(v: np.ndarray) -> float:
+    """The length of a 3-vector."""
+    return math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)
+
+
 def unit(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float)
-    n = np.linalg.norm(v)
+    n = float(np.linalg.norm(v))
     return v / n if n > 0 else v
 
 
@@ -25,7 +39,7 @@ def canonical(d: np.ndarray) -> np.ndarray:
 
 def parallel(a: np.ndarray, b: np.ndarray, tol: float = ANGLE_TOL) -> bool:
     """True when the lines of directions a and b are parallel (either sense)."""
-    return float(np.linalg.norm(np.cross(a, b))) < tol
+    return norm(cross(a, b)) < tol
 
 
 def perpendicular(a: np.ndarray, b: np.ndarray, tol: float = ANGLE_TOL) -> bool:
@@ -52,8 +66,8 @@ def perpendicular_basis(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors completing d to a right-handed orthonormal frame (u, v, d)."""
     d = unit(d)
     helper = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = unit(np.cross(helper, d))
-    v = np.cross(d, u)
+    u = unit(cross(helper, d))
+    v = cross(d, u)
     return u, v
 
 
