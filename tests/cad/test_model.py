@@ -379,3 +379,18 @@ def test_scipy_takes_the_read_only_quaternions():
     pose = Pose([1, 0, 0], [0, 0, R2, R2])
     assert pose.rotation.apply(np.array(pose.position)) == pytest.approx([0, 1, 0])
     assert pose.matrix()[:3, 3] == pytest.approx([1, 0, 0]) and pose.matrix().flags.writeable
+
+
+def test_docs_features_names_every_key_of_the_document():
+    from pathlib import Path
+
+    from cadloc.cad.features import PART_ID_PATTERN
+    from cadloc.cad.mass import DEGENERATE
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "features.md").read_text()
+    doc = constructed_part().to_dict(mesh=True)
+    nested = {k for v in doc.values() if isinstance(v, list) and v and isinstance(v[0], dict) for k in v[0]}
+    for key in set(doc) | nested | set(doc["symmetry"]) | {"counterbore", "countersink"}:
+        assert f"`{key}`" in text or f'"{key}"' in text, key
+    assert PART_ID_PATTERN.pattern.strip("^$") in text
+    assert DEGENERATE == 1e-8 and "to 1e-8 of the largest" in text

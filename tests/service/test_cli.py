@@ -66,3 +66,17 @@ def test_cranfield_export_then_features(tmp_path):
     r = run("features", str(tmp_path / "cranfield_assembly.step"), "--json")
     names = [p["name"] for p in json.loads(r.stdout)["parts"]]
     assert names[0] == "plate_bottom" and "pendulum_head" in names and len(names) == 10
+
+
+def test_features_json_of_a_real_file_has_url_safe_ids_and_its_products_name():
+    from pathlib import Path
+
+    from cadloc.cad.features import PART_ID_PATTERN
+
+    nist = Path(__file__).resolve().parents[1] / "data" / "nist" / "nist_ctc_01_asme1_rd.stp"
+    r = run("features", str(nist), "--json")
+    assert r.returncode == 0, r.stderr
+    (part,) = json.loads(r.stdout)["parts"]
+    assert PART_ID_PATTERN.match(part["id"]) and part["id"].endswith(":0.0")
+    assert part["name"] == part["product"] == "nist_ctc_01_asme1_rd"
+    assert sorted(round(h["radius"] * 2e3, 2) for h in part["holes"]) == [20.0] * 2 + [25.0] * 4 + [35.0] * 4
