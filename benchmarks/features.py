@@ -1,8 +1,9 @@
 """Feature extraction time against the bare kernel read of the same STEP file.
 
-For every NIST file: the bare read (the same XDE reader and settings our import uses: ReadFile and
-Transfer, nothing else), our full feature extraction (read included, mesh excluded), and the mesh
-alone, each the best of --repeat runs in this process. The target: extraction adds at most 25% to the
+For every NIST file (tests/data/nist): the bare read (the same XDE reader and settings our import uses:
+ReadFile and Transfer, nothing else), our full feature extraction (read included; the mesh excluded, as
+no figure comes from it: areas, volume and inertia are integrated from the faces' boundaries), and the
+mesh alone, each the best of --repeat runs in this process. The target: extraction adds at most 25% to the
 bare read on the largest files, i.e. bare / ours >= 0.8.
 
     .venv/bin/python benchmarks/features.py [--repeat 3] [--dir tests/data/nist]
