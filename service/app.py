@@ -13,7 +13,7 @@ from cadloc.cad.errors import CadError
 from cadloc.robot.errors import RobotError
 
 from .jobs import JobRunner
-from .routers import assemblies, batches, parts, robots
+from .routers import assemblies, batches, parts, robots, viewer
 from .settings import Settings
 from .storage import Conflict, NotFound, Store, TooLarge
 
@@ -37,6 +37,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         log.info("resumed %d batch job(s) left by a stop", resumed)
     for r in (parts.router, assemblies.router, robots.router, batches.router):
         app.include_router(r)
+    app.include_router(viewer.router)
 
     @app.middleware("http")
     async def limit_json(request: Request, call_next):

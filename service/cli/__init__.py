@@ -13,7 +13,7 @@ from cadloc.alignment.errors import AlignmentError
 from cadloc.cad.errors import CadError
 from cadloc.robot.errors import RobotError
 
-from . import alignment, cad, robot, serve
+from . import alignment, cad, robot, serve, view
 from .common import UsageError
 
 __all__ = ["UsageError", "build_parser", "main"]
@@ -24,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     cad.register(sub)
     serve.register(sub)
+    view.register(sub)
     exp = sub.add_parser("experiment", help="run an experiment of the seed paper")
     experiments = exp.add_subparsers(dest="experiment", required=True)
     alignment.register(sub, experiments)
