@@ -8,7 +8,7 @@ import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 
 const KEY = 'cadloc.apiKey';
 const BACKGROUND = 0xeef1f5;
-const HIGHLIGHT = new THREE.Color(0x806000);
+const HIGHLIGHT = new THREE.Color(0xb07800);
 const $ = (sel) => document.querySelector(sel);
 const params = new URLSearchParams(location.search);
 
@@ -108,11 +108,17 @@ const view = {
 };
 
 function fit(object) {
-  const box = new THREE.Box3().setFromObject(object);
+  // frame the parts where they were placed (not their ghosts, which may lie far off)
+  const box = new THREE.Box3();
+  for (const name of view.instances) {
+    const o = view.nodes.get(name);
+    if (o) box.union(new THREE.Box3().setFromObject(o));
+  }
+  if (box.isEmpty()) box.setFromObject(object);
   if (box.isEmpty()) return;
   const sphere = box.getBoundingSphere(new THREE.Sphere());
   const r = Math.max(sphere.radius, 1e-3);
-  const d = r / Math.sin(THREE.MathUtils.degToRad(camera.fov / 2)) * 1.05;
+  const d = r / Math.sin(THREE.MathUtils.degToRad(camera.fov / 2)) * 1.1;
   // from the front right, above: world (1, -1.3, 0.9) in the glTF's Y-up frame is (1, 0.9, 1.3)
   const dir = new THREE.Vector3(1, 0.9, 1.3).normalize();
   camera.position.copy(sphere.center).addScaledVector(dir, d);
@@ -133,6 +139,7 @@ async function loadScene(url) {
     if (o.material) o.material = o.material.clone();  // highlighting one must not light its twins
   });
   scene.add(view.root);
+  scene.updateMatrixWorld(true);
   fit(view.root);
 }
 
