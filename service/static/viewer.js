@@ -258,7 +258,7 @@ async function showAssembly(assemblyId, correctionId) {
   const items = hist.corrections || hist.items || [];
   const picker = $('#history');
   picker.replaceChildren(...items.map((it) => el('option', { value: String(it.id) },
-    `#${it.id} · ${it.created ? new Date(it.created).toLocaleString() : ''}`)));
+    `#${String(it.id).slice(0, 8)} · ${it.created ? new Date(it.created).toLocaleString() : ''}`)));
   $('#history-section').hidden = items.length === 0;
   if (!items.length) {
     setState('ready', 'This assembly has no correction yet: POST observed poses to /v1/assemblies/{id}/corrections.');
