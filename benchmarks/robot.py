@@ -1,26 +1,32 @@
 """Replay throughput of our localization filter against FilterPy's ExtendedKalmanFilter.
 
-Both run the same model (the same motion and measurement functions and Jacobians, the same dispatch
-of the same simulated log, gating off): FilterPy does the predict and update algebra in one, our
-PlanarEKF in the other. The trajectories must agree to 1e-6; the figure is measurements per second.
-Target: at least 3x FilterPy's throughput. ATE and NEES of the fused run are printed beside.
+Both run the same model through the same Localizer pipeline (validation once into typed records, the
+imufusion attitude filter, wheel-aware stationarity, the same dispatch of the same simulated log, gating
+off): FilterPy's predict and update algebra in one (F, Q and H as numpy arrays, which is how FilterPy
+takes a model), our PlanarEKF (the same equations in scalars, no per-step allocation) in the other. The
+trajectories must agree to 1e-9; the figure is measurements per second, median of --repeat runs, with
+the spread. Target: at least 3x FilterPy's throughput. ATE and NEES of the fused run are printed beside.
 
-    .venv/bin/python benchmarks/robot.py [--seed 0] [--duration 60] [--repeat 3]
+    .venv/bin/python benchmarks/robot.py [--seed 0] [--duration 60] [--repeat 5]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
+import statistics
 import time
+from typing import Any
 
 import numpy as np
 
 from cadloc.robot.config import parse_config
-from cadloc.robot.ekf import PlanarEKF
+from cadloc.robot.ekf import PlanarEKF, wrap1
 from cadloc.robot.evaluate import evaluate
-from cadloc.robot.kinematics import wrap
 from cadloc.robot.localizer import Localizer
+from cadloc.robot.measurements import parse_measurement
 from cadloc.robot.simulate import SimConfig, simulate
 
 TARGET = 3.0
@@ -30,43 +36,78 @@ class FilterPyEKF(PlanarEKF):
     """Our model, FilterPy's algebra: predict through ExtendedKalmanFilter.predict (F, Q and the
     nonlinear state step), updates through ExtendedKalmanFilter.update (Joseph form, angle residual)."""
 
-    def __init__(self, pose, cov3, noise=None, gate=True):
+    def __init__(self, pose: Any, cov3: Any, noise: Any = None, gate: bool = True) -> None:
         from filterpy.kalman import ExtendedKalmanFilter
 
         super().__init__(pose, cov3, noise, gate=False)
         self.kf = ExtendedKalmanFilter(dim_x=4, dim_z=3)
         self.kf.x, self.kf.P = self.x.copy(), self.P.copy()
+        self._new = self.kf.x
 
-    def predict(self, dc, dyaw_wheels, gyro_integral, gyro_dt):
-        new, F, Q = self.motion(dc, dyaw_wheels, gyro_integral, gyro_dt)
-        self.kf.F, self.kf.Q = F, Q
-
-        def predict_x(u=0):  # FilterPy's hook for a nonlinear state step (it sets kf.x)
-            self.kf.x = new
+        def predict_x(u: Any = 0) -> None:  # FilterPy's hook for a nonlinear state step
+            self.kf.x = self._new
 
         self.kf.predict_x = predict_x
-        self.kf.predict()
-        self.x, self.P = self.kf.x, self.kf.P
 
-    def _update(self, source, z, h, H, R, angle_rows=()):
-        def residual(a, b):
+    def _sync(self) -> None:
+        x, P = self.kf.x, self.kf.P
+        self.sx, self.sy, self.syaw, self.sb = float(x[0]), float(x[1]), float(x[2]), float(x[3])
+        (
+            (self.p00, self.p01, self.p02, self.p03),
+            (_, self.p11, self.p12, self.p13),
+            (_, _, self.p22, self.p23),
+            (_, _, _, self.p33),
+        ) = P.tolist()
+
+    def predict(self, dx, dy, dyaw, var_dx, var_dy, var_yaw, gyro_dt, walk_dt):  # type: ignore[no-untyped-def]
+        x, y, yaw, b = self.kf.x
+        h = -gyro_dt
+        turn = dyaw + b * h
+        mid = yaw + 0.5 * turn
+        c, s = math.cos(mid), math.sin(mid)
+        a0, a1 = -s * dx - c * dy, c * dx - s * dy
+        self._new = np.array([x + c * dx - s * dy, y + s * dx + c * dy, wrap1(yaw + turn), b])
+        F = np.array([[1.0, 0.0, a0, a0 * h / 2], [0.0, 1.0, a1, a1 * h / 2], [0.0, 0.0, 1.0, h], [0.0, 0.0, 0.0, 1.0]])
+        G = np.array([[c, -s, a0 / 2], [s, c, a1 / 2], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+        Q = G @ np.diag([var_dx, var_dy, var_yaw]) @ G.T
+        Q[3, 3] = self.noise.bias_walk * walk_dt
+        self.kf.F, self.kf.Q = F, Q
+        self.kf.predict()
+        self._sync()
+
+    def update(self, source, z, h, H, R, angle_rows=(), gate=None):  # type: ignore[no-untyped-def]
+        def residual(a: Any, b: Any) -> Any:
             d = a - b
             for i in angle_rows:
-                d[i] = wrap(d[i])
+                d[i] = wrap1(float(d[i]))
             return d
 
-        self.kf.update(z, lambda x: H, lambda x: h, R=R, residual=residual)
-        self.kf.x[2] = wrap(self.kf.x[2])
-        self.x, self.P = self.kf.x, self.kf.P
+        nu = residual(np.asarray(z, float), h)
+        S = H @ self.kf.P @ H.T + R
+        self.last_nis, self.last_dof = float(nu @ np.linalg.solve(S, nu)), len(nu)
+        self.kf.update(np.asarray(z, float), lambda x: H, lambda x: h, R=R, residual=residual)
+        self.kf.x[2] = wrap1(float(self.kf.x[2]))
+        self._sync()
         self.stats.count(source, True)
         return True
 
+    def update_scalar(self, source, i, z, var, angle=False, gate=None):  # type: ignore[no-untyped-def]
+        H = np.zeros((1, 4))
+        H[0, i] = 1.0
+        return self.update(source, np.array([z]), self.kf.x[i : i + 1].copy(), H, np.array([[var]]), (0,) if angle else ())
 
-def replay(log, config, cls):
-    loc = Localizer(parse_config(config), gate=False, filter_class=cls)
+    def set_state(self, x, P):  # type: ignore[no-untyped-def]
+        ok = super().set_state(x, P)
+        if ok and hasattr(self, "kf"):
+            self.kf.x, self.kf.P = self.x.copy(), self.P.copy()
+        return ok
+
+
+def replay(records: list[Any], config: Any, cls: type[PlanarEKF]) -> tuple[Localizer, float]:
+    loc = Localizer(config, gate=False, filter_class=cls)
     t0 = time.perf_counter()
-    for m in log:
-        loc.push(m)
+    for r in records:
+        loc.push_record(r)
     loc.flush()
     return loc, time.perf_counter() - t0
 
@@ -75,37 +116,48 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=60.0)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
-    config, log, truth = simulate(args.seed, SimConfig(duration=args.duration))
-    best = {}
-    runs = {}
-    for name, cls in (("ours", PlanarEKF), ("filterpy", FilterPyEKF)):
-        for _ in range(args.repeat):
-            loc, dt = replay(log, config, cls)
-            best[name] = min(best.get(name, np.inf), dt)
+    doc, log, truth = simulate(args.seed, SimConfig(duration=args.duration))
+    config = parse_config(doc)
+    t0 = time.perf_counter()
+    records = [parse_measurement(m, config) for m in log]  # the typed edge, once (timed on its own)
+    edge = time.perf_counter() - t0
+    times: dict[str, list[float]] = {"ours": [], "filterpy": []}
+    runs: dict[str, Localizer] = {}
+    for _ in range(args.repeat):
+        for name, cls in (("ours", PlanarEKF), ("filterpy", FilterPyEKF)):
+            loc, dt = replay(records, config, cls)
+            times[name].append(dt)
             runs[name] = loc
-    a = np.array([[e["x"], e["y"], e["yaw"]] for e in runs["ours"].trajectory])
-    b = np.array([[e["x"], e["y"], e["yaw"]] for e in runs["filterpy"].trajectory])
+    a = np.array([[e["x"], e["y"], e["yaw"], *np.ravel(e["covariance"])] for e in runs["ours"].trajectory])
+    b = np.array([[e["x"], e["y"], e["yaw"], *np.ravel(e["covariance"])] for e in runs["filterpy"].trajectory])
     diff = float(np.abs(a - b).max())
-    ours, base = len(log) / best["ours"], len(log) / best["filterpy"]
+    med = {k: statistics.median(v) for k, v in times.items()}
+    ours, base = len(log) / med["ours"], len(log) / med["filterpy"]
+    ratios = sorted(f / o for o, f in zip(times["ours"], times["filterpy"], strict=True))
     ev = evaluate(runs["ours"].trajectory, truth)
     print(f"simulated log: {len(log)} measurements over {args.duration:g} s (seed {args.seed}), gating off")
-    print(f"  ours (PlanarEKF)                    {ours:10.0f} measurements/s")
-    print(f"  FilterPy ExtendedKalmanFilter       {base:10.0f} measurements/s")
-    print(f"  ratio ours / FilterPy               {ours / base:10.2f}   (target {TARGET:g})")
-    print(f"  largest trajectory difference       {diff:10.2e}   (must be < 1e-6)")
+    print(f"  load average {os.getloadavg()[0]:.2f}, {args.repeat} runs each (median; spread min..max)")
+    print(f"  typed edge (parse_measurement, once)  {len(log) / edge:10.0f} measurements/s")
+    for name, label in (("ours", "ours (PlanarEKF)"), ("filterpy", "FilterPy ExtendedKalmanFilter")):
+        lo, hi = len(log) / max(times[name]), len(log) / min(times[name])
+        print(f"  {label:<36} {len(log) / med[name]:10.0f} measurements/s  ({lo:.0f} .. {hi:.0f})")
+    print(f"  ratio ours / FilterPy               {ours / base:10.2f}   (runs {ratios[0]:.2f} .. {ratios[-1]:.2f}; target {TARGET:g})")
+    print(f"  largest trajectory difference       {diff:10.2e}   (state and covariance; must be < 1e-9)")
     print(
         f"  ATE {ev['ate'] * 1e3:.1f} mm, RPE {ev['rpe'] * 1e3:.1f} mm per {ev['rpe_interval']:g} s, "
         f"NEES mean {ev['nees']['mean']:.2f} (3 dof), {ev['nees']['inside_95']:.1%} under the 95% bound"
     )
+    if diff > 1e-9:
+        raise SystemExit(f"the trajectories differ by {diff:.3g}")
     print(
         json.dumps(
             {
                 "benchmark": "robot",
                 "ours": ours,
                 "baseline": base,
-                "baseline_name": "FilterPy ExtendedKalmanFilter (same model and log)",
+                "baseline_name": "FilterPy ExtendedKalmanFilter (same model, pipeline and log)",
                 "unit": "measurements/s",
                 "ratio": ours / base,
                 "target": TARGET,

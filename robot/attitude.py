@@ -1,89 +1,169 @@
 """IMU attitude and stationarity.
 
-Roll and pitch (a ramp, a tilted mounting) come from the `ahrs` library's Madgwick gradient-descent
-filter; its yaw is not used by the planar filter (that takes the gyro's yaw rate itself, with its bias
-in the state). A stationary detector (gyro and accelerometer quiet over a window) gates any use of the
-accelerometer for motion, and lets the filter observe the gyro bias while the robot stands still.
+Roll and pitch (a ramp, a tilted mounting) come from the `imufusion` library's AHRS (x-io's Fusion, a
+revised Madgwick filter in C, east-north-up); its yaw is not used by the planar filter, which takes the
+gyro's yaw rate itself with its bias in the state. A Fusion object is a C struct: `Attitude` pickles it
+by its settings and quaternion, which is its whole state once the start-up ramp is skipped and the
+rejection features are off (they are), so a restored filter continues bit for bit.
+
+Stationarity belongs to the wheels as much as to the IMU: driving straight at constant speed the gyro
+reads only its bias and the accelerometer reads g, so an IMU-only detector says "stationary" on a
+moving robot. `StationaryDetector` asks for still wheels (no tick change, a zero twist) for a while *and*
+a quiet IMU (gyro under a rate, accelerometer near g: a humming motor's vibration passes).
 """
 
 from __future__ import annotations
 
-from collections import deque
+import math
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 GRAVITY = 9.80665
+_DEG = 180.0 / math.pi
 
 
 class Attitude:
-    """Madgwick AHRS over successive IMU samples; quaternions at module edges are x, y, z, w."""
+    """The Fusion AHRS over successive IMU samples in base_link (rad/s, m/s^2); quaternions at module
+    edges are x, y, z, w (Fusion's own order is w, x, y, z)."""
 
-    def __init__(self, gain: float = 0.033) -> None:
-        from ahrs.filters import Madgwick
+    def __init__(self, gain: float = 0.5) -> None:
+        self.gain = gain
+        self._ahrs: Any = None
+        self._t: float | None = None
+        self._period = 0.0
+        self.roll = 0.0
+        self.pitch = 0.0
+        self.ready = False
 
-        self._filter = Madgwick(gain=gain)
-        self._q = None  # ahrs order: w, x, y, z
-        self._t = None
+    def _new(self) -> Any:
+        import imufusion
 
-    def update(self, t: float, gyro: np.ndarray, accel: np.ndarray, mag: np.ndarray | None = None) -> None:
-        if self._q is None:
-            self._q = _tilt_quaternion(accel)
+        a = imufusion.Ahrs()
+        s = imufusion.AhrsSettings()
+        s.convention = imufusion.CONVENTION_NWU  # x forward, y left, z up: REP-103's base_link
+        s.gain = self.gain
+        s.gyroscope_range = 0.0  # no over-range recovery, no acceleration or magnetic rejection:
+        s.acceleration_rejection = 0.0  # then the quaternion is the whole state
+        s.magnetic_rejection = 0.0
+        s.rejection_timeout = 0
+        a.set_settings(s)
+        return a
+
+    def update(self, t: float, gx: float, gy: float, gz: float, ax: float, ay: float, az: float) -> None:
+        if self._ahrs is None:
+            self._ahrs = self._new()
+            x, y, z, w = _tilt_quaternion(ax, ay, az)
+            self._ahrs.set_quaternion(np.array([w, x, y, z]))
+            self._ahrs.skip_startup()
             self._t = t
+            self._refresh()
+            self.ready = True
             return
-        dt = t - self._t
+        dt = t - (self._t if self._t is not None else t)
         self._t = t
-        if dt <= 0:
+        if dt <= 0.0:
             return
-        self._filter.Dt = dt
-        if mag is not None and np.linalg.norm(mag) > 0:
-            self._q = self._filter.updateMARG(self._q, gyr=gyro, acc=accel, mag=mag, dt=dt)
-        else:
-            self._q = self._filter.updateIMU(self._q, gyr=gyro, acc=accel, dt=dt)
+        if dt != self._period:
+            self._ahrs.set_sample_period(dt)
+            self._period = dt
+        self._ahrs.update_no_magnetometer((gx * _DEG, gy * _DEG, gz * _DEG), (ax / GRAVITY, ay / GRAVITY, az / GRAVITY))
+        self._refresh()
+
+    def _refresh(self) -> None:
+        w, x, y, z = (float(v) for v in self._ahrs.get_quaternion())
+        self.roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        sp = 2.0 * (w * y - z * x)
+        self.pitch = math.asin(1.0 if sp > 1.0 else -1.0 if sp < -1.0 else sp)
 
     @property
     def rotation(self) -> Rotation | None:
-        if self._q is None:
+        if self._ahrs is None:
             return None
-        w, x, y, z = self._q
+        w, x, y, z = (float(v) for v in self._ahrs.get_quaternion())
         return Rotation.from_quat([x, y, z, w])
 
     def roll_pitch(self) -> tuple[float, float] | None:
-        r = self.rotation
-        if r is None:
-            return None
-        roll, pitch, _ = r.as_euler("xyz")
-        return float(roll), float(pitch)
+        return (self.roll, self.pitch) if self.ready else None
+
+    def __getstate__(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        q = None if self._ahrs is None else [float(v) for v in self._ahrs.get_quaternion()]
+        d["_ahrs"] = q
+        return d
+
+    def __setstate__(self, d: dict[str, Any]) -> None:
+        q = d.pop("_ahrs")
+        self.__dict__.update(d)
+        self._ahrs = None
+        if q is not None:
+            self._ahrs = self._new()
+            self._ahrs.set_quaternion(np.array(q, dtype=np.float32))
+            self._ahrs.skip_startup()
+            if self._period:
+                self._ahrs.set_sample_period(self._period)
 
 
-def _tilt_quaternion(accel: np.ndarray) -> np.ndarray:
-    """The attitude (w, x, y, z) whose gravity direction matches a resting accelerometer reading."""
-    a = np.asarray(accel, float)
-    n = np.linalg.norm(a)
-    if n < 1e-9:
-        return np.array([1.0, 0, 0, 0])
-    roll = np.arctan2(a[1], a[2])
-    pitch = np.arctan2(-a[0], np.hypot(a[1], a[2]))
-    x, y, z, w = Rotation.from_euler("xyz", [roll, pitch, 0.0]).as_quat()
-    return np.array([w, x, y, z])
+def _tilt_quaternion(ax: float, ay: float, az: float) -> NDArray[np.float64]:
+    """The attitude (x, y, z, w) whose gravity direction matches a resting accelerometer reading."""
+    if math.hypot(ax, ay, az) < 1e-9:
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    roll = math.atan2(ay, az)
+    pitch = math.atan2(-ax, math.hypot(ay, az))
+    q: NDArray[np.float64] = Rotation.from_euler("xyz", [roll, pitch, 0.0]).as_quat()
+    return q
 
 
 class StationaryDetector:
-    """Stationary when, over the last `window` samples, the gyro norm stays under `gyro_max` (rad/s)
-    and the accelerometer norm within `accel_tol` (m/s^2) of gravity with little spread."""
+    """Stationary when the wheels have been still (zero tick change or zero twist) for `still_time`
+    seconds up to a reading no older than `wheel_timeout`, and the last `window` IMU samples were quiet:
+    gyro norm under `gyro_max` (rad/s, bias included) and accelerometer norm within `accel_tol`
+    (m/s^2) of g. Without any wheel source the robot never counts as stationary."""
 
-    def __init__(self, window: int = 10, gyro_max: float = 0.03, accel_tol: float = 0.3) -> None:
-        self.gyro = deque(maxlen=window)
-        self.accel = deque(maxlen=window)
-        self.gyro_max = gyro_max
+    def __init__(
+        self,
+        window: int = 10,
+        gyro_max: float = 0.05,
+        accel_tol: float = 0.6,
+        still_time: float = 0.3,
+        wheel_timeout: float = 0.25,
+        require_wheels: bool = True,
+    ) -> None:
+        self.require_wheels = require_wheels  # False: the IMU alone decides (the v1 detector, for comparison)
+        self.window = window
+        self.gyro_max2 = gyro_max * gyro_max
         self.accel_tol = accel_tol
+        self.still_time = still_time
+        self.wheel_timeout = wheel_timeout
+        self.quiet = 0  # consecutive quiet IMU samples
+        self.wheel_t: float | None = None  # time of the last wheel or twist reading
+        self.still_since: float | None = None  # since when the wheels have not moved
 
-    def update(self, gyro: np.ndarray, accel: np.ndarray) -> bool:
-        self.gyro.append(float(np.linalg.norm(gyro)))
-        self.accel.append(float(np.linalg.norm(accel)))
-        if len(self.gyro) < self.gyro.maxlen:
-            return False
-        a = np.array(self.accel)
+    def wheels(self, t: float, moved: bool) -> None:
+        """A wheel reading at t: `moved` if any wheel turned since the previous one (or the twist is not
+        zero)."""
+        if moved:
+            self.still_since = None
+        elif self.still_since is None:
+            self.still_since = self.wheel_t if self.wheel_t is not None else t
+        self.wheel_t = t
+
+    def imu(self, gx: float, gy: float, gz: float, ax: float, ay: float, az: float) -> None:
+        a = math.sqrt(ax * ax + ay * ay + az * az)
+        if gx * gx + gy * gy + gz * gz < self.gyro_max2 and abs(a - GRAVITY) < self.accel_tol:
+            self.quiet += 1
+        else:
+            self.quiet = 0
+
+    def stationary(self, t: float) -> bool:
+        if not self.require_wheels:
+            return self.quiet >= self.window
         return (
-            max(self.gyro) < self.gyro_max and abs(a.mean() - GRAVITY) < self.accel_tol and a.std() < self.accel_tol / 3
+            self.quiet >= self.window
+            and self.still_since is not None
+            and self.wheel_t is not None
+            and t - self.wheel_t <= self.wheel_timeout
+            and t - self.still_since >= self.still_time
         )

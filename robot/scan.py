@@ -9,9 +9,11 @@ matching). The scan is in the robot frame (or a sensor frame with its extrinsics
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from .config import FloatArray, Mount
 from .grid import Grid
 from .kinematics import wrap
 
@@ -24,15 +26,32 @@ class ScanMatch:
 
 
 def scan_points(
-    angle_min: float, angle_increment: float, ranges, range_max: float, sensor=(0.0, 0.0, 0.0)
-) -> np.ndarray:
-    """End points (n, 2) in the robot frame of the valid returns (finite, under range_max)."""
+    angle_min: float,
+    angle_increment: float,
+    ranges: Any,
+    range_max: float,
+    sensor: Mount | tuple[float, float, float] | None = None,
+    range_min: float = 0.0,
+) -> FloatArray:
+    """End points (n, 2) in base_link of the valid returns (finite, within [range_min, range_max), > 0).
+    `sensor` is the LiDAR's mount: planar (x, y, yaw) or a full 3-D Mount, whose rotation takes the
+    beam (in the sensor's x-y plane) into base_link before it is projected onto the plane."""
     r = np.asarray(ranges, float)
     a = angle_min + angle_increment * np.arange(len(r))
-    ok = np.isfinite(r) & (r > 0) & (r < range_max)
-    sx, sy, syaw = sensor
-    pts = np.column_stack([r[ok] * np.cos(a[ok] + syaw), r[ok] * np.sin(a[ok] + syaw)])
-    return pts + [sx, sy]
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(r) & (r > 0) & (r < range_max) & (r >= range_min)
+    r, a = r[ok], a[ok]
+    if isinstance(sensor, Mount) and not sensor.planar:
+        p = np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros(len(r))]) @ sensor.rotation.T
+        return np.asarray(p[:, :2] + [sensor.x, sensor.y], float)
+    if isinstance(sensor, Mount):
+        sx, sy, syaw = sensor.x, sensor.y, sensor.yaw
+    elif sensor is None:
+        sx, sy, syaw = 0.0, 0.0, 0.0
+    else:
+        sx, sy, syaw = sensor
+    pts = np.column_stack([r * np.cos(a + syaw), r * np.sin(a + syaw)])
+    return np.asarray(pts + [sx, sy], float)
 
 
 def _transform(pts: np.ndarray, poses: np.ndarray) -> np.ndarray:
