@@ -20,6 +20,7 @@ Everything is numpy over particles and beams. Metres, radians; poses (x, y, yaw)
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -59,14 +60,7 @@ class Amcl:
         self.grid = grid
         self.p = params
         self.rng = np.random.default_rng(params.seed)
-        free_r, free_c = np.nonzero(~grid.occ)
-        self._free = np.column_stack([free_r, free_c])
-        d = np.minimum(grid.distance, params.laser_likelihood_max_dist)
-        rmax = params.laser_max_range
-        pz = params.z_hit * np.exp(-0.5 * (d / params.sigma_hit) ** 2) + params.z_rand / rmax
-        self._pz3 = (pz**3).ravel()
-        dmax = params.laser_likelihood_max_dist
-        self._pz3_out = float((params.z_hit * math.exp(-0.5 * (dmax / params.sigma_hit) ** 2) + params.z_rand / rmax) ** 3)
+        self._tables()
         n = params.max_particles
         if start is None:
             self.particles = self.random_poses(n)
@@ -80,6 +74,28 @@ class Amcl:
         self.odom_last: FloatArray | None = None
         self.updates = 0
         self.injected = 0  # random particles injected by the last resampling
+
+    def _tables(self) -> None:
+        """The free cells and the likelihood field's pz^3 per cell (rebuilt, not pickled)."""
+        grid, params = self.grid, self.p
+        free_r, free_c = np.nonzero(~grid.occ)
+        self._free = np.column_stack([free_r, free_c])
+        d = np.minimum(grid.distance, params.laser_likelihood_max_dist)
+        rmax = params.laser_max_range
+        pz = params.z_hit * np.exp(-0.5 * (d / params.sigma_hit) ** 2) + params.z_rand / rmax
+        self._pz3 = (pz**3).ravel()
+        dmax = params.laser_likelihood_max_dist
+        self._pz3_out = float((params.z_hit * math.exp(-0.5 * (dmax / params.sigma_hit) ** 2) + params.z_rand / rmax) ** 3)
+
+    def __getstate__(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        for k in ("_free", "_pz3", "_pz3_out"):
+            d.pop(k)
+        return d
+
+    def __setstate__(self, d: dict[str, Any]) -> None:
+        self.__dict__.update(d)
+        self._tables()
 
     # ------------------------------------------------------------------------------- sampling
     def random_poses(self, n: int) -> FloatArray:

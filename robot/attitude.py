@@ -34,8 +34,10 @@ class Attitude:
         self._ahrs: Any = None
         self._t: float | None = None
         self._period = 0.0
-        self.roll = 0.0
-        self.pitch = 0.0
+        # the world's up direction in base_link (the third row of R_world_base): (-sin p, sin r cos p, cos r cos p)
+        self.g0 = 0.0
+        self.g1 = 0.0
+        self.g2 = 1.0
         self.ready = False
 
     def _new(self) -> Any:
@@ -73,10 +75,18 @@ class Attitude:
         self._refresh()
 
     def _refresh(self) -> None:
-        w, x, y, z = (float(v) for v in self._ahrs.get_quaternion())
-        self.roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-        sp = 2.0 * (w * y - z * x)
-        self.pitch = math.asin(1.0 if sp > 1.0 else -1.0 if sp < -1.0 else sp)
+        w, x, y, z = self._ahrs.get_quaternion().tolist()
+        self.g0 = 2.0 * (x * z - w * y)
+        self.g1 = 2.0 * (y * z + w * x)
+        self.g2 = 1.0 - 2.0 * (x * x + y * y)
+
+    @property
+    def roll(self) -> float:
+        return math.atan2(self.g1, self.g2)
+
+    @property
+    def pitch(self) -> float:
+        return math.atan2(-self.g0, math.hypot(self.g1, self.g2))
 
     @property
     def rotation(self) -> Rotation | None:
@@ -150,12 +160,14 @@ class StationaryDetector:
             self.still_since = self.wheel_t if self.wheel_t is not None else t
         self.wheel_t = t
 
-    def imu(self, gx: float, gy: float, gz: float, ax: float, ay: float, az: float) -> None:
+    def imu(self, t: float, gx: float, gy: float, gz: float, ax: float, ay: float, az: float) -> bool:
+        """Count an IMU sample; whether the robot is stationary now."""
         a = math.sqrt(ax * ax + ay * ay + az * az)
         if gx * gx + gy * gy + gz * gz < self.gyro_max2 and abs(a - GRAVITY) < self.accel_tol:
             self.quiet += 1
-        else:
-            self.quiet = 0
+            return self.stationary(t)
+        self.quiet = 0
+        return False
 
     def stationary(self, t: float) -> bool:
         if not self.require_wheels:

@@ -75,6 +75,7 @@ class PlanarEKF:
         self, pose: FloatArray, cov3: FloatArray, noise: FilterNoise | None = None, gate: bool = True
     ) -> None:
         self.noise = noise or FilterNoise()
+        self._walk = self.noise.bias_walk
         self.gate = gate
         self.stats = GateStats()
         self.last_nis = 0.0
@@ -170,7 +171,7 @@ class PlanarEKF:
         n03 = a03
         n13 = a13
         n23 = a23
-        n33 = p33 + self.noise.bias_walk * walk_dt
+        n33 = p33 + self._walk * walk_dt
         # a non-finite step (absurd input that slipped past the bounds) is not committed
         if not math.isfinite(nx + ny + turn + n00 + n11 + n22 + n02 + n12 + n01 + n03 + n13 + n23):
             return

@@ -8,6 +8,7 @@ world position of the lower-left corner of the lower-left cell (a map yaw is not
 from __future__ import annotations
 
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
@@ -22,6 +23,14 @@ class Grid:
         self.res = float(m.resolution)
         self.x0, self.y0 = float(m.origin[0]), float(m.origin[1])
         self.h, self.w = self.occ.shape
+
+    def __getstate__(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d.pop("distance", None)  # a cached distance transform is rebuilt on demand, not pickled
+        return d
+
+    def __setstate__(self, d: dict[str, Any]) -> None:
+        self.__dict__.update(d)
 
     def to_cell(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(row, col) integer indices of world points (n, 2); may fall outside the grid."""

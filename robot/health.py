@@ -67,6 +67,7 @@ class HealthMonitor:
     def __init__(self, policy: DivergencePolicy | None = None, lost: bool = False) -> None:
         self.policy = policy or DivergencePolicy()
         self.status: Status = "lost" if lost else "tracking"
+        self.code = STATUSES.index(self.status)  # the status as trajectory rows store it
         self.rejected_run = 0
         self.accepted_run = 0
         self.outside: deque[bool] = deque(maxlen=self.policy.window)
@@ -75,13 +76,10 @@ class HealthMonitor:
         if lost:
             self.events.append({"t": None, "status": "lost", "reason": "unknown start: no initial pose"})
 
-    @property
-    def code(self) -> int:
-        return STATUSES.index(self.status)
-
     def _to(self, t: float, status: Status, reason: str) -> None:
         if status != self.status:
             self.status = status
+            self.code = STATUSES.index(status)
             self.events.append({"t": t, "status": status, "reason": reason})
 
     def fix(self, t: float, accepted: bool, nis: float, dof: int, hypothesis: Hypothesis | None) -> bool:
@@ -165,7 +163,6 @@ class HealthMonitor:
         self.rejected_run = 0
         self.accepted_run = 0
         self.outside.clear()
-        self.status = "lost"
         self._to(t, "recovering", f"re-initialised from {n} consistent fixes")
 
     def global_fix(self, t: float, how: str) -> None:

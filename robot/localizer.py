@@ -193,25 +193,26 @@ class Localizer:
 
     def _move(self, t: float, dx: float, dy: float, dz: float, dyaw: float, vdx: float, vdy: float, vyaw: float, gdt: float) -> None:
         """One predict: a body displacement projected onto the plane through the attitude."""
-        if dz or self.attitude.ready:
-            r, p = self.attitude.roll, self.attitude.pitch
-            if r or p:
-                cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
-                dx, dy = cp * dx + sp * sr * dy + sp * cr * dz, cr * dy - sr * dz
-        walk = 0.0
-        if self._walk_t is not None and t > self._walk_t:
-            walk = t - self._walk_t
+        att = self.attitude
+        if att.ready and (att.g0 or att.g1):  # tilted: Ry(pitch) Rx(roll) d, its planar part
+            g0, g1, g2 = att.g0, att.g1, att.g2
+            cp = math.sqrt(g1 * g1 + g2 * g2)
+            if cp > 1e-9:
+                sr, cr = g1 / cp, g2 / cp
+                dx, dy = cp * dx - g0 * (sr * dy + cr * dz), cr * dy - sr * dz
+        walk_t = self._walk_t
+        walk = t - walk_t if walk_t is not None and t > walk_t else 0.0
         self._walk_t = t
-        b = self.ekf.sb
-        turn = dyaw - b * gdt
-        self.ekf.predict(dx, dy, dyaw, vdx, vdy, vyaw, gdt, walk)
+        ekf = self.ekf
         if self.amcl is not None:  # the odometry frame moves the same way (AMCL's motion input)
+            turn = dyaw - ekf.sb * gdt
             o = self._odom
             mid = o[2] + 0.5 * turn
             c, s = math.cos(mid), math.sin(mid)
             o[0] += c * dx - s * dy
             o[1] += s * dx + c * dy
             o[2] = wrap1(float(o[2] + turn))
+        ekf.predict(dx, dy, dyaw, vdx, vdy, vyaw, gdt, walk)
 
     def _advance(self, t: float) -> None:
         """Bring the state to time t with the held motion (wheel speed or twist) and the gyro."""
@@ -232,12 +233,16 @@ class Localizer:
             return
         if self.use_gyro and self._last_imu_t is not None:
             step = 0.0
-            if self._ticks_t is not None and self._motion_t is not None and t > self._motion_t:
-                step = self._wheel_speed * (t - self._motion_t)
+            mt = self._motion_t
+            if self._ticks_t is not None and mt is not None and t > mt:
+                step = self._wheel_speed * (t - mt)
             self._motion_t = t
-            turn, vyaw, gdt = self._heading()
+            gdt = self._gyro_dt
             if gdt > 0 or step != 0.0:
-                self._move(t, step, 0.0, 0.0, turn, on.distance_var(step, 0.0), 0.0, vyaw, gdt)
+                turn = self._gyro_integral
+                self._gyro_integral = 0.0
+                self._gyro_dt = 0.0
+                self._move(t, step, 0.0, 0.0, turn, on.distance_var(step, 0.0), 0.0, self.noise.gyro * gdt + 1e-12, gdt)
                 self._ahead += step
 
     def _wheels(self, t: float, m: WheelTicks | JointStates) -> None:
@@ -283,12 +288,10 @@ class Localizer:
             ax, ay, az = (R[0] * ax + R[1] * ay + R[2] * az, R[3] * ax + R[4] * ay + R[5] * az, R[6] * ax + R[7] * ay + R[8] * az)
         att = self.attitude
         att.update(t, gx, gy, gz, ax, ay, az)
-        r, p = att.roll, att.pitch
-        cp = math.cos(p)
-        rate = (math.sin(r) * gy + math.cos(r) * gz) / cp if cp > 0.1 else gz  # the heading's rate (ZYX yaw)
-        det = self.detector
-        det.imu(gx, gy, gz, ax, ay, az)
-        still = det.stationary(t)
+        g1, g2 = att.g1, att.g2
+        c2 = g1 * g1 + g2 * g2  # cos^2 pitch
+        rate = (g1 * gy + g2 * gz) / c2 if c2 > 0.01 else gz  # the heading's rate (ZYX yaw)
+        still = self.detector.imu(t, gx, gy, gz, ax, ay, az)
         last = self._last_imu_t
         if last is not None:
             dt = t - last

@@ -261,10 +261,10 @@ def _scan(grid: Any, pose: np.ndarray, cfg: SimConfig, rng: np.random.Generator,
         blocked = (d < width / 2).any(0)
         near = rng.uniform(0.4, 0.8, len(r)) * np.minimum(np.where(np.isfinite(r), r, cfg.range_max), cfg.range_max)
         r = np.where(blocked, np.minimum(near, r), r)
-    r = np.where(np.isfinite(r) & (r < cfg.range_max), r, np.inf)
+    r = np.where(np.isfinite(r) & (r < cfg.range_max), r, np.inf).astype(np.float32)  # as LaserScan carries them
     return {
-        "angle_min": -math.pi,
-        "angle_increment": 2 * math.pi / cfg.beams,
-        "range_max": cfg.range_max,
+        "angle_min": float(np.float32(-math.pi)),
+        "angle_increment": float(np.float32(2 * math.pi / cfg.beams)),
+        "range_max": float(np.float32(cfg.range_max)),
         "ranges": [float(v) if math.isfinite(v) else None for v in r],
     }
