@@ -128,9 +128,10 @@ def _tilt_quaternion(ax: float, ay: float, az: float) -> NDArray[np.float64]:
 
 class StationaryDetector:
     """Stationary when the wheels have been still (zero tick change or zero twist) for `still_time`
-    seconds up to a reading no older than `wheel_timeout`, and the last `window` IMU samples were quiet:
-    gyro norm under `gyro_max` (rad/s, bias included) and accelerometer norm within `accel_tol`
-    (m/s^2) of g. Without any wheel source the robot never counts as stationary."""
+    seconds up to a reading no older than `wheel_timeout`, and the IMU is quiet: the running RMS (over
+    about `window` samples) of the gyro norm under `gyro_max` (rad/s, bias included) and of the
+    accelerometer norm's distance to g under `accel_tol` (m/s^2), so a humming motor's vibration passes.
+    Without any wheel source the robot never counts as stationary."""
 
     def __init__(
         self,
@@ -144,10 +145,13 @@ class StationaryDetector:
         self.require_wheels = require_wheels  # False: the IMU alone decides (the v1 detector, for comparison)
         self.window = window
         self.gyro_max2 = gyro_max * gyro_max
-        self.accel_tol = accel_tol
+        self.accel_tol2 = accel_tol * accel_tol
+        self.alpha = 1.0 / window
         self.still_time = still_time
         self.wheel_timeout = wheel_timeout
-        self.quiet = 0  # consecutive quiet IMU samples
+        self.samples = 0
+        self.gyro_ms = 0.0  # running means (time constant `window` samples) of |gyro|^2 and (|accel| - g)^2
+        self.accel_ms = 0.0
         self.wheel_t: float | None = None  # time of the last wheel or twist reading
         self.still_since: float | None = None  # since when the wheels have not moved
 
@@ -162,19 +166,23 @@ class StationaryDetector:
 
     def imu(self, t: float, gx: float, gy: float, gz: float, ax: float, ay: float, az: float) -> bool:
         """Count an IMU sample; whether the robot is stationary now."""
-        a = math.sqrt(ax * ax + ay * ay + az * az)
-        if gx * gx + gy * gy + gz * gz < self.gyro_max2 and abs(a - GRAVITY) < self.accel_tol:
-            self.quiet += 1
-            return self.stationary(t)
-        self.quiet = 0
-        return False
+        k = self.alpha
+        da = math.sqrt(ax * ax + ay * ay + az * az) - GRAVITY
+        self.accel_ms += k * (da * da - self.accel_ms)
+        self.gyro_ms += k * (gx * gx + gy * gy + gz * gz - self.gyro_ms)
+        self.samples += 1
+        return self.stationary(t)
+
+    @property
+    def quiet(self) -> bool:
+        return self.samples >= self.window and self.gyro_ms < self.gyro_max2 and self.accel_ms < self.accel_tol2
 
     def stationary(self, t: float) -> bool:
+        if not self.quiet:
+            return False
         if not self.require_wheels:
-            return self.quiet >= self.window
-        return (
-            self.quiet >= self.window
-            and self.still_since is not None
+            return True
+        return ( self.still_since is not None
             and self.wheel_t is not None
             and t - self.wheel_t <= self.wheel_timeout
             and t - self.still_since >= self.still_time

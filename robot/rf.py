@@ -13,10 +13,14 @@ gate on their relative range spread. Bearings are counter-clockwise from +x, in 
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from .config import FloatArray
 from .errors import RFGeometryError
 
 C = 299_792_458.0
@@ -29,7 +33,7 @@ def range_from_path(d: float, dr: float, delta: float) -> float:
     return (2 * dr * d - dr * dr) / den if den != 0 else np.inf
 
 
-def cast_segments(origin: np.ndarray, bearing: float, segments: np.ndarray) -> float:
+def cast_segments(origin: FloatArray, bearing: float, segments: FloatArray) -> float:
     """Distance along `bearing` from `origin` to the nearest of `segments` (k, 2, 2); inf if none."""
     if len(segments) == 0:
         return np.inf
@@ -47,91 +51,115 @@ def cast_segments(origin: np.ndarray, bearing: float, segments: np.ndarray) -> f
 
 @dataclass(frozen=True)
 class PathEstimate:
-    position: np.ndarray | None
+    position: FloatArray | None
     range: float
     sigma: float
     weight: float
     used: bool
+    degenerate: bool = False
     reason: str = ""
 
 
 @dataclass(frozen=True)
 class RFFix:
-    position: np.ndarray
-    covariance: np.ndarray
+    position: FloatArray
+    covariance: FloatArray
     paths: list[PathEstimate]
+    degenerate: bool = False  # True when no path passed the gates: the best estimate from all of them
+
+
+Cast = Callable[[float], float]
+
+
+def _path(rx: FloatArray, u0: FloatArray, los: float, th1: float, dr: float, cast: Cast, sig: FloatArray,
+          angle_sigma: float, max_relative_sigma: float) -> PathEstimate:
+    def est(theta0: float, theta1: float, dr_: float) -> float:
+        d = cast(theta1)
+        return range_from_path(d, dr_, theta1 - theta0) if np.isfinite(d) else np.nan
+
+    r = est(los, th1, dr)
+    if not np.isfinite(r) or r <= 0:
+        reason = "no reflector on the bearing" if not np.isfinite(cast(th1)) else "no positive range"
+        return PathEstimate(None, float(r) if np.isfinite(r) else np.inf, np.inf, 0.0, False, True, reason)
+    # propagated spread: central differences over (theta0, theta1, dr), the cast included
+    grad = []
+    for k, h in enumerate((1e-5, 1e-5, 1e-4 * max(dr, 1e-3))):
+        lo, hi = [los, th1, dr], [los, th1, dr]
+        lo[k] -= h
+        hi[k] += h
+        grad.append((est(*hi) - est(*lo)) / (2 * h))
+    g = np.array(grad)
+    var = float(np.sum((g * sig) ** 2)) if np.isfinite(g).all() else np.inf
+    s = math.sqrt(var)
+    ok = math.isfinite(s) and s <= max_relative_sigma * r
+    reason = "" if ok else "near-degenerate geometry: the range is too sensitive to noise"
+    if ok and not _smooth_cast(cast, th1, 2 * angle_sigma):
+        ok, reason = False, "the reflected bearing is near a reflector's edge: the reflection point is ambiguous"
+    return PathEstimate(rx + r * u0, float(r), float(s), 0.0, bool(ok), not ok, reason)
+
+
+def _combine(paths: list[PathEstimate], keep: list[bool]) -> tuple[float, float, list[float]]:
+    """Inverse-variance weights over the kept paths (exact ones, of zero variance, share the weight)."""
+    var = np.array([p.sigma**2 if k else np.inf for p, k in zip(paths, keep, strict=True)])
+    exact = np.array(keep, bool) & np.isfinite(var) & (var == 0)
+    if np.any(exact):
+        w = np.where(exact, 1.0, 0.0)
+        var_r = 0.0
+    else:
+        with np.errstate(divide="ignore"):
+            w = np.where(np.isfinite(var) & (var > 0), 1.0 / var, 0.0)
+        var_r = 1.0 / w.sum() if w.sum() > 0 else np.inf
+    if w.sum() <= 0:  # only infinite variances: the plain mean of the ranges, with no confidence
+        w = np.array([1.0 if k else 0.0 for k in keep])
+        var_r = np.inf
+    w = w / w.sum()
+    r = float(sum(wi * p.range for wi, p in zip(w, paths, strict=True) if wi > 0))
+    return r, float(var_r), [float(v) for v in w]
 
 
 def localize(
-    receiver,
+    receiver: FloatArray,
     los_bearing: float,
-    paths: list[dict],
-    cast,
+    paths: list[dict[str, float]],
+    cast: Cast,
     angle_sigma: float = np.deg2rad(0.5),
     length_sigma: float = 0.05,
     max_relative_sigma: float = MAX_RELATIVE_SIGMA,
 ) -> RFFix:
     """Emitter position and covariance. `paths`: dicts with "bearing" and "path_difference" (m);
-    `cast(bearing)` gives the reflection distance d along a bearing (inf if nothing is hit)."""
+    `cast(bearing)` gives the reflection distance d along a bearing (inf if nothing is hit).
+
+    Paths that pass the gates are combined by inverse variance. When none passes but some give a range,
+    the answer is still the best estimate, from all of those, with its honest (large) covariance, every
+    path marked `degenerate`. Only when no path gives a range at all (no reflector hit, no positive
+    root) is it an RFGeometryError."""
     rx = np.asarray(receiver, float)
-    u0 = np.array([np.cos(los_bearing), np.sin(los_bearing)])
+    u0 = np.array([math.cos(los_bearing), math.sin(los_bearing)])
     n0 = np.array([-u0[1], u0[0]])
     sig = np.array([angle_sigma, angle_sigma, length_sigma])
-    out: list[PathEstimate] = []
-
-    def est(theta0, theta1, dr):
-        d = cast(theta1)
-        return range_from_path(d, dr, theta1 - theta0) if np.isfinite(d) else np.nan
-
-    for p in paths:
-        th1, dr = float(p["bearing"]), float(p["path_difference"])
-        r = est(los_bearing, th1, dr)
-        if not np.isfinite(r) or r <= 0:
-            out.append(
-                PathEstimate(
-                    None,
-                    float(r) if np.isfinite(r) else np.inf,
-                    np.inf,
-                    0.0,
-                    False,
-                    "no reflector on the bearing" if not np.isfinite(cast(th1)) else "no positive range",
-                )
-            )
-            continue
-        # propagated spread: central differences over (theta0, theta1, dr), the cast included
-        grad = []
-        for k, h in enumerate((1e-5, 1e-5, 1e-4 * max(dr, 1e-3))):
-            args = [los_bearing, th1, dr]
-            lo, hi = list(args), list(args)
-            lo[k] -= h
-            hi[k] += h
-            grad.append((est(*hi) - est(*lo)) / (2 * h))
-        grad = np.array(grad)
-        var = float(np.sum((grad * sig) ** 2)) if np.isfinite(grad).all() else np.inf
-        s = np.sqrt(var)
-        ok = np.isfinite(s) and s / r <= max_relative_sigma
-        reason = "" if ok else "near-degenerate geometry: the range is too sensitive to noise"
-        if ok and not _smooth_cast(cast, th1, 2 * angle_sigma):
-            ok, reason = False, "the reflected bearing is near a reflector's edge: the reflection point is ambiguous"
-        out.append(
-            PathEstimate(rx + r * u0, float(r), float(s), 1.0 / var if ok and var > 0 else 0.0, bool(ok), reason)
-        )
-    w = np.array([p.weight for p in out])
-    if not len(out) or w.sum() <= 0:
-        raise RFGeometryError(
-            "No reflected path gives a usable range: every one is degenerate or misses the reflectors."
-        )
-    r = float(sum(p.weight * p.range for p in out if p.weight > 0) / w.sum())
-    var_r = 1.0 / w.sum()
-    cov = var_r * np.outer(u0, u0) + (r * angle_sigma) ** 2 * np.outer(n0, n0)
-    w = w / w.sum()
     out = [
-        PathEstimate(p.position, p.range, p.sigma, float(wi), p.used, p.reason) for p, wi in zip(out, w, strict=True)
+        _path(rx, u0, los_bearing, float(p["bearing"]), float(p["path_difference"]), cast, sig, angle_sigma, max_relative_sigma)
+        for p in paths
     ]
-    return RFFix(rx + r * u0, cov, out)
+    used = [p.used for p in out]
+    degenerate = not any(used)
+    if degenerate:
+        used = [p.position is not None for p in out]
+        if not any(used):
+            reasons = sorted({p.reason for p in out})
+            raise RFGeometryError(f"No reflected path gives a range ({'; '.join(reasons)}).")
+    r, var_r, w = _combine(out, used)
+    if not math.isfinite(var_r):  # no path has a finite spread: say so with the largest finite number
+        var_r = 1e300
+    cov = var_r * np.outer(u0, u0) + (r * angle_sigma) ** 2 * np.outer(n0, n0)
+    out = [
+        PathEstimate(p.position, p.range, p.sigma, wi, u, p.degenerate, p.reason)
+        for p, wi, u in zip(out, w, used, strict=True)
+    ]
+    return RFFix(rx + r * u0, cov, out, degenerate)
 
 
-def _smooth_cast(cast, bearing: float, spread: float, tol: float = 0.05) -> bool:
+def _smooth_cast(cast: Cast, bearing: float, spread: float, tol: float = 0.05) -> bool:
     """Whether the reflection distance varies smoothly over +-spread about the bearing (the same
     reflecting face), judged by how far the midpoint strays from the chord."""
     if spread <= 0:
@@ -139,68 +167,94 @@ def _smooth_cast(cast, bearing: float, spread: float, tol: float = 0.05) -> bool
     d0, lo, hi = cast(bearing), cast(bearing - spread), cast(bearing + spread)
     if not (np.isfinite(lo) and np.isfinite(hi)):
         return False
-    return abs(0.5 * (lo + hi) - d0) <= tol * d0 and abs(hi - lo) <= 4 * spread * d0 + tol * d0
+    return bool(abs(0.5 * (lo + hi) - d0) <= tol * d0 and abs(hi - lo) <= 4 * spread * d0 + tol * d0)
 
 
-def parse_request(req: dict, grid=None) -> dict:
-    """Check a contract rf/localize request; returns the arguments of `localize` (cast from segments)."""
+MAX_PATHS = 1000
+MAX_REFLECTORS = 100_000
+
+
+def parse_request(req: Any, grid: Any = None) -> dict[str, Any]:
+    """Check a contract rf/localize request; returns the arguments of `localize` (cast from segments,
+    or into the grid map when the request gives none)."""
     from .errors import InvalidMeasurement
+    from .measurements import num
 
-    def fin(v, what):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-            raise InvalidMeasurement(f"'{what}' must be a finite number, not {v!r}.")
-        return float(v)
-
+    if not isinstance(req, dict):
+        raise InvalidMeasurement("An RF request must be a JSON object.")
     rec = req.get("receiver")
     if not isinstance(rec, list) or len(rec) != 2:
         raise InvalidMeasurement("'receiver' must be [x, y].")
-    receiver = np.array([fin(v, "receiver") for v in rec])
-    los = fin(req.get("los_bearing"), "los_bearing")
+    receiver = np.array([num(v, "receiver", None) for v in rec])
+    los = num(req.get("los_bearing"), "los_bearing", None, 1e3)
     paths = req.get("paths")
-    if not isinstance(paths, list) or not paths:
-        raise InvalidMeasurement("'paths' must be a non-empty list of reflected paths.")
+    if not isinstance(paths, list) or not 0 < len(paths) <= MAX_PATHS:
+        raise InvalidMeasurement(f"'paths' must be a non-empty list of at most {MAX_PATHS} reflected paths.")
     parsed = []
     for i, p in enumerate(paths):
         if not isinstance(p, dict) or "bearing" not in p:
             raise InvalidMeasurement(f"path {i} needs 'bearing' and 'delay' or 'path_difference'.")
         if "path_difference" in p:
-            dr = fin(p["path_difference"], f"paths[{i}].path_difference")
+            dr = num(p["path_difference"], f"paths[{i}].path_difference", None)
         elif "delay" in p:
-            dr = C * fin(p["delay"], f"paths[{i}].delay")
+            dr = C * num(p["delay"], f"paths[{i}].delay", None, 1.0)
         else:
             raise InvalidMeasurement(f"path {i} needs 'delay' (s) or 'path_difference' (m).")
-        parsed.append({"bearing": fin(p["bearing"], f"paths[{i}].bearing"), "path_difference": dr})
+        parsed.append({"bearing": num(p["bearing"], f"paths[{i}].bearing", None, 1e3), "path_difference": dr})
     refl = req.get("reflectors")
     if refl is None and grid is None:
         raise InvalidMeasurement("'reflectors' (segments [[x1, y1], [x2, y2]]) or a map is needed.")
+    cast: Cast
     if refl is not None:
-        seg = np.asarray(refl, float) if isinstance(refl, list) else np.zeros(0)
-        if seg.ndim != 3 or seg.shape[1:] != (2, 2) or not np.isfinite(seg).all():
-            raise InvalidMeasurement("'reflectors' must be a list of segments [[x1, y1], [x2, y2]].")
-        cast = lambda b: cast_segments(receiver, b, seg)  # noqa: E731
+        ok = isinstance(refl, list) and 0 < len(refl) <= MAX_REFLECTORS
+        try:
+            seg = np.array(
+                [[[num(v, "reflectors", None) for v in pt] for pt in s_] for s_ in refl], dtype=float
+            ) if ok else np.zeros(0)
+        except (InvalidMeasurement, TypeError, ValueError):
+            seg = np.zeros(0)
+        if seg.ndim != 3 or seg.shape[1:] != (2, 2):
+            raise InvalidMeasurement("'reflectors' must be a non-empty list of segments [[x1, y1], [x2, y2]].")
+
+        def cast(b: float) -> float:
+            return cast_segments(receiver, b, seg)
+
     else:
-        cast = lambda b: grid.cast(receiver, b)  # noqa: E731
-    kw = {}
+
+        def cast(b: float) -> float:
+            return float(grid.cast(receiver, b))
+
+    kw: dict[str, float] = {}
     if req.get("angle_sigma") is not None:
-        kw["angle_sigma"] = fin(req["angle_sigma"], "angle_sigma")
+        kw["angle_sigma"] = num(req["angle_sigma"], "angle_sigma", None, 10.0)
     if req.get("path_difference_sigma") is not None:
-        kw["length_sigma"] = fin(req["path_difference_sigma"], "path_difference_sigma")
+        kw["length_sigma"] = num(req["path_difference_sigma"], "path_difference_sigma", None)
     elif req.get("delay_sigma") is not None:
-        kw["length_sigma"] = C * fin(req["delay_sigma"], "delay_sigma")
+        kw["length_sigma"] = C * num(req["delay_sigma"], "delay_sigma", None, 1.0)
+    if any(v < 0 for v in kw.values()):
+        raise InvalidMeasurement("The sigmas must not be negative.")
     return {"receiver": receiver, "los_bearing": los, "paths": parsed, "cast": cast, **kw}
 
 
-def fix_to_dict(fix: RFFix) -> dict:
+def _json_float(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+def fix_to_dict(fix: RFFix) -> dict[str, Any]:
+    """The contract's RF answer; `degenerate` (overall and per path) says a path failed the gates, and
+    a non-finite range or spread is null."""
     return {
         "position": fix.position.tolist(),
         "covariance": fix.covariance.tolist(),
+        "degenerate": fix.degenerate,
         "paths": [
             {
                 "position": None if p.position is None else p.position.tolist(),
-                "range": p.range,
-                "sigma": p.sigma,
+                "range": _json_float(p.range),
+                "sigma": _json_float(p.sigma),
                 "weight": p.weight,
                 "used": p.used,
+                "degenerate": p.degenerate,
                 **({"reason": p.reason} if p.reason else {}),
             }
             for p in fix.paths

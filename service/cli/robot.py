@@ -13,31 +13,40 @@ def _config(args: argparse.Namespace):
     return read_json(args.config, "config") if args.config else None
 
 
-def _robot_replay(args: argparse.Namespace) -> int:
-    from cadloc.robot.log import read_log, replay
+def _replay(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    from cadloc.robot.bags import is_bag
+    from cadloc.robot.log import read_log, replay, replay_bag
 
-    loc = replay(read_log(args.log), _config(args))
+    if is_bag(args.log):
+        return replay_bag(args.log, _config(args))
+    return replay(read_log(args.log), _config(args))
+
+
+def _robot_replay(args: argparse.Namespace) -> int:
+    loc = _replay(args)
+    trajectory = loc.trajectory.to_list()
+    if args.out:
+        from cadloc.robot.bags import write_trajectory_bag
+
+        write_trajectory_bag(args.out, trajectory, loc.events)
+    gates = {"accepted": loc.ekf.stats.accepted, "rejected": loc.ekf.stats.rejected}
     if args.json:
-        json.dump(
-            {
-                "trajectory": loc.trajectory,
-                "gates": {"accepted": loc.ekf.stats.accepted, "rejected": loc.ekf.stats.rejected},
-            },
-            sys.stdout,
-        )
+        json.dump({"trajectory": trajectory, "gates": gates, "events": loc.events, "status": loc.status}, sys.stdout)
         sys.stdout.write("\n")
     else:
-        from .tables import trajectory_table
+        from .tables import robot_replay_table
 
-        sys.stdout.write(trajectory_table(loc.trajectory, loc.ekf.stats.accepted, loc.ekf.stats.rejected))
+        sys.stdout.write(robot_replay_table(trajectory, gates, loc.events))
+    if args.out:
+        print(f"{args.out}\t{len(trajectory)} nav_msgs/Odometry on /cadloc/odometry (map -> base_link)", file=sys.stderr)
     return 0
 
 
 def _robot_evaluate(args: argparse.Namespace) -> int:
     from cadloc.robot.evaluate import evaluate
-    from cadloc.robot.log import read_log, replay
+    from cadloc.robot.log import read_log
 
-    loc = replay(read_log(args.log), _config(args))
+    loc = _replay(args)
     truth = [m for _, m in read_log(args.truth)]
     res = evaluate(loc.trajectory, truth, interval=args.interval)
     if args.json:
@@ -57,7 +66,19 @@ def _robot_simulate(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    config, log, truth = simulate(args.seed, SimConfig(duration=args.duration))
+    kidnap = tuple(args.kidnap) if args.kidnap else None
+    sim = SimConfig(
+        duration=args.duration,
+        path=args.path,
+        miscalibration=args.miscalibration,
+        kidnap=kidnap,  # type: ignore[arg-type]
+        lidar=args.lidar or args.map is not None,
+        map=args.map or "room",
+        dynamic_fraction=args.dynamic,
+        stops=not args.no_stops,
+        markers=not args.no_markers,
+    )
+    config, log, truth = simulate(args.seed, sim)
     with open(out / "log.jsonl", "w") as fh:
         for m in [config, *log]:
             fh.write(json.dumps(m) + "\n")
@@ -65,6 +86,17 @@ def _robot_simulate(args: argparse.Namespace) -> int:
         for m in truth:
             fh.write(json.dumps(m) + "\n")
     print(f"{out / 'log.jsonl'}\t{len(log)} measurements\n{out / 'truth.jsonl'}\t{len(truth)} poses")
+    if args.bag:
+        from cadloc.robot.bags import write_measurement_bag
+
+        bag = out / ("log.bag" if args.bag == "ros1" else "bag")
+        if bag.exists():
+            raise UsageError(f"{bag} exists already")
+        ros = write_measurement_bag(bag, log, config, args.bag, "lz4" if args.bag == "ros1" else None)
+        doc = {k: v for k, v in config.items() if k != "type"}
+        with open(out / "config.json", "w") as fh:
+            json.dump({**doc, "ros": ros}, fh)
+        print(f"{bag}\t{args.bag} bag\n{out / 'config.json'}\tits RobotConfig with the 'ros' topic map")
     return 0
 
 
@@ -104,13 +136,14 @@ def register(sub: argparse._SubParsersAction, experiments: argparse._SubParsersA
 
     rob = sub.add_parser("robot", help="mobile-robot localization")
     rob_sub = rob.add_subparsers(dest="robot", required=True)
-    rp = rob_sub.add_parser("replay", help="run the localization filter over a measurement log (JSONL)")
-    rp.add_argument("log", metavar="LOG.jsonl")
-    rp.add_argument("--config", help="RobotConfig JSON (if the log has no config line)")
+    rp = rob_sub.add_parser("replay", help="run the localization filter over a measurement log (JSONL) or a ROS bag")
+    rp.add_argument("log", metavar="LOG.jsonl|BAG", help="a JSONL log, a ROS 1 .bag, or a rosbag2 folder / .db3 / .mcap")
+    rp.add_argument("--config", help="RobotConfig JSON (needed for a bag, with its 'ros' topic map)")
     rp.add_argument("--json", action="store_true")
+    rp.add_argument("--out", metavar="DIR", help="also write the trajectory as a rosbag2 folder (/cadloc/odometry)")
     rp.set_defaults(func=_robot_replay)
     re_ = rob_sub.add_parser("evaluate", help="ATE, RPE and NEES of the replayed log against ground truth")
-    re_.add_argument("log", metavar="LOG.jsonl")
+    re_.add_argument("log", metavar="LOG.jsonl|BAG")
     re_.add_argument("--truth", required=True, metavar="TRUTH.jsonl", help='lines {"t", "x", "y", "yaw"}')
     re_.add_argument("--config")
     re_.add_argument("--interval", type=float, default=1.0, help="RPE interval in s (default 1)")
@@ -120,4 +153,13 @@ def register(sub: argparse._SubParsersAction, experiments: argparse._SubParsersA
     rs.add_argument("--out", required=True)
     rs.add_argument("--seed", type=int, default=0)
     rs.add_argument("--duration", type=float, default=60.0)
+    rs.add_argument("--path", choices=("laps", "straight"), default="laps", help="straight: constant-speed legs")
+    rs.add_argument("--miscalibration", type=float, default=1.0, help="factor on the wheel and track errors")
+    rs.add_argument("--kidnap", type=float, nargs=4, metavar=("T", "DX", "DY", "DYAW"), help="carry the robot at T")
+    rs.add_argument("--lidar", action="store_true", help="scans against the room map")
+    rs.add_argument("--map", choices=("room", "symmetric"), help="the map the LiDAR sees (implies --lidar)")
+    rs.add_argument("--dynamic", type=float, default=0.0, help="share of beams hitting unmapped people and carts")
+    rs.add_argument("--no-stops", action="store_true")
+    rs.add_argument("--no-markers", action="store_true")
+    rs.add_argument("--bag", choices=("sqlite3", "mcap", "ros1"), help="also write the log as a ROS bag")
     rs.set_defaults(func=_robot_simulate)

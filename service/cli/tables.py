@@ -158,3 +158,26 @@ def rf_table(res: dict) -> str:
             f"{p['kept'] / p['runs']:6.1%}"
         )
     return "\n".join(lines) + "\n"
+
+
+def robot_replay_table(trajectory: list[dict], gates: dict, events: list[dict]) -> str:
+    """About 40 rows of a fused trajectory with its status (m, mm and degrees), the status changes with
+    their times and reasons, then the gate counts per source."""
+    lines = [
+        f"{'t s':>10} {'x m':>10} {'y m':>10} {'yaw deg':>9} {'sd x mm':>8} {'sd y mm':>8} {'sd yaw deg':>10}  status"
+    ]
+    step = max(1, len(trajectory) // 40)
+    for e in trajectory[::step] + ([trajectory[-1]] if trajectory else []):
+        c = e["covariance"]
+        lines.append(
+            f"{e['t']:10.3f} {e['x']:10.4f} {e['y']:10.4f} {math.degrees(e['yaw']):9.2f} "
+            f"{1e3 * math.sqrt(c[0][0]):8.1f} {1e3 * math.sqrt(c[1][1]):8.1f} "
+            f"{math.degrees(math.sqrt(c[2][2])):10.3f}  {e.get('status', '')}"
+        )
+    for ev in events:
+        t = "start" if ev["t"] is None else f"t = {ev['t']:.3f} s"
+        lines.append(f"{t}: {ev['status']} ({ev['reason']})")
+    acc = ", ".join(f"{k} {v}" for k, v in sorted(gates["accepted"].items())) or "none"
+    rej = ", ".join(f"{k} {v}" for k, v in sorted(gates["rejected"].items())) or "none"
+    lines.append(f"accepted: {acc}; rejected by the gates: {rej}")
+    return "\n".join(lines) + "\n"

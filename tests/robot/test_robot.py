@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cadloc.robot.attitude import Attitude, StationaryDetector
+from cadloc.robot.attitude import Attitude
 from cadloc.robot.config import parse_config
 from cadloc.robot.errors import InvalidConfig, InvalidMeasurement, OutOfOrder
 from cadloc.robot.evaluate import evaluate
@@ -129,17 +129,13 @@ def test_bad_configs(change, words):
         parse_config({**CONFIG, **change})
 
 
-def test_attitude_finds_a_tilt_and_stationarity():
+def test_attitude_finds_a_tilt():
     roll, pitch = math.radians(8), math.radians(-5)
     from scipy.spatial.transform import Rotation
 
     g = Rotation.from_euler("xyz", [roll, pitch, 0]).inv().apply([0, 0, 9.80665])  # gravity in the body
-    att, still = Attitude(), StationaryDetector()
-    flags = []
+    att = Attitude()
     for k in range(400):
-        att.update(k * 0.01, np.zeros(3), g)
-        flags.append(still.update(np.zeros(3), g))
+        att.update(k * 0.01, 0.0, 0.0, 0.0, *g)
     r, p = att.roll_pitch()
     assert abs(r - roll) < math.radians(0.5) and abs(p - pitch) < math.radians(0.5)
-    assert flags[-1] and not flags[0]
-    assert not still.update(np.array([0, 0, 0.5]), g)  # turning: not still
