@@ -205,17 +205,39 @@ class Amcl:
         return est
 
     def clusters(self) -> list[tuple[float, FloatArray, FloatArray]]:
-        """(weight, mean pose, covariance) of each connected cluster of the 0.5 m bins, heaviest first."""
+        """(weight, mean pose, covariance) of each connected cluster of the (0.5 m, 0.5 m, 10 degree)
+        bins (26-connected, the heading wrapping round), heaviest first."""
         P, w = self.particles, self.weights
         ix = np.floor(P[:, 0] / BIN_XY).astype(np.int64)
         iy = np.floor(P[:, 1] / BIN_XY).astype(np.int64)
-        ix0, iy0 = ix.min(), iy.min()
-        occ = np.zeros((int(ix.max() - ix0) + 1, int(iy.max() - iy0) + 1), bool)
-        occ[ix - ix0, iy - iy0] = True
-        labels, count = ndimage.label(occ, structure=np.ones((3, 3)))
-        lab = labels[ix - ix0, iy - iy0] - 1
+        nt = int(round(2 * np.pi / BIN_YAW))
+        it = np.floor((P[:, 2] + np.pi) / BIN_YAW).astype(np.int64) % nt
+        ix -= ix.min()
+        iy -= iy.min()
+        occ = np.zeros((int(ix.max()) + 1, int(iy.max()) + 1, nt), bool)
+        occ[ix, iy, it] = True
+        labels, count = ndimage.label(occ, structure=np.ones((3, 3, 3)))
+        parent = list(range(count + 1))
+
+        def root(a: int) -> int:
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            return a
+
+        # the heading wraps: a cluster at +180 degrees touches one at -180 (up to one bin aside in x, y)
+        first, last = labels[:, :, 0], labels[:, :, -1]
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                a = first[max(dx, 0) : first.shape[0] + min(dx, 0), max(dy, 0) : first.shape[1] + min(dy, 0)]
+                b = last[max(-dx, 0) : last.shape[0] + min(-dx, 0), max(-dy, 0) : last.shape[1] + min(-dy, 0)]
+                for la, lb in zip(a[(a > 0) & (b > 0)].tolist(), b[(a > 0) & (b > 0)].tolist(), strict=True):
+                    ra, rb = root(la), root(lb)
+                    if ra != rb:
+                        parent[rb] = ra
+        lab = np.array([root(k) for k in range(count + 1)])[labels[ix, iy, it]]
         out = []
-        for k in range(count):
+        for k in np.unique(lab):
             sel = lab == k
             wk = float(w[sel].sum())
             if wk <= 0:

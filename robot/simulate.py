@@ -75,7 +75,7 @@ TURN_RADIUS = 0.5
 
 def room_map(kind: MapKind = "room", resolution: float = 0.05) -> GridMap:
     """The cell around the rectangle: walls from (-2, -2) to (8, 4.5) m, pillars, and for "symmetric" a
-    180-degree symmetry about the rectangle's centre (3, 1.25) broken only by a small box."""
+    180-degree symmetry about the rectangle's centre (3, 1.25) broken only by one box, at (7, 1.15)."""
     w, h = int(round(10.0 / resolution)), int(round(6.5 / resolution))
     occ = np.zeros((h, w), bool)
     occ[:2, :] = occ[-2:, :] = occ[:, :2] = occ[:, -2:] = True
@@ -94,7 +94,7 @@ def room_map(kind: MapKind = "room", resolution: float = 0.05) -> GridMap:
         for x0, y0, x1, y1 in ((1.5, 0.9, 2.0, 1.6), (-1.9, -1.0, -1.2, -0.6), (0.5, 3.6, 1.5, 4.5)):
             box(x0, y0, x1, y1)
             box(6.0 - x1, 2.5 - y1, 6.0 - x0, 2.5 - y0)
-        box(7.6, 3.7, 8.0, 4.1)  # the distinguishing feature, near the far corner
+        box(6.8, 0.9, 7.3, 1.4)  # the distinguishing feature (no twin), beyond the rectangle's right leg
     return GridMap(occ, resolution, (-2.0, -2.0, 0.0))
 
 
