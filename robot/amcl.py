@@ -8,7 +8,7 @@ Fox, Probabilistic Robotics ch. 8; the algorithm of ROS's and nav2's `amcl`).
 - Resampling: KLD-sampling picks the particle count (Fox 2003, with nav2's pf_err / pf_z and its 0.5 m,
   0.5 m, 10 degree bins) between min_particles and max_particles; low-variance (systematic) resampling
   draws them; augmented MCL replaces each draw by a uniformly random free pose with probability
-  max(0, 1 - w_fast / w_slow), the short- and long-term averages of the mean likelihood.
+  max(0, 1 - w_fast / w_slow), the short- and long-term averages of the weighted mean likelihood.
 - Filter updates happen only after update_min_d metres or update_min_a radians of odometry.
 - Estimate: particles clustered on the 0.5 m bins (connected components); the heaviest cluster's
   weighted mean and covariance. The cloud is `unimodal` when that cluster holds 90% of the weight and is
@@ -71,6 +71,7 @@ class Amcl:
         self.weights = np.full(n, 1.0 / n)
         self.w_slow = 0.0
         self.w_fast = 0.0
+        self._averaged = 0
         self.odom_last: FloatArray | None = None
         self.updates = 0
         self.injected = 0  # random particles injected by the last resampling
@@ -192,9 +193,16 @@ class Amcl:
             w = self.weights * lik
             total = float(w.sum())
             if total > 0 and math.isfinite(total):
-                w_avg = total / len(w)
-                self.w_slow = w_avg if self.w_slow == 0.0 else self.w_slow + p.recovery_alpha_slow * (w_avg - self.w_slow)
-                self.w_fast = w_avg if self.w_fast == 0.0 else self.w_fast + p.recovery_alpha_fast * (w_avg - self.w_fast)
+                # the weighted mean likelihood (the book's (1/M) sum p(z|x) over a resampled set); nav2
+                # divides the weight sum by the particle count, which lets KLD's count changes pose as
+                # likelihood changes
+                w_avg = total
+                # exponential averages, warmed up as running means (rate 1/k for the k-th update) so that
+                # the first likelihood, of a cloud not yet spread by the motion noise, does not dominate
+                self._averaged += 1
+                k = 1.0 / self._averaged
+                self.w_slow += max(p.recovery_alpha_slow, k) * (w_avg - self.w_slow)
+                self.w_fast += max(p.recovery_alpha_fast, k) * (w_avg - self.w_fast)
                 self.weights = w / total
             else:
                 self.weights = np.full(len(w), 1.0 / len(w))

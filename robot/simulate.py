@@ -81,8 +81,8 @@ def room_map(kind: MapKind = "room", resolution: float = 0.05) -> GridMap:
     occ[:2, :] = occ[-2:, :] = occ[:, :2] = occ[:, -2:] = True
 
     def box(x0: float, y0: float, x1: float, y1: float) -> None:
-        c0, c1 = int((x0 + 2.0) / resolution), int(math.ceil((x1 + 2.0) / resolution))
-        r1, r0 = h - int((y0 + 2.0) / resolution), h - int(math.ceil((y1 + 2.0) / resolution))
+        c0, c1 = round((x0 + 2.0) / resolution), round((x1 + 2.0) / resolution)  # exact mirror images
+        r1, r0 = h - round((y0 + 2.0) / resolution), h - round((y1 + 2.0) / resolution)
         occ[max(r0, 0) : max(r1, 0), max(c0, 0) : max(c1, 0)] = True
 
     if kind == "room":
