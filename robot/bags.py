@@ -301,12 +301,14 @@ def write_measurement_bag(
     config: dict[str, Any],
     storage: str = "sqlite3",
     compression: str | None = None,
+    mounts: dict[str, Mount] | None = None,
 ) -> dict[str, Any]:
     """Write contract measurements as a bag (what a ROS robot would record); returns the `ros` map
     that reads it back. storage: "sqlite3" or "mcap" (rosbag2) or "ros1" (a .bag file, compressed with
     "bz2" or "lz4" when asked). Wheel ticks become joint states (cumulative wheel angles, unwrapped),
     scans LaserScan, IMU samples Imu, pose fixes PoseWithCovarianceStamped, twists Odometry; markers and
-    RF have no ROS message and are left out."""
+    RF have no ROS message and are left out. `mounts` ("imu", "lidar") go to /tf_static as transforms
+    from base_link to the sensors' frames."""
     from rosbags.typesys import Stores, get_typestore
 
     ros1 = storage == "ros1"
@@ -432,6 +434,24 @@ def write_measurement_bag(
         writer = Writer(path, version=9, storage_plugin=plugin)
     conns: dict[str, Any] = {}
     with writer:
+        if mounts:
+            from scipy.spatial.transform import Rotation
+
+            tfs = []
+            for name, mt in mounts.items():
+                q = Rotation.from_euler("xyz", [mt.roll, mt.pitch, mt.yaw]).as_quat()
+                tfs.append(
+                    T["geometry_msgs/msg/TransformStamped"](
+                        header=header(float(log[0]["t"]) if log else 0.0, "base_link"),
+                        child_frame_id=frames["imu" if name == "imu" else "scan"],
+                        transform=T["geometry_msgs/msg/Transform"](
+                            translation=vec([mt.x, mt.y, mt.z]),
+                            rotation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+                        ),
+                    )
+                )
+            tf = writer.add_connection("/tf_static", "tf2_msgs/msg/TFMessage", typestore=ts)
+            writer.write(tf, _ns(float(log[0]["t"]) if log else 0.0), serialize(T["tf2_msgs/msg/TFMessage"](transforms=tfs), "tf2_msgs/msg/TFMessage"))
         for m in log:
             got = message(m)
             if got is None:

@@ -62,18 +62,23 @@ def _transform(pts: np.ndarray, poses: np.ndarray) -> np.ndarray:
     return np.stack([x, y], -1)
 
 
+MAX_POINTS = 120  # the matcher scores at most this many end points (evenly spaced along the scan)
+
+
 def match(
     grid: Grid,
-    pts: np.ndarray,
-    prior: np.ndarray,
-    window=(0.3, 0.3),
+    pts: FloatArray,
+    prior: FloatArray,
+    window: tuple[float, float] = (0.3, 0.3),
     sigma: float = 0.05,
     step: float | None = None,
-    yaw_step: float = np.deg2rad(1.0),
+    yaw_step: float = float(np.deg2rad(1.0)),
 ) -> ScanMatch:
     """Correlative search in +-window (m, rad) about the prior, then a finer one about the best."""
     if len(pts) < 5:
         raise ValueError("too few valid returns in the scan")
+    if len(pts) > MAX_POINTS:
+        pts = pts[np.linspace(0, len(pts) - 1, MAX_POINTS).round().astype(int)]
     step = step or grid.res
     best = np.asarray(prior, float)
     for scale in (1.0, 0.25):
