@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from .config import GridMap
+from .config import FloatArray, GridMap
 
 
 class Grid:
@@ -26,7 +26,8 @@ class Grid:
 
     def __getstate__(self) -> dict[str, Any]:
         d = dict(self.__dict__)
-        d.pop("distance", None)  # a cached distance transform is rebuilt on demand, not pickled
+        d.pop("distance", None)  # cached tables are rebuilt on demand, not pickled
+        d.pop("_fields", None)
         return d
 
     def __setstate__(self, d: dict[str, Any]) -> None:
@@ -78,14 +79,22 @@ class Grid:
             return np.full(self.occ.shape, np.inf)
         return ndimage.distance_transform_edt(~self.occ) * self.res
 
-    def field(self, xy: np.ndarray, sigma: float) -> np.ndarray:
+    def field_table(self, sigma: float) -> FloatArray:
+        """exp(-dist^2 / 2 sigma^2) per cell, flattened, with a trailing 0 for points off the map (cached)."""
+        tables: dict[float, FloatArray] = self.__dict__.setdefault("_fields", {})
+        t = tables.get(sigma)
+        if t is None:
+            t = tables[sigma] = np.append(np.exp(-0.5 * (self.distance / sigma) ** 2).ravel(), 0.0)
+        return t
+
+    def field(self, xy: FloatArray, sigma: float) -> FloatArray:
         """The likelihood field exp(-dist^2 / 2 sigma^2) at world points (0 outside the map)."""
-        row, col = self.to_cell(xy)
+        xy = np.atleast_2d(xy)
+        col = np.floor((xy[:, 0] - self.x0) / self.res).astype(np.int64)
+        row = self.h - 1 - np.floor((xy[:, 1] - self.y0) / self.res).astype(np.int64)
         inside = (row >= 0) & (row < self.h) & (col >= 0) & (col < self.w)
-        out = np.zeros(len(row))
-        d = self.distance[row[inside], col[inside]]
-        out[inside] = np.exp(-0.5 * (d / sigma) ** 2)
-        return out
+        idx = np.where(inside, row * self.w + col, self.h * self.w)
+        return np.asarray(self.field_table(sigma)[idx], float)
 
 
 def markov_map(

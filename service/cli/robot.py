@@ -23,6 +23,10 @@ def _replay(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
 
 def _robot_replay(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    if args.out and Path(args.out).exists() and (not Path(args.out).is_dir() or any(Path(args.out).iterdir())):
+        raise UsageError(f"{args.out}: exists and is not an empty folder; the bag needs a new one.")
     loc = _replay(args)
     trajectory = loc.trajectory.to_list()
     if args.out:
