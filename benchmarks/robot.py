@@ -8,6 +8,7 @@ trajectories must agree to 1e-9; the figure is measurements per second, median o
 the spread. Target: at least 3x FilterPy's throughput. ATE and NEES of the fused run are printed beside.
 
     .venv/bin/python benchmarks/robot.py [--seed 0] [--duration 60] [--repeat 5]
+    .venv/bin/python benchmarks/robot.py --cases [--seeds 3]   # ATE and NEES per case, with and without each piece
 """
 
 from __future__ import annotations
@@ -112,12 +113,68 @@ def replay(records: list[Any], config: Any, cls: type[PlanarEKF]) -> tuple[Local
     return loc, time.perf_counter() - t0
 
 
+def _case_runs() -> list[tuple[str, SimConfig, list[tuple[str, dict[str, Any], dict[str, Any]]]]]:
+    """(case, simulation, [(variant, config changes, Localizer options)]) for the cases table."""
+    from cadloc.robot.attitude import StationaryDetector
+    from cadloc.robot.health import DivergencePolicy
+
+    imu_only = {"stationarity": StationaryDetector(require_wheels=False)}
+    no_recovery = {"divergence": DivergencePolicy(enabled=False)}
+    v1 = {**imu_only, **no_recovery}
+    full: dict[str, Any] = {}
+    tuned = {"alpha1": 0.05, "alpha2": 0.05, "alpha3": 0.05, "alpha4": 0.05}
+    ekf_variants = [("all pieces", {}, full), ("IMU-only stationarity", {}, imu_only), ("no divergence recovery", {}, no_recovery),
+                    ("neither (v1)", {}, v1)]
+    return [
+        ("laps with stops, 60 s (issue 4's drive)", SimConfig(duration=60), ekf_variants),
+        ("straight legs, constant speed, 3x miscalibration, 180 s", SimConfig(duration=180, path="straight", stops=False, miscalibration=3.0), ekf_variants),
+        ("straight legs with stops, 180 s", SimConfig(duration=180, path="straight", miscalibration=3.0), ekf_variants),
+        ("kidnap at 30 s (2.5 m, 115 deg), 90 s", SimConfig(duration=90, path="straight", stops=False, kidnap=(30.0, 2.5, -0.3, 2.0)), ekf_variants),
+        ("LiDAR, 30% beams on people and carts, 60 s", SimConfig(duration=60, lidar=True, path="straight", markers=False, dynamic_fraction=0.3),
+         [("EKF + correlative matcher", {}, full), ("AMCL (nav2 defaults)", {"localizer": "amcl"}, full),
+          ("AMCL (alphas 0.05)", {"localizer": "amcl", "amcl": tuned}, full), ("EKF + AMCL fixes (alphas 0.05)", {"scan_matcher": "amcl", "amcl": tuned}, full)]),
+        ("symmetric map, unknown start, 60 s (after 20 s)", SimConfig(duration=60, lidar=True, map="symmetric", path="straight", markers=False, stops=False, range_max=4.0),
+         [("EKF + correlative (global search)", {"unknown": True}, full), ("AMCL (nav2 defaults)", {"unknown": True, "localizer": "amcl"}, full),
+          ("AMCL (alphas 0.05)", {"unknown": True, "localizer": "amcl", "amcl": tuned}, full)]),
+    ]
+
+
+def cases(seeds: int) -> None:
+    print(f"ATE (m), NEES mean (3 dof) and the share of samples under the 95% bound; mean over seeds 0..{seeds - 1}")
+    print(f"{'case / variant':<62} {'ATE':>8} {'NEES':>8} {'in 95%':>7} {'rejected':>9} {'stationary':>10}")
+    for name, sim, variants in _case_runs():
+        print(name)
+        for label, change, options in variants:
+            rows = []
+            for seed in range(seeds):
+                doc, log, truth = simulate(seed, sim)
+                doc = {**doc, **{k: v for k, v in change.items() if k != "unknown"}}
+                skip = 0.0
+                if change.get("unknown"):
+                    del doc["initial_pose"], doc["initial_covariance"]
+                    skip = 20.0
+                loc = Localizer(parse_config(doc), **options)
+                for m in log:
+                    loc.push(m)
+                loc.flush()
+                ev = evaluate(loc.trajectory, truth, skip=skip)
+                rows.append((ev["ate"], ev["nees"]["mean"], ev["nees"]["inside_95"], sum(loc.stats.rejected.values()),
+                             loc.stats.accepted.get("stationary", 0)))
+            a = np.array(rows, float)
+            print(f"  {label:<60} {a[:, 0].mean():8.3f} {a[:, 1].mean():8.2f} {a[:, 2].mean():7.1%} {a[:, 3].mean():9.0f} {a[:, 4].mean():10.0f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--cases", action="store_true", help="print the ATE and NEES table instead")
+    ap.add_argument("--seeds", type=int, default=3)
     args = ap.parse_args()
+    if args.cases:
+        cases(args.seeds)
+        return
     doc, log, truth = simulate(args.seed, SimConfig(duration=args.duration))
     config = parse_config(doc)
     t0 = time.perf_counter()
