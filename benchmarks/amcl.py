@@ -65,10 +65,16 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f}; {args.repeat} runs per variant (median, spread min..max)")
-    print(f"{'beams on unmapped objects / variant':<40} {'ATE m':>8} {'NEES':>7} {'scans/s':>9} {'spread':>17} {'filter updates/s':>17}  status")
+    print(
+        f"{'beams on unmapped objects / variant':<40} {'ATE m':>8} {'NEES':>7} {'scans/s':>9} {'spread':>17}"
+        f" {'filter updates/s':>17}  status"
+    )
     figures: dict[str, float] = {}
     for dyn in (0.0, 0.3):
-        doc, log, truth = simulate(args.seed, SimConfig(duration=args.duration, lidar=True, path="straight", markers=False, dynamic_fraction=dyn))
+        doc, log, truth = simulate(
+            args.seed,
+            SimConfig(duration=args.duration, lidar=True, path="straight", markers=False, dynamic_fraction=dyn),
+        )
         print(f"{dyn:.0%}")
         for name, change in VARIANTS:
             rates, loc = [], None
@@ -81,7 +87,10 @@ def main() -> None:
             figures[f"{dyn}:{name}"] = med
             figures[f"{dyn}:{name}:ate"] = ev["ate"]
             upd = f"{loc.amcl.updates / loc.scan_time:17.1f}" if loc.amcl is not None else f"{med:17.1f}"
-            print(f"  {name:<38} {ev['ate']:8.3f} {ev['nees']['mean']:7.2f} {med:9.1f} {min(rates):8.1f} .. {max(rates):6.1f} {upd}  {loc.status}")
+            print(
+                f"  {name:<38} {ev['ate']:8.3f} {ev['nees']['mean']:7.2f} {med:9.1f} {min(rates):8.1f} .. "
+                f"{max(rates):6.1f} {upd}  {loc.status}"
+            )
     ours, base = figures["0.3:AMCL, alphas 0.05"], figures["0.3:EKF + correlative matcher"]
     print(
         f"30% dynamic: AMCL (alphas 0.05) ATE {figures['0.3:AMCL, alphas 0.05:ate']:.3f} m at {ours:.1f} scans/s; "

@@ -95,7 +95,9 @@ class FilterPyEKF(PlanarEKF):
     def update_scalar(self, source, i, z, var, angle=False, gate=None):  # type: ignore[no-untyped-def]
         H = np.zeros((1, 4))
         H[0, i] = 1.0
-        return self.update(source, np.array([z]), self.kf.x[i : i + 1].copy(), H, np.array([[var]]), (0,) if angle else ())
+        return self.update(
+            source, np.array([z]), self.kf.x[i : i + 1].copy(), H, np.array([[var]]), (0,) if angle else ()
+        )
 
     def set_state(self, x, P):  # type: ignore[no-untyped-def]
         ok = super().set_state(x, P)
@@ -123,19 +125,46 @@ def _case_runs() -> list[tuple[str, SimConfig, list[tuple[str, dict[str, Any], d
     v1 = {**imu_only, **no_recovery}
     full: dict[str, Any] = {}
     tuned = {"alpha1": 0.05, "alpha2": 0.05, "alpha3": 0.05, "alpha4": 0.05}
-    ekf_variants = [("all pieces", {}, full), ("IMU-only stationarity", {}, imu_only), ("no divergence recovery", {}, no_recovery),
-                    ("neither (v1)", {}, v1)]
+    ekf_variants = [
+        ("all pieces", {}, full),
+        ("IMU-only stationarity", {}, imu_only),
+        ("no divergence recovery", {}, no_recovery),
+        ("neither (v1)", {}, v1),
+    ]
     return [
         ("laps with stops, 60 s (issue 4's drive)", SimConfig(duration=60), ekf_variants),
-        ("straight legs, constant speed, 3x miscalibration, 180 s", SimConfig(duration=180, path="straight", stops=False, miscalibration=3.0), ekf_variants),
+        (
+            "straight legs, constant speed, 3x miscalibration, 180 s",
+            SimConfig(duration=180, path="straight", stops=False, miscalibration=3.0),
+            ekf_variants,
+        ),
         ("straight legs with stops, 180 s", SimConfig(duration=180, path="straight", miscalibration=3.0), ekf_variants),
-        ("kidnap at 30 s (2.5 m, 115 deg), 90 s", SimConfig(duration=90, path="straight", stops=False, kidnap=(30.0, 2.5, -0.3, 2.0)), ekf_variants),
-        ("LiDAR, 30% beams on people and carts, 60 s", SimConfig(duration=60, lidar=True, path="straight", markers=False, dynamic_fraction=0.3),
-         [("EKF + correlative matcher", {}, full), ("AMCL (nav2 defaults)", {"localizer": "amcl"}, full),
-          ("AMCL (alphas 0.05)", {"localizer": "amcl", "amcl": tuned}, full), ("EKF + AMCL fixes (alphas 0.05)", {"scan_matcher": "amcl", "amcl": tuned}, full)]),
-        ("symmetric map, unknown start, 60 s (after 20 s)", SimConfig(duration=60, lidar=True, map="symmetric", path="straight", markers=False, stops=False, range_max=4.0),
-         [("EKF + correlative (global search)", {"unknown": True}, full), ("AMCL (nav2 defaults)", {"unknown": True, "localizer": "amcl"}, full),
-          ("AMCL (alphas 0.05)", {"unknown": True, "localizer": "amcl", "amcl": tuned}, full)]),
+        (
+            "kidnap at 30 s (2.5 m, 115 deg), 90 s",
+            SimConfig(duration=90, path="straight", stops=False, kidnap=(30.0, 2.5, -0.3, 2.0)),
+            ekf_variants,
+        ),
+        (
+            "LiDAR, 30% beams on people and carts, 60 s",
+            SimConfig(duration=60, lidar=True, path="straight", markers=False, dynamic_fraction=0.3),
+            [
+                ("EKF + correlative matcher", {}, full),
+                ("AMCL (nav2 defaults)", {"localizer": "amcl"}, full),
+                ("AMCL (alphas 0.05)", {"localizer": "amcl", "amcl": tuned}, full),
+                ("EKF + AMCL fixes (alphas 0.05)", {"scan_matcher": "amcl", "amcl": tuned}, full),
+            ],
+        ),
+        (
+            "symmetric map, unknown start, 60 s (after 20 s)",
+            SimConfig(
+                duration=60, lidar=True, map="symmetric", path="straight", markers=False, stops=False, range_max=4.0
+            ),
+            [
+                ("EKF + correlative (global search)", {"unknown": True}, full),
+                ("AMCL (nav2 defaults)", {"unknown": True, "localizer": "amcl"}, full),
+                ("AMCL (alphas 0.05)", {"unknown": True, "localizer": "amcl", "amcl": tuned}, full),
+            ],
+        ),
     ]
 
 
@@ -158,10 +187,20 @@ def cases(seeds: int) -> None:
                     loc.push(m)
                 loc.flush()
                 ev = evaluate(loc.trajectory, truth, skip=skip)
-                rows.append((ev["ate"], ev["nees"]["mean"], ev["nees"]["inside_95"], sum(loc.stats.rejected.values()),
-                             loc.stats.accepted.get("stationary", 0)))
+                rows.append(
+                    (
+                        ev["ate"],
+                        ev["nees"]["mean"],
+                        ev["nees"]["inside_95"],
+                        sum(loc.stats.rejected.values()),
+                        loc.stats.accepted.get("stationary", 0),
+                    )
+                )
             a = np.array(rows, float)
-            print(f"  {label:<60} {a[:, 0].mean():8.3f} {a[:, 1].mean():8.2f} {a[:, 2].mean():7.1%} {a[:, 3].mean():9.0f} {a[:, 4].mean():10.0f}")
+            print(
+                f"  {label:<60} {a[:, 0].mean():8.3f} {a[:, 1].mean():8.2f} {a[:, 2].mean():7.1%} "
+                f"{a[:, 3].mean():9.0f} {a[:, 4].mean():10.0f}"
+            )
 
 
 def main() -> None:
@@ -200,7 +239,10 @@ def main() -> None:
     for name, label in (("ours", "ours (PlanarEKF)"), ("filterpy", "FilterPy ExtendedKalmanFilter")):
         lo, hi = len(log) / max(times[name]), len(log) / min(times[name])
         print(f"  {label:<36} {len(log) / med[name]:10.0f} measurements/s  ({lo:.0f} .. {hi:.0f})")
-    print(f"  ratio ours / FilterPy               {ours / base:10.2f}   (runs {ratios[0]:.2f} .. {ratios[-1]:.2f}; target {TARGET:g})")
+    print(
+        f"  ratio ours / FilterPy               {ours / base:10.2f}   "
+        f"(runs {ratios[0]:.2f} .. {ratios[-1]:.2f}; target {TARGET:g})"
+    )
     print(f"  largest trajectory difference       {diff:10.2e}   (state and covariance; must be < 1e-9)")
     print(
         f"  ATE {ev['ate'] * 1e3:.1f} mm, RPE {ev['rpe'] * 1e3:.1f} mm per {ev['rpe_interval']:g} s, "

@@ -86,7 +86,9 @@ class Amcl:
         pz = params.z_hit * np.exp(-0.5 * (d / params.sigma_hit) ** 2) + params.z_rand / rmax
         self._pz3 = (pz**3).ravel()
         dmax = params.laser_likelihood_max_dist
-        self._pz3_out = float((params.z_hit * math.exp(-0.5 * (dmax / params.sigma_hit) ** 2) + params.z_rand / rmax) ** 3)
+        self._pz3_out = float(
+            (params.z_hit * math.exp(-0.5 * (dmax / params.sigma_hit) ** 2) + params.z_rand / rmax) ** 3
+        )
 
     def __getstate__(self) -> dict[str, Any]:
         d = dict(self.__dict__)

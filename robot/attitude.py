@@ -182,7 +182,8 @@ class StationaryDetector:
             return False
         if not self.require_wheels:
             return True
-        return ( self.still_since is not None
+        return (
+            self.still_since is not None
             and self.wheel_t is not None
             and t - self.wheel_t <= self.wheel_timeout
             and t - self.still_since >= self.still_time

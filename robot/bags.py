@@ -95,10 +95,12 @@ def read_bag(path: str | Path, ros: RosTopics) -> tuple[list[tuple[int, dict[str
         present = {c.topic for c in reader.connections}
         missing = sorted(t for t in topics if t not in present)
         if missing:
-            raise InvalidConfig(f"{path}: the bag has no topic {', '.join(missing)} (it has {', '.join(sorted(present))}).")
+            raise InvalidConfig(
+                f"{path}: the bag has no topic {', '.join(missing)} (it has {', '.join(sorted(present))})."
+            )
         conns = [c for c in reader.connections if c.topic in topics or c.topic == "/tf_static"]
         for n, (conn, _, raw) in enumerate(reader.messages(connections=conns)):
-            msg = reader.deserialize(raw, conn.msgtype)
+            msg: Any = reader.deserialize(raw, conn.msgtype)
             if conn.topic == "/tf_static":
                 for tr in msg.transforms:
                     statics[tr.child_frame_id] = (tr.header.frame_id, tr.transform)
@@ -192,7 +194,9 @@ def _ns(t: float) -> int:
     return max(0, int(round(t * 1e9)))
 
 
-def write_trajectory_bag(out: str | Path, trajectory: Sequence[dict[str, Any]], events: Sequence[dict[str, Any]] = ()) -> int:
+def write_trajectory_bag(
+    out: str | Path, trajectory: Sequence[dict[str, Any]], events: Sequence[dict[str, Any]] = ()
+) -> int:
     """The trajectory as a rosbag2 folder (see the module docstring); returns the messages written."""
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
@@ -220,7 +224,9 @@ def write_trajectory_bag(out: str | Path, trajectory: Sequence[dict[str, Any]], 
                 pose=T["geometry_msgs/msg/PoseWithCovariance"](
                     pose=T["geometry_msgs/msg/Pose"](
                         position=T["geometry_msgs/msg/Point"](x=float(e["x"]), y=float(e["y"]), z=0.0),
-                        orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+                        orientation=T["geometry_msgs/msg/Quaternion"](
+                            x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)
+                        ),
                     ),
                     covariance=cov.ravel(),
                 ),
@@ -239,7 +245,11 @@ def write_trajectory_bag(out: str | Path, trajectory: Sequence[dict[str, Any]], 
             sc = w.add_connection(STATUS_TOPIC, String.__msgtype__, typestore=ts)
             for ev in events:
                 t = ev.get("t") or 0.0
-                w.write(sc, _ns(float(t)), ts.serialize_cdr(String(data=f"{ev['status']}: {ev['reason']}"), String.__msgtype__))
+                w.write(
+                    sc,
+                    _ns(float(t)),
+                    ts.serialize_cdr(String(data=f"{ev['status']}: {ev['reason']}"), String.__msgtype__),
+                )
                 count += 1
     return count
 
@@ -253,7 +263,7 @@ def read_trajectory_bag(path: str | Path) -> list[dict[str, Any]]:
     with AnyReader([Path(path)], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
         conns = [c for c in reader.connections if c.topic == ODOMETRY_TOPIC]
         for conn, _, raw in reader.messages(connections=conns):
-            m = reader.deserialize(raw, conn.msgtype)
+            m: Any = reader.deserialize(raw, conn.msgtype)
             c = np.asarray(m.pose.covariance, float).reshape(6, 6)[np.ix_([0, 1, 5], [0, 1, 5])]
             out.append(
                 {
@@ -291,7 +301,14 @@ def ticks_to_joint_states(log: Sequence[dict[str, Any]], config: dict[str, Any])
                     d = (d + modulus // 2) % modulus - modulus // 2
                 unwrapped[i] += d
         last = now
-        out.append({"t": m["t"], "type": "joint_states", "left": unwrapped[0] * rad_per_tick, "right": unwrapped[1] * rad_per_tick})
+        out.append(
+            {
+                "t": m["t"],
+                "type": "joint_states",
+                "left": unwrapped[0] * rad_per_tick,
+                "right": unwrapped[1] * rad_per_tick,
+            }
+        )
     return out
 
 
@@ -324,8 +341,13 @@ def write_measurement_bag(
         "pose_fix": "/pose_fix",
         "odometry": "/odom",
     }
-    kinds = {"imu": "sensor_msgs/msg/Imu", "joint_states": "sensor_msgs/msg/JointState", "scan": "sensor_msgs/msg/LaserScan",
-             "pose_fix": "geometry_msgs/msg/PoseWithCovarianceStamped", "odometry": "nav_msgs/msg/Odometry"}
+    kinds = {
+        "imu": "sensor_msgs/msg/Imu",
+        "joint_states": "sensor_msgs/msg/JointState",
+        "scan": "sensor_msgs/msg/LaserScan",
+        "pose_fix": "geometry_msgs/msg/PoseWithCovarianceStamped",
+        "odometry": "nav_msgs/msg/Odometry",
+    }
     frames = {"imu": "imu_link", "joint_states": "base_link", "scan": "laser", "pose_fix": "map", "odometry": "odom"}
     log = ticks_to_joint_states(log, config)
     seq = 0
@@ -384,17 +406,19 @@ def write_measurement_bag(
                 intensities=np.zeros(0, np.float32),
             )
         if kind == "pose_fix":
-            c = np.zeros((6, 6))
-            c[np.ix_([0, 1, 5], [0, 1, 5])] = np.asarray(m["covariance"], float)
+            c6 = np.zeros((6, 6))
+            c6[np.ix_([0, 1, 5], [0, 1, 5])] = np.asarray(m["covariance"], float)
             yaw = float(m["yaw"])
             return "pose_fix", T["geometry_msgs/msg/PoseWithCovarianceStamped"](
                 header=header(t, frames["pose_fix"]),
                 pose=T["geometry_msgs/msg/PoseWithCovariance"](
                     pose=T["geometry_msgs/msg/Pose"](
                         position=T["geometry_msgs/msg/Point"](x=float(m["x"]), y=float(m["y"]), z=0.0),
-                        orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+                        orientation=T["geometry_msgs/msg/Quaternion"](
+                            x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)
+                        ),
                     ),
-                    covariance=c.ravel(),
+                    covariance=c6.ravel(),
                 ),
             )
         if kind == "odometry":
@@ -451,7 +475,11 @@ def write_measurement_bag(
                     )
                 )
             tf = writer.add_connection("/tf_static", "tf2_msgs/msg/TFMessage", typestore=ts)
-            writer.write(tf, _ns(float(log[0]["t"]) if log else 0.0), serialize(T["tf2_msgs/msg/TFMessage"](transforms=tfs), "tf2_msgs/msg/TFMessage"))
+            writer.write(
+                tf,
+                _ns(float(log[0]["t"]) if log else 0.0),
+                serialize(T["tf2_msgs/msg/TFMessage"](transforms=tfs), "tf2_msgs/msg/TFMessage"),
+            )
         for m in log:
             got = message(m)
             if got is None:
@@ -460,4 +488,6 @@ def write_measurement_bag(
             if kind not in conns:
                 conns[kind] = writer.add_connection(ros[kind], kinds[kind], typestore=ts)
             writer.write(conns[kind], _ns(float(m["t"])), serialize(msg, kinds[kind]))
-    return {k: v for k, v in ros.items() if k in conns or k in ("left_joint", "right_joint") and "joint_states" in conns}
+    return {
+        k: v for k, v in ros.items() if k in conns or k in ("left_joint", "right_joint") and "joint_states" in conns
+    }

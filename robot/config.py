@@ -182,7 +182,12 @@ class RobotConfig:
 
 
 def _num(
-    d: dict[str, Any], key: str, where: str, positive: bool = False, default: float | None = None, bound: float = MAX_ABS
+    d: dict[str, Any],
+    key: str,
+    where: str,
+    positive: bool = False,
+    default: float | None = None,
+    bound: float = MAX_ABS,
 ) -> float:
     v = d.get(key)
     if v is None:
@@ -194,7 +199,9 @@ def _num(
     try:
         f = float(v)
     except OverflowError:
-        raise InvalidConfig(f"{where}: '{key}' must be a finite number, not an integer of {len(str(v))} digits.") from None
+        raise InvalidConfig(
+            f"{where}: '{key}' must be a finite number, not an integer of {len(str(v))} digits."
+        ) from None
     if not math.isfinite(f):
         raise InvalidConfig(f"{where}: '{key}' must be a finite number, not {v!r}.")
     if positive and f <= 0:
@@ -225,7 +232,9 @@ def _pose2(d: Any, where: str) -> Pose2:
 
 def _mount(d: Any, where: str) -> Mount:
     if not isinstance(d, dict):
-        raise InvalidConfig(f'{where} must be an object {{"x", "y", "yaw"}} or {{"x", "y", "z", "roll", "pitch", "yaw"}}.')
+        raise InvalidConfig(
+            f'{where} must be an object {{"x", "y", "yaw"}} or {{"x", "y", "z", "roll", "pitch", "yaw"}}.'
+        )
     z = 0.0
     return Mount(
         _num(d, "x", where, default=z, bound=1e3),
@@ -266,7 +275,7 @@ def _amcl(d: Any, where: str) -> AmclParams:
         raise InvalidConfig(f"{where}: 'amcl' must be an object of AMCL parameters.")
     base = AmclParams()
     kw: dict[str, Any] = {}
-    for k, v in d.items():
+    for k in d:
         if not hasattr(base, k):
             raise InvalidConfig(f"{where}: unknown AMCL parameter '{k}'.")
         if isinstance(getattr(base, k), int):
@@ -299,12 +308,12 @@ def parse_config(d: Any, default_id: str | None = None) -> RobotConfig:
     unknown_start = not given and d.get("map") is not None
     if cov_doc is None:
         # an unknown start: anywhere on the map, any heading (the first scan is matched globally)
-        cov = np.diag([1e4, 1e4, np.pi**2]) if unknown_start else np.diag([1e-4, 1e-4, 1e-4])
+        cov: FloatArray = np.diag([1e4, 1e4, np.pi**2]) if unknown_start else np.diag([1e-4, 1e-4, 1e-4])
     else:
         try:
-            cov = np.asarray(cov_doc, dtype=float) if isinstance(cov_doc, list) else np.zeros(0)
+            cov = np.asarray(cov_doc, dtype=float) if isinstance(cov_doc, list) else np.zeros((0, 0))
         except (ValueError, TypeError, OverflowError):
-            cov = np.zeros(0)
+            cov = np.zeros((0, 0))
         if (
             cov.shape != (3, 3)
             or not np.isfinite(cov).all()
@@ -323,10 +332,10 @@ def parse_config(d: Any, default_id: str | None = None) -> RobotConfig:
     sensors = {str(k): _mount(v, f"{where}: sensor '{k}'") for k, v in sensors_doc.items()}
     kind = d.get("localizer", "ekf")
     if kind not in ("ekf", "amcl"):
-        raise InvalidConfig(f"{where}: 'localizer' must be \"ekf\" or \"amcl\", not {kind!r}.")
+        raise InvalidConfig(f'{where}: \'localizer\' must be "ekf" or "amcl", not {kind!r}.')
     matcher = d.get("scan_matcher", "correlative")
     if matcher not in ("correlative", "amcl"):
-        raise InvalidConfig(f"{where}: 'scan_matcher' must be \"correlative\" or \"amcl\", not {matcher!r}.")
+        raise InvalidConfig(f'{where}: \'scan_matcher\' must be "correlative" or "amcl", not {matcher!r}.')
     grid = _map(d["map"], where) if d.get("map") else None
     if kind == "amcl" and grid is None:
         raise InvalidConfig(f"{where}: the AMCL localizer needs a 'map'.")
@@ -369,10 +378,10 @@ def _map(d: Any, where: str) -> GridMap:
     try:
         from PIL import Image
 
-        img = Image.open(io.BytesIO(base64.b64decode(d["image"], validate=True)))
-        if img.width * img.height > MAX_MAP_PIXELS:
+        raw = Image.open(io.BytesIO(base64.b64decode(d["image"], validate=True)))
+        if raw.width * raw.height > MAX_MAP_PIXELS:
             raise InvalidConfig(f"{where}: the map has more than {MAX_MAP_PIXELS} pixels.")
-        img = img.convert("L")
+        img = raw.convert("L")
     except InvalidConfig:
         raise
     except Exception:

@@ -71,9 +71,7 @@ class PlanarEKF:
     component) return whether the state changed; `last_nis` / `last_dof` hold the latest innovation's
     NIS and dimension, gated or not."""
 
-    def __init__(
-        self, pose: FloatArray, cov3: FloatArray, noise: FilterNoise | None = None, gate: bool = True
-    ) -> None:
+    def __init__(self, pose: FloatArray, cov3: FloatArray, noise: FilterNoise | None = None, gate: bool = True) -> None:
         self.noise = noise or FilterNoise()
         self._walk = self.noise.bias_walk
         self.gate = gate
@@ -126,7 +124,15 @@ class PlanarEKF:
 
     # ----------------------------------------------------------------------------------- predict
     def predict(
-        self, dx: float, dy: float, dyaw: float, var_dx: float, var_dy: float, var_yaw: float, gyro_dt: float, walk_dt: float
+        self,
+        dx: float,
+        dy: float,
+        dyaw: float,
+        var_dx: float,
+        var_dy: float,
+        var_yaw: float,
+        gyro_dt: float,
+        walk_dt: float,
     ) -> None:
         """Move by (dx, dy) in the body frame along the mid-step heading and turn by dyaw - b gyro_dt
         (gyro_dt = 0 when the turn is not from the gyro); (var_dx, var_dy, var_yaw) is the noise of the

@@ -73,11 +73,11 @@ class Grid:
         return np.inf
 
     @cached_property
-    def distance(self) -> np.ndarray:
+    def distance(self) -> FloatArray:
         """Distance (m) from each cell centre to the nearest occupied cell."""
         if not self.occ.any():
             return np.full(self.occ.shape, np.inf)
-        return ndimage.distance_transform_edt(~self.occ) * self.res
+        return np.asarray(ndimage.distance_transform_edt(~self.occ), float) * self.res
 
     def field_table(self, sigma: float) -> FloatArray:
         """exp(-dist^2 / 2 sigma^2) per cell, flattened, with a trailing 0 for points off the map (cached)."""

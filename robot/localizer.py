@@ -18,7 +18,7 @@ from __future__ import annotations
 import heapq
 import math
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -170,11 +170,11 @@ class Localizer:
         t, _, _, m, _ = item
         tm = type(m)
         if tm is Imu:
-            self._imu(t, m)  # type: ignore[arg-type]
+            self._imu(t, cast(Imu, m))
         elif tm is WheelTicks or tm is JointStates:
-            self._wheels(t, m)  # type: ignore[arg-type]
+            self._wheels(t, cast(WheelTicks | JointStates, m))
         elif tm is Odometry:
-            self._odometry(t, m)  # type: ignore[arg-type]
+            self._odometry(t, cast(Odometry, m))
         else:
             self._advance(t)
             self._fix(t, m)
@@ -191,7 +191,9 @@ class Localizer:
             return turn, self.noise.gyro * dt + 1e-12, dt
         return 0.0, 0.0, 0.0
 
-    def _move(self, t: float, dx: float, dy: float, dz: float, dyaw: float, vdx: float, vdy: float, vyaw: float, gdt: float) -> None:
+    def _move(
+        self, t: float, dx: float, dy: float, dz: float, dyaw: float, vdx: float, vdy: float, vyaw: float, gdt: float
+    ) -> None:
         """One predict: a body displacement projected onto the plane through the attitude."""
         att = self.attitude
         if att.ready and (att.g0 or att.g1):  # tilted: Ry(pitch) Rx(roll) d, its planar part
@@ -284,8 +286,16 @@ class Localizer:
         gx, gy, gz, ax, ay, az = m.gx, m.gy, m.gz, m.ax, m.ay, m.az
         R = self._imu_R
         if R is not None:  # sensor frame -> base_link
-            gx, gy, gz = (R[0] * gx + R[1] * gy + R[2] * gz, R[3] * gx + R[4] * gy + R[5] * gz, R[6] * gx + R[7] * gy + R[8] * gz)
-            ax, ay, az = (R[0] * ax + R[1] * ay + R[2] * az, R[3] * ax + R[4] * ay + R[5] * az, R[6] * ax + R[7] * ay + R[8] * az)
+            gx, gy, gz = (
+                R[0] * gx + R[1] * gy + R[2] * gz,
+                R[3] * gx + R[4] * gy + R[5] * gz,
+                R[6] * gx + R[7] * gy + R[8] * gz,
+            )
+            ax, ay, az = (
+                R[0] * ax + R[1] * ay + R[2] * az,
+                R[3] * ax + R[4] * ay + R[5] * az,
+                R[6] * ax + R[7] * ay + R[8] * az,
+            )
         att = self.attitude
         att.update(t, gx, gy, gz, ax, ay, az)
         g1, g2 = att.g1, att.g2

@@ -19,7 +19,9 @@ def read_log(path: str) -> list[tuple[int, Any]]:
     except FileNotFoundError:
         raise LogNotFound(f"{path}: no such log file") from None
     except IsADirectoryError:
-        raise LogNotFound(f"{path}: a folder, not a JSONL log (a rosbag2 folder needs --config with a 'ros' map)") from None
+        raise LogNotFound(
+            f"{path}: a folder, not a JSONL log (a rosbag2 folder needs --config with a 'ros' map)"
+        ) from None
     out = []
     with fh:
         for i, line in enumerate(fh, 1):

@@ -53,7 +53,9 @@ def detect_markers(
     return out
 
 
-def marker_in_robot_frame(s: MarkerSighting, camera_pose=(0.0, 0.0, 0.0)) -> tuple[float, float, float]:
+def marker_in_robot_frame(
+    s: MarkerSighting, camera_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+) -> tuple[float, float, float]:
     """(x, y, yaw) of the marker in the robot frame; `camera_pose` the camera's planar mounting."""
     cx, cy, cyaw = camera_pose
     mount = Rotation.from_euler("z", cyaw).as_matrix() @ R_ROBOT_CAMERA

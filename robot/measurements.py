@@ -109,7 +109,9 @@ RANK: dict[type, int] = {Imu: 0, WheelTicks: 1, JointStates: 1, Odometry: 1}
 
 def _bad(v: Any, what: str, line: int | None, bound: float) -> InvalidMeasurement:
     if isinstance(v, int) and not isinstance(v, bool) and abs(v) > bound:
-        return InvalidMeasurement(f"'{what}' must be at most {bound:g} in magnitude, not an integer of {len(str(v))} digits.", line)
+        return InvalidMeasurement(
+            f"'{what}' must be at most {bound:g} in magnitude, not an integer of {len(str(v))} digits.", line
+        )
     if isinstance(v, float) and math.isfinite(v):
         return InvalidMeasurement(f"'{what}' must be at most {bound:g} in magnitude, not {v!r}.", line)
     return InvalidMeasurement(f"'{what}' must be a finite number, not {v!r}.", line)
@@ -122,7 +124,12 @@ def num(v: Any, what: str, line: int | None, bound: float = MAX_ABS) -> float:
         return float(v)
     if tv is not float and tv is not int and isinstance(v, float | int | np.floating | np.integer):
         if not isinstance(v, bool | np.bool_):  # numpy scalars and float/int subclasses
-            return num(v.item() if isinstance(v, np.generic) else (float(v) if isinstance(v, float) else int(v)), what, line, bound)
+            return num(
+                v.item() if isinstance(v, np.generic) else (float(v) if isinstance(v, float) else int(v)),
+                what,
+                line,
+                bound,
+            )
     raise _bad(v, what, line, bound)
 
 
@@ -146,7 +153,7 @@ def covariance(v: Any, n: int, what: str, line: int | None, default: FloatArray 
             ok = False
     if not ok:
         raise InvalidMeasurement(f"'{what}' must be a finite {n}x{n} matrix (entries at most 1e12).", line)
-    c = np.array(rows)
+    c: FloatArray = np.array(rows, float)
     c = 0.5 * (c + c.T)
     if np.linalg.eigvalsh(c).min() <= 0:
         raise InvalidMeasurement(f"'{what}' must be positive definite.", line)
@@ -157,7 +164,9 @@ def _int(v: Any, what: str, line: int | None) -> int:
     if type(v) is not int:
         raise InvalidMeasurement(f"'{what}' must be an integer encoder count, not {v!r}.", line)
     if not -MAX_TICKS <= v <= MAX_TICKS:
-        raise InvalidMeasurement(f"'{what}' must be an encoder count under 2^62, not an integer of {len(str(v))} digits.", line)
+        raise InvalidMeasurement(
+            f"'{what}' must be an encoder count under 2^62, not an integer of {len(str(v))} digits.", line
+        )
     return v
 
 

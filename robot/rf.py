@@ -71,8 +71,17 @@ class RFFix:
 Cast = Callable[[float], float]
 
 
-def _path(rx: FloatArray, u0: FloatArray, los: float, th1: float, dr: float, cast: Cast, sig: FloatArray,
-          angle_sigma: float, max_relative_sigma: float) -> PathEstimate:
+def _path(
+    rx: FloatArray,
+    u0: FloatArray,
+    los: float,
+    th1: float,
+    dr: float,
+    cast: Cast,
+    sig: FloatArray,
+    angle_sigma: float,
+    max_relative_sigma: float,
+) -> PathEstimate:
     def est(theta0: float, theta1: float, dr_: float) -> float:
         d = cast(theta1)
         return range_from_path(d, dr_, theta1 - theta0) if np.isfinite(d) else np.nan
@@ -138,7 +147,17 @@ def localize(
     n0 = np.array([-u0[1], u0[0]])
     sig = np.array([angle_sigma, angle_sigma, length_sigma])
     out = [
-        _path(rx, u0, los_bearing, float(p["bearing"]), float(p["path_difference"]), cast, sig, angle_sigma, max_relative_sigma)
+        _path(
+            rx,
+            u0,
+            los_bearing,
+            float(p["bearing"]),
+            float(p["path_difference"]),
+            cast,
+            sig,
+            angle_sigma,
+            max_relative_sigma,
+        )
         for p in paths
     ]
     used = [p.used for p in out]
@@ -208,9 +227,11 @@ def parse_request(req: Any, grid: Any = None) -> dict[str, Any]:
     if refl is not None:
         ok = isinstance(refl, list) and 0 < len(refl) <= MAX_REFLECTORS
         try:
-            seg = np.array(
-                [[[num(v, "reflectors", None) for v in pt] for pt in s_] for s_ in refl], dtype=float
-            ) if ok else np.zeros(0)
+            seg = (
+                np.array([[[num(v, "reflectors", None) for v in pt] for pt in s_] for s_ in refl], dtype=float)
+                if ok
+                else np.zeros(0)
+            )
         except (InvalidMeasurement, TypeError, ValueError):
             seg = np.zeros(0)
         if seg.ndim != 3 or seg.shape[1:] != (2, 2):

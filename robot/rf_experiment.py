@@ -12,10 +12,13 @@ propagated sigma_r / R, i.e. the inverse-function linearisation of the same nois
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from .config import FloatArray
 from .errors import RFGeometryError
 from .grid import Grid, markov_map
 from .rf import localize
@@ -27,8 +30,8 @@ DELAYS_PX = (0.0, 0.1, 0.25, 0.5)
 @dataclass(frozen=True)
 class Geometry:
     grid: Grid
-    receiver: np.ndarray
-    emitter: np.ndarray
+    receiver: FloatArray
+    emitter: FloatArray
     los: float
     bearing: float
     path_difference: float
@@ -37,7 +40,7 @@ class Geometry:
 def draw_geometries(n: int, seed: int, size: int = 270, maps: int = 20) -> list[Geometry]:
     rng = np.random.default_rng(seed)
     grids = [Grid(markov_map((size, size), rng)) for _ in range(maps)]
-    out = []
+    out: list[Geometry] = []
     attempts = 0
     while len(out) < n:
         attempts += 1
@@ -65,8 +68,12 @@ def draw_geometries(n: int, seed: int, size: int = 270, maps: int = 20) -> list[
     return out
 
 
-def run_point(geoms: list[Geometry], angle_sigma: float, length_sigma: float, rng: np.random.Generator) -> dict:
-    rel, bound, kept = [], [], 0
+def run_point(
+    geoms: list[Geometry], angle_sigma: float, length_sigma: float, rng: np.random.Generator
+) -> dict[str, Any]:
+    rel: list[float] = []
+    bound: list[float] = []
+    kept = 0
     a_sig = max(angle_sigma, 1e-6)  # the gate's propagation needs a non-zero spread
     l_sig = max(length_sigma, 1e-4)
     for g in geoms:
@@ -74,29 +81,25 @@ def run_point(geoms: list[Geometry], angle_sigma: float, length_sigma: float, rn
         th1 = g.bearing + angle_sigma * rng.standard_normal()
         dr = g.path_difference + length_sigma * rng.standard_normal()
         R = np.linalg.norm(g.emitter - g.receiver)
+        cast = _caster(g)
         try:
-            fix = localize(
-                g.receiver,
-                th0,
-                [{"bearing": th1, "path_difference": dr}],
-                lambda b, gg=g: gg.grid.cast(gg.receiver, b),
-                a_sig,
-                l_sig,
-            )
+            fix = localize(g.receiver, th0, [{"bearing": th1, "path_difference": dr}], cast, a_sig, l_sig)
         except RFGeometryError:
+            continue
+        if fix.degenerate:  # the gates drop it: an honest answer, but not one the figure counts
             continue
         kept += 1
         r = float(np.linalg.norm(fix.position - g.receiver))
-        rel.append((r - R) / R)
-        bound.append(fix.paths[0].sigma / R)
-    rel = np.asarray(rel)
-    a = np.abs(rel)
+        rel.append(float((r - R) / R))
+        bound.append(float(fix.paths[0].sigma / R))
+    rels = np.asarray(rel)
+    a = np.abs(rels)
     return {
         "angle_sigma_deg": float(np.degrees(angle_sigma)),
         "delay_sigma_px": float(length_sigma),
         "runs": len(geoms),
         "kept": kept,
-        "sigma_r_over_R": float(rel.std()) if len(rel) else None,
+        "sigma_r_over_R": float(rels.std()) if len(rels) else None,
         "median_abs": float(np.median(a)) if len(a) else None,
         "iqr_abs": [float(np.percentile(a, 25)), float(np.percentile(a, 75))] if len(a) else None,
         "max_abs": float(a.max()) if len(a) else None,
@@ -104,9 +107,20 @@ def run_point(geoms: list[Geometry], angle_sigma: float, length_sigma: float, rn
     }
 
 
+def _caster(g: Geometry) -> Callable[[float], float]:
+    def cast(b: float) -> float:
+        return float(g.grid.cast(g.receiver, b))
+
+    return cast
+
+
 def run_rf_experiment(
-    runs: int = 10000, seed: int = 0, angles_deg=ANGLES_DEG, delays_px=DELAYS_PX, progress=None
-) -> dict:
+    runs: int = 10000,
+    seed: int = 0,
+    angles_deg: Sequence[float] = ANGLES_DEG,
+    delays_px: Sequence[float] = DELAYS_PX,
+    progress: Callable[[], Any] | None = None,
+) -> dict[str, Any]:
     geoms = draw_geometries(runs, seed)
     rng = np.random.default_rng(seed + 1)
     points = []

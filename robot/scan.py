@@ -20,8 +20,8 @@ from .kinematics import wrap
 
 @dataclass(frozen=True)
 class ScanMatch:
-    pose: np.ndarray  # (x, y, yaw)
-    covariance: np.ndarray  # (3, 3)
+    pose: FloatArray  # (x, y, yaw)
+    covariance: FloatArray  # (3, 3)
     score: float  # mean likelihood of the end points, 0..1
 
 
@@ -54,7 +54,7 @@ def scan_points(
     return np.asarray(pts + [sx, sy], float)
 
 
-def _transform(pts: np.ndarray, poses: np.ndarray) -> np.ndarray:
+def _transform(pts: FloatArray, poses: FloatArray) -> FloatArray:
     """(k, n, 2) world end points for k poses."""
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     x = c[:, None] * pts[None, :, 0] - s[:, None] * pts[None, :, 1] + poses[:, None, 0]
@@ -82,29 +82,29 @@ def match(
     step = step or grid.res
     best = np.asarray(prior, float)
     for scale in (1.0, 0.25):
-        lin = np.arange(-window[0], window[0] + 1e-12, step) * scale
-        ang = np.arange(-window[1], window[1] + 1e-12, yaw_step * 2) * scale
+        lin: FloatArray = np.arange(-window[0], window[0] + 1e-12, step) * scale
+        ang: FloatArray = np.arange(-window[1], window[1] + 1e-12, yaw_step * 2) * scale
         g = np.stack(np.meshgrid(lin, lin, ang, indexing="ij"), -1).reshape(-1, 3) + best
         scores = _scores(grid, pts, g, sigma)
         best = g[np.argmax(scores)]
     # covariance from the probabilities over a local grid at the final resolution
-    lin = np.arange(-3, 4) * step * 0.5
-    ang = np.arange(-3, 4) * yaw_step * 0.5
+    lin = np.arange(-3, 4, dtype=float) * step * 0.5
+    ang = np.arange(-3, 4, dtype=float) * yaw_step * 0.5
     g = np.stack(np.meshgrid(lin, lin, ang, indexing="ij"), -1).reshape(-1, 3) + best
     s = _scores(grid, pts, g, sigma)
     k = len(pts) * 2.0  # sharpness: one unit of mean score per point
     p = np.exp(k * (s - s.max()))
-    p /= p.sum()
+    p = p / p.sum()
     mean = best.copy()
     d = g - best
-    d[:, 2] = wrap(d[:, 2])
+    d[:, 2] = wrap(d[:, 2])  # angles
     cov = (d * p[:, None]).T @ d + np.diag([(step / 2) ** 2 / 3, (step / 2) ** 2 / 3, (yaw_step / 2) ** 2 / 3])
     best_score = float(_scores(grid, pts, best[None], sigma)[0])
     mean[2] = wrap(mean[2])
     return ScanMatch(mean, 0.5 * (cov + cov.T), best_score)
 
 
-def global_search(grid: Grid, pts: np.ndarray, yaw_steps: int = 72, stride: int = 2, sigma: float = 0.05) -> ScanMatch:
+def global_search(grid: Grid, pts: FloatArray, yaw_steps: int = 72, stride: int = 2, sigma: float = 0.05) -> ScanMatch:
     """Where a scan fits best anywhere in the free map (an unknown start), refined locally."""
     rows, cols = np.nonzero(~grid.occ[::stride, ::stride])
     xy = np.column_stack(
@@ -112,7 +112,7 @@ def global_search(grid: Grid, pts: np.ndarray, yaw_steps: int = 72, stride: int 
     )
     free = grid.distance[rows * stride, cols * stride] > grid.res
     xy = xy[free]
-    best, best_s = None, -1.0
+    best, best_s = np.zeros(3), -1.0
     sub = pts[:: max(1, len(pts) // 60)]
     for yaw in np.linspace(-np.pi, np.pi, yaw_steps, endpoint=False):
         poses = np.column_stack([xy, np.full(len(xy), yaw)])
@@ -123,7 +123,7 @@ def global_search(grid: Grid, pts: np.ndarray, yaw_steps: int = 72, stride: int 
     return match(grid, pts, best, window=(stride * grid.res * 2, np.pi / yaw_steps * 2), sigma=sigma)
 
 
-def _scores(grid: Grid, pts: np.ndarray, poses: np.ndarray, sigma: float, chunk: int = 4096) -> np.ndarray:
+def _scores(grid: Grid, pts: FloatArray, poses: FloatArray, sigma: float, chunk: int = 4096) -> FloatArray:
     out = np.empty(len(poses))
     for i in range(0, len(poses), chunk):
         w = _transform(pts, poses[i : i + chunk])

@@ -129,7 +129,9 @@ def _straight_command(pose: np.ndarray, speed: float, s: float) -> tuple[float, 
     return speed, 0.0, speed
 
 
-def simulate(seed: int = 0, cfg: SimConfig | None = None) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
+def simulate(
+    seed: int = 0, cfg: SimConfig | None = None
+) -> tuple[dict[str, Any], list[dict[str, Any]], list[dict[str, Any]]]:
     """Return (config document, log list, truth list of {"t", "x", "y", "yaw"})."""
     cfg = cfg or SimConfig()
     rng = np.random.default_rng(seed)

@@ -5,15 +5,19 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING, Any
 
 from .common import UsageError, read_json
 
+if TYPE_CHECKING:
+    from cadloc.robot.localizer import Localizer
 
-def _config(args: argparse.Namespace):
+
+def _config(args: argparse.Namespace) -> Any:
     return read_json(args.config, "config") if args.config else None
 
 
-def _replay(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def _replay(args: argparse.Namespace) -> Localizer:
     from cadloc.robot.bags import is_bag
     from cadloc.robot.log import read_log, replay, replay_bag
 
@@ -42,7 +46,9 @@ def _robot_replay(args: argparse.Namespace) -> int:
 
         sys.stdout.write(robot_replay_table(trajectory, gates, loc.events))
     if args.out:
-        print(f"{args.out}\t{len(trajectory)} nav_msgs/Odometry on /cadloc/odometry (map -> base_link)", file=sys.stderr)
+        print(
+            f"{args.out}\t{len(trajectory)} nav_msgs/Odometry on /cadloc/odometry (map -> base_link)", file=sys.stderr
+        )
     return 0
 
 
@@ -70,12 +76,12 @@ def _robot_simulate(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    kidnap = tuple(args.kidnap) if args.kidnap else None
+    kidnap = (args.kidnap[0], args.kidnap[1], args.kidnap[2], args.kidnap[3]) if args.kidnap else None
     sim = SimConfig(
         duration=args.duration,
         path=args.path,
         miscalibration=args.miscalibration,
-        kidnap=kidnap,  # type: ignore[arg-type]
+        kidnap=kidnap,
         lidar=args.lidar or args.map is not None,
         map=args.map or "room",
         dynamic_fraction=args.dynamic,
@@ -130,7 +136,10 @@ def _experiment_rf(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction, experiments: argparse._SubParsersAction) -> None:
+def register(
+    sub: argparse._SubParsersAction[argparse.ArgumentParser],
+    experiments: argparse._SubParsersAction[argparse.ArgumentParser],
+) -> None:
     er = experiments.add_parser("rf", help="the single-receiver RF method's error against noise (Figure 4)")
     er.add_argument("--runs", type=int, default=10000, help="geometries per noise point (default 10000)")
     er.add_argument("--seed", type=int, default=0)
@@ -141,7 +150,9 @@ def register(sub: argparse._SubParsersAction, experiments: argparse._SubParsersA
     rob = sub.add_parser("robot", help="mobile-robot localization")
     rob_sub = rob.add_subparsers(dest="robot", required=True)
     rp = rob_sub.add_parser("replay", help="run the localization filter over a measurement log (JSONL) or a ROS bag")
-    rp.add_argument("log", metavar="LOG.jsonl|BAG", help="a JSONL log, a ROS 1 .bag, or a rosbag2 folder / .db3 / .mcap")
+    rp.add_argument(
+        "log", metavar="LOG.jsonl|BAG", help="a JSONL log, a ROS 1 .bag, or a rosbag2 folder / .db3 / .mcap"
+    )
     rp.add_argument("--config", help="RobotConfig JSON (needed for a bag, with its 'ros' topic map)")
     rp.add_argument("--json", action="store_true")
     rp.add_argument("--out", metavar="DIR", help="also write the trajectory as a rosbag2 folder (/cadloc/odometry)")

@@ -35,7 +35,9 @@ def _share_near(amcl, pose, radius=0.6):
 
 
 def test_a_symmetric_map_stays_multimodal_until_the_distinguishing_box_is_seen():
-    sim = SimConfig(duration=24, lidar=True, map="symmetric", path="straight", markers=False, stops=False, range_max=4.0)
+    sim = SimConfig(
+        duration=24, lidar=True, map="symmetric", path="straight", markers=False, stops=False, range_max=4.0
+    )
     config, log, truth = simulate(2, sim)
     del config["initial_pose"], config["initial_covariance"]  # an unknown start
     config.update(localizer="amcl", amcl={**TUNED, "max_particles": 3000})
@@ -87,7 +89,11 @@ def test_people_and_carts_in_30_percent_of_the_beams_amcl_against_the_correlativ
         if m["type"] == "scan":
             blocked.append(np.mean([r is not None for r in m["ranges"]]))
     ates = {}
-    for name, extra in (("correlative", {}), ("amcl", {"localizer": "amcl", "amcl": TUNED}), ("ekf+amcl", {"scan_matcher": "amcl", "amcl": TUNED})):
+    for name, extra in (
+        ("correlative", {}),
+        ("amcl", {"localizer": "amcl", "amcl": TUNED}),
+        ("ekf+amcl", {"scan_matcher": "amcl", "amcl": TUNED}),
+    ):
         loc = _run({**config, **extra}, log)
         ates[name] = evaluate(loc.trajectory, truth)["ate"]
     assert ates["amcl"] < 0.05 and ates["ekf+amcl"] < 0.05, ates

@@ -20,8 +20,14 @@ from cadloc.robot.simulate import SimConfig, simulate
 def sim():
     config, log, truth = simulate(1, SimConfig(duration=7, lidar=True, markers=False, path="straight", scan_rate=1.0))
     fixes = [
-        {"t": t, "type": "pose_fix", "x": truth[int(t * 100)]["x"] + 0.01, "y": truth[int(t * 100)]["y"],
-         "yaw": truth[int(t * 100)]["yaw"], "covariance": np.diag([1e-3, 1e-3, 1e-3]).tolist()}
+        {
+            "t": t,
+            "type": "pose_fix",
+            "x": truth[int(t * 100)]["x"] + 0.01,
+            "y": truth[int(t * 100)]["y"],
+            "yaw": truth[int(t * 100)]["yaw"],
+            "covariance": np.diag([1e-3, 1e-3, 1e-3]).tolist(),
+        }
         for t in (2.0, 4.0, 6.0)
     ]
     log = sorted(log + fixes, key=lambda m: m["t"])
@@ -32,8 +38,10 @@ def _rows(traj):
     return np.array([[e["t"], e["x"], e["y"], e["yaw"], *np.ravel(e["covariance"])] for e in traj])
 
 
-@pytest.mark.parametrize("storage, compression, name", [("sqlite3", None, "b2"), ("mcap", None, "b3"),
-                                                          ("ros1", "lz4", "b1.bag"), ("ros1", "bz2", "b1z.bag")])
+@pytest.mark.parametrize(
+    "storage, compression, name",
+    [("sqlite3", None, "b2"), ("mcap", None, "b3"), ("ros1", "lz4", "b1.bag"), ("ros1", "bz2", "b1z.bag")],
+)
 def test_a_bag_replays_to_the_jsonl_trajectory(sim, tmp_path, storage, compression, name):
     config, log = sim
     ros = write_measurement_bag(tmp_path / name, log, config, storage, compression)
@@ -73,9 +81,23 @@ def test_a_mount_from_tf_static_and_joint_states_over_odometry(tmp_path):
     log = []
     for k in range(301):
         t = k * 0.01
-        log.append({"t": t, "type": "imu", "gyro": R.inv().apply([0, 0, 0.2]).tolist(), "accel": R.inv().apply([0, 0, 9.80665]).tolist()})
+        log.append(
+            {
+                "t": t,
+                "type": "imu",
+                "gyro": R.inv().apply([0, 0, 0.2]).tolist(),
+                "accel": R.inv().apply([0, 0, 9.80665]).tolist(),
+            }
+        )
         if k % 5 == 0:
-            log.append({"t": t, "type": "joint_states", "left": 4.0 * t - 0.2 * t * 0.15 / 0.05, "right": 4.0 * t + 0.2 * t * 0.15 / 0.05})
+            log.append(
+                {
+                    "t": t,
+                    "type": "joint_states",
+                    "left": 4.0 * t - 0.2 * t * 0.15 / 0.05,
+                    "right": 4.0 * t + 0.2 * t * 0.15 / 0.05,
+                }
+            )
             log.append({"t": t, "type": "odometry", "vx": -3.0, "wz": 1.0})  # ignored: the joint states drive
     ros = write_measurement_bag(tmp_path / "m", log, config, "sqlite3", mounts={"imu": mount})
     loc = replay_bag(tmp_path / "m", {**config, "ros": ros})

@@ -18,7 +18,10 @@ KIDNAP = (20.0, 2.5, -0.3, 2.0)  # carried 2.5 m and turned by 115 degrees betwe
 def _errors(loc, truth):
     ref = {round(m["t"], 6): m for m in truth}
     return {
-        round(e["t"], 6): (math.hypot(e["x"] - ref[round(e["t"], 6)]["x"], e["y"] - ref[round(e["t"], 6)]["y"]), e["status"])
+        round(e["t"], 6): (
+            math.hypot(e["x"] - ref[round(e["t"], 6)]["x"], e["y"] - ref[round(e["t"], 6)]["y"]),
+            e["status"],
+        )
         for e in loc.trajectory
     }
 
@@ -41,7 +44,9 @@ def test_a_kidnapped_robot_is_flagged_within_5_fixes_and_recovered_within_20():
     statuses = [err[t][1] for t in fix_times]
     flagged = next(i for i, s in enumerate(statuses) if s != "tracking")
     assert flagged < 5, statuses[:10]
-    recovered = next(i for i, t in enumerate(fix_times) if i > flagged and statuses[i] == "tracking" and err[t][0] < 0.1)
+    recovered = next(
+        i for i, t in enumerate(fix_times) if i > flagged and statuses[i] == "tracking" and err[t][0] < 0.1
+    )
     assert recovered < 20, (statuses[:25], [round(err[t][0], 3) for t in fix_times[:25]])
     assert all(err[t][0] < 0.1 for t in fix_times[recovered:])  # and it stays recovered
     # the report says what happened and when

@@ -35,7 +35,9 @@ def test_twist_odometry_is_held_until_the_next_one_and_turns_by_wz_without_an_im
     end = loc.trajectory[-1]
     yaw = w * 10.0
     assert end["t"] == 10.0 and end["yaw"] == pytest.approx(math.remainder(yaw, 2 * math.pi), abs=1e-9)
-    assert end["x"] == pytest.approx(v / w * math.sin(yaw), abs=1e-3) and end["y"] == pytest.approx(v / w * (1 - math.cos(yaw)), abs=1e-3)
+    assert end["x"] == pytest.approx(v / w * math.sin(yaw), abs=1e-3) and end["y"] == pytest.approx(
+        v / w * (1 - math.cos(yaw)), abs=1e-3
+    )
     # a sideways twist (vy, an omnidirectional base) moves sideways
     side = _run({"id": "t"}, [{"t": k * 0.1, "type": "odometry", "vx": 0.0, "vy": 0.2} for k in range(11)])
     assert side.trajectory[-1]["y"] == pytest.approx(0.2, abs=1e-12) and abs(side.trajectory[-1]["x"]) < 1e-12
@@ -56,7 +58,9 @@ def test_an_imu_orientation_is_a_yaw_source_and_sets_the_start_without_an_initia
     sim = SimConfig(duration=60, markers=False, imu_orientation=True, gyro_bias=0.02)
     config, log, truth = simulate(11, sim)
     with_yaw = _run(config, log)
-    plain = _run(config, [{k: v for k, v in m.items() if k not in ("orientation", "orientation_covariance")} for m in log])
+    plain = _run(
+        config, [{k: v for k, v in m.items() if k not in ("orientation", "orientation_covariance")} for m in log]
+    )
     e1, e0 = evaluate(with_yaw.trajectory, truth), evaluate(plain.trajectory, truth)
     assert with_yaw.stats.accepted["imu_yaw"] > 5000 and e1["ate"] < 0.5 * e0["ate"], (e1["ate"], e0["ate"])
     # "not provided" (orientation_covariance[0] == -1) and imu_orientation false leave it out
@@ -65,12 +69,21 @@ def test_an_imu_orientation_is_a_yaw_source_and_sets_the_start_without_an_initia
     assert "imu_yaw" not in _run({**config, "ros": {"imu_orientation": False}}, log[:300]).stats.accepted
     # no initial pose (and no map): the world frame is ENU, the first orientation sets the yaw
     q = Rotation.from_euler("z", 1.2).as_quat().tolist()
-    parked = [{"t": k * 0.01, "type": "imu", "gyro": [0, 0, 0], "accel": [0, 0, G], "orientation": q} for k in range(50)]
+    parked = [
+        {"t": k * 0.01, "type": "imu", "gyro": [0, 0, 0], "accel": [0, 0, G], "orientation": q} for k in range(50)
+    ]
     loc = _run({"id": "p"}, parked)
     assert loc.pose()["yaw"] == pytest.approx(1.2, abs=1e-9) and loc.pose()["x"] == 0.0
     # with an initial pose, imu_yaw_offset maps the IMU's yaw into the world frame
-    off = _run({"id": "p", "initial_pose": {"x": 0, "y": 0, "yaw": 0.2}, "imu_yaw_offset": -1.0,
-                "initial_covariance": np.diag([1e-4, 1e-4, 1.0]).tolist()}, parked)
+    off = _run(
+        {
+            "id": "p",
+            "initial_pose": {"x": 0, "y": 0, "yaw": 0.2},
+            "imu_yaw_offset": -1.0,
+            "initial_covariance": np.diag([1e-4, 1e-4, 1.0]).tolist(),
+        },
+        parked,
+    )
     assert off.pose()["yaw"] == pytest.approx(0.2, abs=0.01)
 
 
@@ -79,8 +92,15 @@ def _turning_imu(mount: Rotation, w: float = 0.4, n: int = 300):
     body_gyro, body_acc = np.array([0.0, 0.0, w]), np.array([0.0, 0.0, G])
     gyro, acc = mount.inv().apply(body_gyro).tolist(), mount.inv().apply(body_acc).tolist()
     log = [{"t": k * 0.01, "type": "imu", "gyro": gyro, "accel": acc} for k in range(n)]
-    log += [{"t": k * 0.05, "type": "wheel_ticks", "left": -round(k * 0.05 * w * 0.15 / 0.05 / (2 * math.pi) * 1000),
-             "right": round(k * 0.05 * w * 0.15 / 0.05 / (2 * math.pi) * 1000)} for k in range(n // 5)]
+    log += [
+        {
+            "t": k * 0.05,
+            "type": "wheel_ticks",
+            "left": -round(k * 0.05 * w * 0.15 / 0.05 / (2 * math.pi) * 1000),
+            "right": round(k * 0.05 * w * 0.15 / 0.05 / (2 * math.pi) * 1000),
+        }
+        for k in range(n // 5)
+    ]
     return sorted(log, key=lambda m: m["t"])
 
 
@@ -102,8 +122,15 @@ def test_driving_up_a_slope_projects_the_distance_by_the_pitch():
     acc = att.inv().apply([0.0, 0.0, G]).tolist()
     ticks_per_m = 1000 / (2 * math.pi * 0.05)
     log = [{"t": k * 0.01, "type": "imu", "gyro": [0.0, 0.0, 0.0], "accel": acc} for k in range(1001)]
-    log += [{"t": k * 0.05, "type": "wheel_ticks", "left": round(0.5 * k * 0.05 * ticks_per_m),
-             "right": round(0.5 * k * 0.05 * ticks_per_m)} for k in range(201)]
+    log += [
+        {
+            "t": k * 0.05,
+            "type": "wheel_ticks",
+            "left": round(0.5 * k * 0.05 * ticks_per_m),
+            "right": round(0.5 * k * 0.05 * ticks_per_m),
+        }
+        for k in range(201)
+    ]
     loc = _run({"id": "ramp", **WHEELS}, sorted(log, key=lambda m: (m["t"], m["type"] != "imu")))
     travelled = 0.5 * 10.0
     assert loc.pose()["x"] == pytest.approx(travelled * math.cos(pitch), abs=0.01)
@@ -111,8 +138,8 @@ def test_driving_up_a_slope_projects_the_distance_by_the_pitch():
 
 
 def test_a_lidar_mounted_upside_down_sees_the_world_mirrored_back():
-    from cadloc.robot.scan import scan_points
     from cadloc.robot.config import Mount
+    from cadloc.robot.scan import scan_points
 
     flipped = Mount(0.2, 0.0, 0.3, math.pi, 0.0, 0.0)  # rolled over: its beams sweep clockwise
     pts = scan_points(0.0, math.pi / 2, [1.0, 2.0], 10.0, flipped)

@@ -42,8 +42,24 @@ def test_replay_json_and_evaluate(sim):
 
 
 def test_a_kidnap_is_reported_with_its_times(tmp_path):
-    r = run("robot", "simulate", "--out", str(tmp_path), "--duration", "30", "--path", "straight", "--no-stops",
-            "--kidnap", "15", "2.5", "-0.3", "2.0", "--seed", "7")
+    r = run(
+        "robot",
+        "simulate",
+        "--out",
+        str(tmp_path),
+        "--duration",
+        "30",
+        "--path",
+        "straight",
+        "--no-stops",
+        "--kidnap",
+        "15",
+        "2.5",
+        "-0.3",
+        "2.0",
+        "--seed",
+        "7",
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(run("robot", "replay", str(tmp_path / "log.jsonl"), "--json").stdout)
     assert [e["status"] for e in out["events"]][:3] == ["degraded", "lost", "recovering"]
@@ -54,8 +70,20 @@ def test_a_kidnap_is_reported_with_its_times(tmp_path):
 
 @pytest.mark.parametrize("fmt", ["mcap"])  # tests/robot/test_bags.py has the others
 def test_replay_a_bag_and_write_the_trajectory_as_a_rosbag2(tmp_path, fmt):
-    r = run("robot", "simulate", "--out", str(tmp_path), "--duration", "4", "--path", "straight", "--lidar",
-            "--no-markers", "--bag", fmt)
+    r = run(
+        "robot",
+        "simulate",
+        "--out",
+        str(tmp_path),
+        "--duration",
+        "4",
+        "--path",
+        "straight",
+        "--lidar",
+        "--no-markers",
+        "--bag",
+        fmt,
+    )
     assert r.returncode == 0, r.stderr
     bag = tmp_path / ("log.bag" if fmt == "ros1" else "bag")
     out = tmp_path / "fused"
@@ -67,8 +95,16 @@ def test_replay_a_bag_and_write_the_trajectory_as_a_rosbag2(tmp_path, fmt):
     back = read_trajectory_bag(out)
     assert len(back) == len(traj) > 300 and abs(back[-1]["x"] - traj[-1]["x"]) < 1e-12
     assert traj[-1]["x"] > 0.5 and {e["status"] for e in traj} == {"tracking"}
-    ev = run("robot", "evaluate", str(bag), "--config", str(tmp_path / "config.json"), "--truth",
-             str(tmp_path / "truth.jsonl"), "--json")
+    ev = run(
+        "robot",
+        "evaluate",
+        str(bag),
+        "--config",
+        str(tmp_path / "config.json"),
+        "--truth",
+        str(tmp_path / "truth.jsonl"),
+        "--json",
+    )
     assert ev.returncode == 0 and json.loads(ev.stdout)["ate"] < 0.05, ev.stderr
     again = run("robot", "replay", str(bag), "--config", str(tmp_path / "config.json"), "--out", str(out))
     assert again.returncode == 2 and "not an empty folder" in again.stderr
