@@ -11,7 +11,7 @@ from cadloc.robot.config import GridMap
 from cadloc.robot.errors import InvalidMeasurement, RFGeometryError
 from cadloc.robot.grid import Grid, markov_map
 from cadloc.robot.markers import R_ROBOT_CAMERA, MarkerSighting, detect_markers, marker_in_robot_frame
-from cadloc.robot.rf import cast_segments, localize, parse_request, range_from_path
+from cadloc.robot.rf import cast_segments, fix_to_dict, localize, parse_request, range_from_path
 from cadloc.robot.rf_experiment import run_rf_experiment
 from cadloc.robot.scan import global_search, match, scan_points
 
@@ -159,3 +159,65 @@ def test_scans_in_the_log_localize_a_robot_with_an_unknown_start():
     assert loc.ekf.stats.accepted.get("scan_global") == 1 and loc.ekf.stats.accepted.get("scan") == 1
     assert np.linalg.norm(loc.ekf.x[:2] - true[:2]) < 0.05 and abs(loc.ekf.x[2] - true[2]) < math.radians(2)
     assert loc.ekf.P[0, 0] < 1e-2
+
+
+def _reflected(rec, em, wall_y):
+    """The bearing and path difference of the path reflected by a wall along y = wall_y."""
+    mirror = np.array([em[0], 2 * wall_y - em[1]])
+    b = math.atan2(mirror[1] - rec[1], mirror[0] - rec[0])
+    seg = np.array([[[-100.0, wall_y], [200.0, wall_y]]])
+    d = cast_segments(rec, b, seg)
+    p = rec + d * np.array([math.cos(b), math.sin(b)])
+    return b, float(np.linalg.norm(em - p) + d - np.linalg.norm(em - rec)), seg
+
+
+@pytest.mark.parametrize(
+    "sigmas",
+    [
+        {},
+        {"angle_sigma": 0.0, "path_difference_sigma": 0.0},
+        {"angle_sigma": 0.2, "path_difference_sigma": 5.0},
+        {"delay_sigma": 1e-6},
+    ],
+)
+def test_rf_answers_honestly_when_every_path_is_degenerate(sigmas):
+    rec, em = np.array([0.0, 0.0]), np.array([40.0, 0.0])
+    b, dr, seg = _reflected(rec, em, 0.6)  # a reflection almost along the line of sight
+    req = {
+        "receiver": [0, 0],
+        "los_bearing": 0.0,
+        "paths": [{"bearing": b, "path_difference": dr}],
+        "reflectors": seg.tolist(),
+        **sigmas,
+    }
+    fix = localize(**parse_request(req))
+    assert np.abs(fix.position - em).max() < 1e-9  # noise-free geometry is exact, whatever the sigmas
+    if not sigmas or sigmas.get("angle_sigma") == 0.2 or "delay_sigma" in sigmas:
+        p = fix.paths[0]
+        assert fix.degenerate and p.degenerate and p.sigma / p.range > 0.25 and p.used and p.weight == 1.0
+        assert np.linalg.eigvalsh(fix.covariance).max() > (0.25 * 40) ** 2  # an honest, large covariance
+        doc = fix_to_dict(fix)
+        assert (
+            doc["degenerate"] is True
+            and doc["paths"][0]["degenerate"] is True
+            and "near-degenerate" in doc["paths"][0]["reason"]
+        )
+    else:  # no noise: nothing is degenerate, the covariance is zero
+        assert not fix.degenerate and np.abs(fix.covariance).max() == 0.0
+
+
+def test_rf_mixes_only_the_paths_that_pass_and_refuses_only_when_no_path_gives_a_range():
+    rec, em = np.array([0.0, 0.0]), np.array([10.0, 0.0])
+    good = _reflected(rec, em, 4.0)
+    bad = _reflected(rec, em, 0.15)
+    seg = np.concatenate([good[2], bad[2]])
+    seg[1, :, 1] = 0.15  # both walls, the near one short enough not to shadow the far one's point
+    seg[1, :, 0] = [5.0, 200.0]
+    paths = [{"bearing": good[0], "path_difference": good[1]}, {"bearing": bad[0], "path_difference": bad[1]}]
+    fix = localize(rec, 0.0, paths, lambda x: cast_segments(rec, x, seg))
+    assert [p.used for p in fix.paths] == [True, False] and fix.paths[1].degenerate and not fix.degenerate
+    assert np.abs(fix.position - em).max() < 1e-9
+    with pytest.raises(RFGeometryError, match="no reflector on the bearing"):
+        localize(rec, 0.0, [{"bearing": -2.0, "path_difference": 1.0}], lambda x: cast_segments(rec, x, seg))
+    with pytest.raises(InvalidMeasurement, match="receiver"):
+        parse_request({"receiver": [10**400, 0], "los_bearing": 0, "paths": paths, "reflectors": seg.tolist()})
