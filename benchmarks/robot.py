@@ -5,7 +5,7 @@ imufusion attitude filter, wheel-aware stationarity, the same dispatch of the sa
 off): FilterPy's predict and update algebra in one (F, Q and H as numpy arrays, which is how FilterPy
 takes a model), our PlanarEKF (the same equations in scalars, no per-step allocation) in the other. The
 trajectories must agree to 1e-9; the figure is measurements per second, median of --repeat runs, with
-the spread. Target: at least 3x FilterPy's throughput. ATE and NEES of the fused run are printed beside.
+the spread; the ratio is the median of the paired runs' ratios (the two alternate). Target: at least 3x FilterPy's throughput. ATE and NEES of the fused run are printed beside.
 
     .venv/bin/python benchmarks/robot.py [--seed 0] [--duration 60] [--repeat 5]
     .venv/bin/python benchmarks/robot.py --cases [--seeds 3]   # ATE and NEES per case, with and without each piece
@@ -231,7 +231,11 @@ def main() -> None:
     diff = float(np.abs(a - b).max())
     med = {k: statistics.median(v) for k, v in times.items()}
     ours, base = len(log) / med["ours"], len(log) / med["filterpy"]
+    # the runs alternate (ours, FilterPy, ours, ...): each pair ran under the same load, so the median of the
+    # paired ratios is the ratio least moved by the other work on a shared machine
     ratios = sorted(f / o for o, f in zip(times["ours"], times["filterpy"], strict=True))
+    ratio = statistics.median(ratios)
+    best = min(times["filterpy"]) / min(times["ours"])
     ev = evaluate(runs["ours"].trajectory, truth)
     print(f"simulated log: {len(log)} measurements over {args.duration:g} s (seed {args.seed}), gating off")
     print(f"  load average {os.getloadavg()[0]:.2f}, {args.repeat} runs each (median; spread min..max)")
@@ -240,8 +244,8 @@ def main() -> None:
         lo, hi = len(log) / max(times[name]), len(log) / min(times[name])
         print(f"  {label:<36} {len(log) / med[name]:10.0f} measurements/s  ({lo:.0f} .. {hi:.0f})")
     print(
-        f"  ratio ours / FilterPy               {ours / base:10.2f}   "
-        f"(runs {ratios[0]:.2f} .. {ratios[-1]:.2f}; target {TARGET:g})"
+        f"  ratio ours / FilterPy               {ratio:10.2f}   (median of paired runs, spread "
+        f"{ratios[0]:.2f} .. {ratios[-1]:.2f}; of the medians {ours / base:.2f}; best of each {best:.2f}; target {TARGET:g})"
     )
     print(f"  largest trajectory difference       {diff:10.2e}   (state and covariance; must be < 1e-9)")
     print(
@@ -258,7 +262,7 @@ def main() -> None:
                 "baseline": base,
                 "baseline_name": "FilterPy ExtendedKalmanFilter (same model, pipeline and log)",
                 "unit": "measurements/s",
-                "ratio": ours / base,
+                "ratio": ratio,
                 "target": TARGET,
             }
         )

@@ -23,6 +23,7 @@ from scipy.spatial.transform import Rotation
 
 GRAVITY = 9.80665
 _DEG = 180.0 / math.pi
+_G = 1.0 / GRAVITY
 
 
 class Attitude:
@@ -68,11 +69,15 @@ class Attitude:
         self._t = t
         if dt <= 0.0:
             return
-        if dt != self._period:
+        if abs(dt - self._period) > 1e-9:  # a new rate, not the rounding of the stamps
             self._ahrs.set_sample_period(dt)
             self._period = dt
-        self._ahrs.update_no_magnetometer((gx * _DEG, gy * _DEG, gz * _DEG), (ax / GRAVITY, ay / GRAVITY, az / GRAVITY))
-        self._refresh()
+        a = self._ahrs
+        a.update_no_magnetometer((gx * _DEG, gy * _DEG, gz * _DEG), (ax * _G, ay * _G, az * _G))
+        w, x, y, z = a.get_quaternion().tolist()
+        self.g0 = 2.0 * (x * z - w * y)
+        self.g1 = 2.0 * (y * z + w * x)
+        self.g2 = 1.0 - 2.0 * (x * x + y * y)
 
     def _refresh(self) -> None:
         w, x, y, z = self._ahrs.get_quaternion().tolist()
@@ -171,6 +176,8 @@ class StationaryDetector:
         self.accel_ms += k * (da * da - self.accel_ms)
         self.gyro_ms += k * (gx * gx + gy * gy + gz * gz - self.gyro_ms)
         self.samples += 1
+        if self.gyro_ms >= self.gyro_max2 or self.accel_ms >= self.accel_tol2:
+            return False
         return self.stationary(t)
 
     @property

@@ -15,10 +15,10 @@ restored one gives the same outputs for the same later inputs.
 
 from __future__ import annotations
 
-import heapq
 import math
+from collections import deque
 from collections.abc import Iterable
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -91,7 +91,9 @@ class Localizer:
 
             qm = Rotation.from_matrix(imu.rotation).as_quat()
             self._imu_q = (float(qm[0]), float(qm[1]), float(qm[2]), float(qm[3]))
-        self._queue: list[QueueItem] = []
+        on = self.noise.odometry
+        self._k_dist, self._floor, self._k_gyro = on.k_dist, on.floor, self.noise.gyro  # for the hot path
+        self._queue: deque[QueueItem] = deque()  # in (t, rank, arrival) order
         self._seq = 0
         self._newest = -math.inf
         self._done_t = -math.inf
@@ -141,22 +143,32 @@ class Localizer:
         t = rec.t
         if t < self._done_t:
             self._check_order(t, line)
-        heapq.heappush(self._queue, (t, RANK.get(type(rec), 2), self._seq, rec, line))
+        rank = RANK.get(type(rec), 2)
+        item = (t, rank, self._seq, rec, line)
         self._seq += 1
+        q = self._queue
+        last = q[-1] if q else None
+        if last is None or t > last[0] or (t == last[0] and rank >= last[1]):  # in order (usual): at the end
+            q.append(item)
+        else:  # late: into its place, searched from the end (it is late by less than the buffer)
+            i = len(q) - 1
+            while i > 0 and q[i - 1][:2] > item[:2]:
+                i -= 1
+            q.insert(i, item)
         if t > self._newest:
             self._newest = t
         limit = self._newest - self.buffer
-        q = self._queue
         while q and q[0][0] <= limit:
-            self._process(heapq.heappop(q))
+            self._process(q.popleft())
 
     def extend(self, records: Iterable[Measurement]) -> None:
         for r in records:
             self.push_record(r)
 
     def flush(self) -> None:
-        while self._queue:
-            self._process(heapq.heappop(self._queue))
+        q = self._queue
+        while q:
+            self._process(q.popleft())
 
     # ------------------------------------------------------------------------------ processing
     def _map_grid(self) -> Any:
@@ -167,14 +179,15 @@ class Localizer:
         return self._grid
 
     def _process(self, item: QueueItem) -> None:
-        t, _, _, m, _ = item
+        t = item[0]
+        m: Any = item[3]  # one of the records, told apart by its exact type (a NamedTuple)
         tm = type(m)
         if tm is Imu:
-            self._imu(t, cast(Imu, m))
+            self._imu(t, m)
         elif tm is WheelTicks or tm is JointStates:
-            self._wheels(t, cast(WheelTicks | JointStates, m))
+            self._wheels(t, m)
         elif tm is Odometry:
-            self._odometry(t, cast(Odometry, m))
+            self._odometry(t, m)
         else:
             self._advance(t)
             self._fix(t, m)
@@ -311,7 +324,29 @@ class Localizer:
         self._last_imu_t = t
         self._last_rate = rate
         if self.use_gyro:
-            self._advance(t)
+            mt = self._motion_t
+            if self.amcl is None and self._twist is None and self._ticks_t is not None and mt is not None and t > mt:
+                # the hot path (100 times a second): the held wheel speed, as _advance and _move do it
+                step = self._wheel_speed * (t - mt)
+                self._motion_t = t
+                gdt = self._gyro_dt
+                if gdt > 0 or step != 0.0:
+                    dx = step
+                    if g1 or att.g0:
+                        cp = math.sqrt(c2)
+                        if cp > 1e-9:
+                            dx = cp * step
+                    turn = self._gyro_integral
+                    self._gyro_integral = 0.0
+                    self._gyro_dt = 0.0
+                    walk_t = self._walk_t
+                    walk = t - walk_t if walk_t is not None and t > walk_t else 0.0
+                    self._walk_t = t
+                    var_dx = self._k_dist * abs(step) + self._floor
+                    self.ekf.predict(dx, 0.0, turn, var_dx, 0.0, self._k_gyro * gdt + 1e-12, gdt, walk)
+                    self._ahead += step
+            else:
+                self._advance(t)
             if still:
                 self.ekf.update_bias(rate, GYRO_VAR)
         if m.orientation is not None and self.config.ros.imu_orientation:

@@ -42,9 +42,7 @@ class Trajectory(Sequence[dict[str, Any]]):
         d = self._data
         if t == self.last_t:
             del d[-ROW:]
-        d.append(t)
-        d.extend(row)
-        d.append(status)
+        d.extend((t, *row, status))
         self.last_t = t
         if self.limit is not None and len(d) > 2 * ROW * self.limit:  # trim in blocks: amortised O(1)
             drop = len(d) // ROW - self.limit

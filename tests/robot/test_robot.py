@@ -139,3 +139,31 @@ def test_attitude_finds_a_tilt():
         att.update(k * 0.01, 0.0, 0.0, 0.0, *g)
     r, p = att.roll_pitch()
     assert abs(r - roll) < math.radians(0.5) and abs(p - pitch) < math.radians(0.5)
+
+
+def test_the_imu_hot_path_is_the_general_motion_step():
+    # _imu's inlined step (held wheel speed, tilt, gyro) must equal _advance + _move exactly
+    from cadloc.robot.simulate import SimConfig
+
+    config, log, _ = simulate(0, SimConfig(duration=20))
+    fast, slow = Localizer(parse_config(config)), Localizer(parse_config(config))
+    slow.amcl = False  # not None: the hot path is skipped (and the odometry frame integrated)
+    for m in log:
+        fast.push(m)
+        slow.push(m)
+    fast.flush()
+    slow.flush()
+    assert list(fast.trajectory) == list(slow.trajectory)
+
+
+def test_late_measurements_within_the_buffer_are_processed_in_time_order():
+    # (no markers: two sightings of one time keep their arrival order, which the shuffle would change)
+    sim = __import__("cadloc.robot.simulate", fromlist=["SimConfig"]).SimConfig(duration=6, markers=False)
+    config, log, _ = simulate(2, sim)
+    shuffled = list(log)
+    rng = np.random.default_rng(0)
+    for i in range(0, len(shuffled) - 8, 8):  # swap neighbours: each arrives up to a few samples late
+        j = i + int(rng.integers(1, 8))
+        shuffled[i], shuffled[j] = shuffled[j], shuffled[i]
+    a, b = _run(log, config), _run(shuffled, config)
+    assert list(a.trajectory) == list(b.trajectory)
