@@ -5,7 +5,8 @@ imufusion attitude filter, wheel-aware stationarity, the same dispatch of the sa
 off): FilterPy's predict and update algebra in one (F, Q and H as numpy arrays, which is how FilterPy
 takes a model), our PlanarEKF (the same equations in scalars, no per-step allocation) in the other. The
 trajectories must agree to 1e-9; the figure is measurements per second, median of --repeat runs, with
-the spread; the ratio is the median of the paired runs' ratios (the two alternate). Target: at least 3x FilterPy's throughput. ATE and NEES of the fused run are printed beside.
+the spread; the ratio is the median of the paired runs' ratios (the two alternate). Target: at least 3x
+FilterPy's throughput. ATE and NEES of the fused run are printed beside.
 
     .venv/bin/python benchmarks/robot.py [--seed 0] [--duration 60] [--repeat 5]
     .venv/bin/python benchmarks/robot.py --cases [--seeds 3]   # ATE and NEES per case, with and without each piece
@@ -245,7 +246,8 @@ def main() -> None:
         print(f"  {label:<36} {len(log) / med[name]:10.0f} measurements/s  ({lo:.0f} .. {hi:.0f})")
     print(
         f"  ratio ours / FilterPy               {ratio:10.2f}   (median of paired runs, spread "
-        f"{ratios[0]:.2f} .. {ratios[-1]:.2f}; of the medians {ours / base:.2f}; best of each {best:.2f}; target {TARGET:g})"
+        f"{ratios[0]:.2f} .. {ratios[-1]:.2f}; of the medians {ours / base:.2f}; best of each {best:.2f}; "
+        f"target {TARGET:g})"
     )
     print(f"  largest trajectory difference       {diff:10.2e}   (state and covariance; must be < 1e-9)")
     print(
