@@ -444,6 +444,9 @@ class Localizer:
     def _scan(self, t: float, m: Scan) -> tuple[bool, Hypothesis | None] | None:
         ekf = self.ekf
         pts = self._scan_points(m)
+        if len(pts) < 5:  # nothing to match (every beam out of range, or no return)
+            ekf.stats.count("scan_empty", False)
+            return None
         if self.amcl is not None:
             est = self.amcl.update(self._odom.copy(), pts)
             if est is None:  # not moved enough since the last update (nav2's update_min_d / _a)

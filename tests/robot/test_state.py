@@ -121,3 +121,22 @@ def test_a_huge_but_legal_tick_jump_is_a_finite_step():
     loc.flush()
     p = loc.pose()
     assert all(math.isfinite(v) for v in (p["x"], p["y"], p["yaw"])) and np.isfinite(p["covariance"]).all()
+
+
+def test_a_scan_with_no_returns_and_a_huge_time_gap_are_harmless():
+    config, log, _ = simulate(3, SimConfig(duration=2, lidar=True))
+    loc = Localizer(parse_config(config))
+    for m in log:
+        loc.push(m)
+    loc.push(
+        {"t": 2.5, "type": "scan", "angle_min": 0.0, "angle_increment": 0.1, "range_max": 5.0, "ranges": [None] * 60}
+    )
+    loc.push({"t": 9e9, "type": "wheel_ticks", "left": 5, "right": 7})
+    loc.flush()
+    assert loc.stats.rejected["scan_empty"] == 1
+    p = loc.pose()
+    assert (
+        p["t"] == 9e9
+        and all(math.isfinite(v) for v in (p["x"], p["y"], p["yaw"]))
+        and np.isfinite(p["covariance"]).all()
+    )
