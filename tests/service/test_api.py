@@ -244,7 +244,8 @@ def test_api_keys_scopes(tmp_path):
         assert c.get("/v1/parts/x", headers={"Authorization": f"Bearer {read}"}).status_code == 404
         r = c.post("/v1/robots", json={"id": "q"}, headers={"Authorization": f"Bearer {read}"})
         assert r.status_code == 403 and "read" in r.json()["detail"]
-        r = c.post("/v1/robots", json={"id": "q"}, headers={"Authorization": f"Bearer {write}"})
+        # (contract v2: wheel fields are optional, so a zero track is what makes this config invalid)
+        r = c.post("/v1/robots", json={"id": "q", "wheel_base": 0}, headers={"Authorization": f"Bearer {write}"})
         assert r.status_code == 422  # authorised, then validated
         assert c.get("/health").status_code == 200
     # keys provisioned as hashes through the environment
