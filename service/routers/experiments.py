@@ -28,6 +28,15 @@ router = APIRouter(prefix="/v1/experiments", tags=["experiments"])
 _CREATE = threading.Lock()
 
 ERROR = {"content": {"application/json": {"example": {"detail": "One sentence saying what is wrong."}}}}
+BINARY = {"schema": {"type": "string", "format": "binary"}}
+
+
+def negotiated(request: Request, media_type: str) -> str:
+    """`media_type`, or application/octet-stream for a client that accepts only that (generated clients)."""
+    accept = request.headers.get("accept", "").lower()
+    if "application/octet-stream" in accept and media_type not in accept and "*/*" not in accept:
+        return "application/octet-stream"
+    return media_type
 
 
 def cranfield_features(store: Store) -> dict[str, PartFeatures]:
@@ -122,10 +131,21 @@ def get_experiment(experiment_id: JobId, runner: Runner) -> ExperimentJob:
     dependencies=[Depends(require("read"))],
     summary="One part's figure of a finished experiment (PNG: errors before and after, mm and degrees)",
     response_class=FileResponse,
-    responses={200: {"content": {"image/png": {}}}, 401: ERROR, 403: ERROR, 404: ERROR, 422: ERROR},
+    responses={
+        200: {
+            "description": "the figure; application/octet-stream when only that is accepted",
+            "content": {"image/png": BINARY, "application/octet-stream": BINARY},
+        },
+        401: ERROR,
+        403: ERROR,
+        404: ERROR,
+        422: ERROR,
+    },
 )
-def get_figure(experiment_id: JobId, instance: Annotated[str, Path(max_length=256)], runner: Runner) -> FileResponse:
+def get_figure(
+    experiment_id: JobId, instance: Annotated[str, Path(max_length=256)], runner: Runner, request: Request
+) -> FileResponse:
     path = runner.figure(experiment_id, instance)
     if path is None:
         raise NotFound(f"Experiment '{experiment_id}' has no figure for '{instance}'.")
-    return FileResponse(path, media_type="image/png")
+    return FileResponse(path, media_type=negotiated(request, "image/png"))

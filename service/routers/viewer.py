@@ -14,7 +14,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException
+from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, HTMLResponse, Response
 
@@ -26,6 +26,7 @@ from ..deps import get_store
 from ..keys import require
 from ..storage import NotFound, Store
 from . import experiments
+from .experiments import BINARY, negotiated
 
 THREE_VERSION = "0.187.0"
 STATIC = Path(__file__).resolve().parent.parent / "static"
@@ -36,7 +37,11 @@ router.include_router(experiments.router)
 StoreDep = Annotated[Store, Depends(get_store)]
 
 ERROR = {"content": {"application/json": {"example": {"detail": "One sentence saying what is wrong."}}}}
-GLB = {"content": {scenes.GLB_MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}}}
+GLB = {
+    "description": "binary glTF (Z-up world under the root node 'world'); application/octet-stream when only "
+    "that is accepted",
+    "content": {scenes.GLB_MEDIA_TYPE: BINARY, "application/octet-stream": BINARY},
+}
 
 
 @lru_cache(maxsize=1)
@@ -92,10 +97,10 @@ def stored_correction(store: Store, assembly_id: str, correction_id: str) -> dic
     raise NotFound(f"Assembly '{assembly_id}' has no correction '{correction_id}'.")
 
 
-def _glb(data: bytes, filename: str) -> Response:
+def _glb(request: Request, data: bytes, filename: str) -> Response:
     return Response(
         data,
-        media_type=scenes.GLB_MEDIA_TYPE,
+        media_type=negotiated(request, scenes.GLB_MEDIA_TYPE),
         headers={"Content-Disposition": f'inline; filename="{filename}"', "Cache-Control": "no-cache"},
     )
 
@@ -112,7 +117,7 @@ def _scene_error(exc: scenes.SceneError) -> HTTPException:
     response_class=Response,
     responses={200: GLB, 401: ERROR, 403: ERROR, 404: ERROR, 422: ERROR},
 )
-async def part_scene(part_id: str, store: StoreDep) -> Response:
+async def part_scene(part_id: str, store: StoreDep, request: Request) -> Response:
     def build() -> bytes:
         pf: PartFeatures = store.parts.features(part_id)
         try:
@@ -120,7 +125,7 @@ async def part_scene(part_id: str, store: StoreDep) -> Response:
         except scenes.SceneError as exc:
             raise _scene_error(exc) from None
 
-    return _glb(await run_in_threadpool(build), "part.glb")
+    return _glb(request, await run_in_threadpool(build), "part.glb")
 
 
 def correction_glb(store: Store, assembly_id: str, correction_id: str) -> bytes:
@@ -148,6 +153,6 @@ def correction_glb(store: Store, assembly_id: str, correction_id: str) -> bytes:
     response_class=Response,
     responses={200: GLB, 401: ERROR, 403: ERROR, 404: ERROR, 422: ERROR},
 )
-async def correction_scene(assembly_id: str, correction_id: str, store: StoreDep) -> Response:
+async def correction_scene(assembly_id: str, correction_id: str, store: StoreDep, request: Request) -> Response:
     data = await run_in_threadpool(correction_glb, store, assembly_id, correction_id)
-    return _glb(data, "correction.glb")
+    return _glb(request, data, "correction.glb")

@@ -56,6 +56,9 @@ def test_the_part_scene_of_a_stored_part(client, stored):
     names = set(load(r.content).graph.nodes)
     assert {"plate", "plate/features"} | {f"plate/{h['id']}" for h in part["holes"]} <= names
     assert len(part["holes"]) == 2
+    # a client that takes only octet streams (as generated clients do) gets the same bytes as one
+    raw = client.get(f"/v1/parts/{pid}/scene.glb", headers={"Accept": "application/octet-stream"})
+    assert raw.headers["content-type"] == "application/octet-stream" and raw.content == r.content
 
 
 def test_the_scene_of_a_stored_correction(client, stored):
