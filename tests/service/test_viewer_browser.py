@@ -206,6 +206,7 @@ def test_the_viewer_draws_the_correction_with_ghosts_statuses_and_picked_confide
     without = canvas_pixels(page)
     changed = float((np.abs(with_ghosts - without).sum(axis=2) > 24).mean())
     assert changed > 0.01 and drawn(without) > 0.03, (changed, drawn(without))
+    print(f"canvas drawn: {drawn(with_ghosts):.1%} with ghosts, {drawn(without):.1%} without; {changed:.1%} changed")
 
     # click a part in the 3-D view: the one drawn where plate_top's box centre falls
     point = page.evaluate("(name) => window.cadlocViewer.screenPoint(name)", "plate_top")
@@ -221,6 +222,7 @@ def test_the_viewer_draws_the_correction_with_ghosts_statuses_and_picked_confide
     if part["constraints"]:
         assert mates.first.locator("td").first.text_content() == part["constraints"][0]["kind"]
     after_render(page, n)  # the pick is highlighted in the view
+    print(f"clicked plate_top's box centre: picked {picked}, confidence {part['confidence']:.3f}")
 
     ARTEFACTS.mkdir(parents=True, exist_ok=True)
     page.check("#toggle-ghosts")
