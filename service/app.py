@@ -1,90 +1,196 @@
-"""The FastAPI application: routers per resource, errors as {"detail": sentence} with 4xx statuses."""
+"""The FastAPI application: routers per resource, typed contract models, errors as
+{"detail": sentence, "errors"?: [...]} with 4xx statuses (503 when a pool is full), the edge
+middleware (keys and size limits before any body is read), docs served offline."""
 
 from __future__ import annotations
 
 import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute
+from fastapi_offline import FastAPIOffline
+from sqlalchemy import text
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from cadloc.alignment.errors import AlignmentError
 from cadloc.cad.errors import CadError
 from cadloc.robot.errors import RobotError
 
+from .edge import BodyTooLarge, EdgeMiddleware, too_large
 from .jobs import JobRunner
-from .routers import assemblies, batches, parts, robots
+from .pools import CorrectionPool, KernelPool
+from .routers import assemblies, batches, parts, rf, robots
+from .schemas.common import errors
+from .schemas.health import Health, Readiness
 from .settings import Settings
-from .storage import Conflict, NotFound, Store, TooLarge
+from .storage import ServiceError, Store
 
 log = logging.getLogger("cadloc.service")
+KINDS = {"wheel_ticks", "imu", "marker", "pose_fix", "position_fix", "scan", "rf", "odometry"}
+
+DESCRIPTION = """CAD-driven assembly localization and robot localization.
+
+SI units on the wire: metres, radians, seconds; quaternions [x, y, z, w]. Under /v1 every request
+needs `Authorization: Bearer <key>` once keys exist (GET a read key, anything else a write key).
+Every error is `{"detail": "<one sentence>"}`; 503 with Retry-After means a bounded pool is full.
+The reference is docs/http.md in the repository."""
+
+
+def validation_sentence(errs: list[Any]) -> str:
+    """One sentence for a validation failure: where (`line N` for a measurement) and what."""
+    if not errs:
+        return "The request is not valid."
+    first = errs[0]
+    loc = list(first.get("loc", ()))
+    source = loc.pop(0) if loc and loc[0] in ("body", "query", "path", "header") else "body"
+    parts: list[str] = []
+    for i, p in enumerate(loc):
+        if isinstance(p, str) and (p.startswith("~") or (i == 2 and loc[0] == "measurements" and p in KINDS)):
+            continue  # a union's branch tag
+        if isinstance(p, int):
+            parts.append(f"[{p}]")
+        else:
+            parts.append(f".{p}" if parts else str(p))
+    where = "".join(parts) or "the body"
+    line = ""
+    if len(loc) > 1 and loc[0] == "measurements" and isinstance(loc[1], int):
+        line = f"line {loc[1] + 1}: "
+    if source in ("query", "path"):
+        where = f"{source} parameter '{where}'"
+    more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
+    return f"{line}{where}: {first.get('msg', 'invalid')}{more}"
+
+
+def _error(status: int, detail: str, headers: dict[str, str] | None = None, **extra: Any) -> JSONResponse:
+    return JSONResponse({"detail": detail, **extra}, status_code=status, headers=headers)
+
+
+def install_handlers(app: FastAPI) -> None:
+    async def service_error(_: Request, exc: Exception) -> JSONResponse:
+        assert isinstance(exc, ServiceError)
+        return _error(exc.status, exc.detail, exc.headers)
+
+    async def domain_error(_: Request, exc: Exception) -> JSONResponse:
+        return _error(422, str(getattr(exc, "detail", exc)))
+
+    async def cad_error(_: Request, exc: Exception) -> JSONResponse:
+        assert isinstance(exc, CadError)
+        return _error(422, str(exc), file=exc.source)
+
+    async def invalid(_: Request, exc: Exception) -> JSONResponse:
+        assert isinstance(exc, RequestValidationError)
+        errs = list(exc.errors())
+        if errs and errs[0].get("type") == "json_invalid":
+            return _error(422, f"The body is not valid JSON: {errs[0].get('ctx', {}).get('error', 'parse error')}.")
+        items = [{"loc": [p for p in e.get("loc", ()) if isinstance(p, (str, int))], "msg": str(e.get("msg"))} for e in errs]
+        return _error(422, validation_sentence(errs), errors=items[:50])
+
+    async def http_error(request: Request, exc: Exception) -> JSONResponse:
+        assert isinstance(exc, StarletteHTTPException)
+        if exc.status_code == 405:  # Allow: every method of the path (Starlette names one route's only)
+            allowed: set[str] = set()
+            for route in request.app.routes:
+                if isinstance(route, APIRoute) and route.matches(request.scope)[0] != Match.NONE:
+                    allowed |= route.methods or set()
+            return _error(405, "This method is not allowed here.", {"Allow": ", ".join(sorted(allowed))})
+        if exc.status_code == 400:  # FastAPI could not parse the body (e.g. an integer of over 4300 digits)
+            return _error(422, "The body is not valid JSON, or holds a number beyond what can be read.")
+        detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        return _error(exc.status_code, detail, dict(exc.headers or {}))
+
+    async def too_big(_: Request, exc: Exception) -> JSONResponse:
+        assert isinstance(exc, BodyTooLarge)
+        return _error(413, too_large(exc.limit, "an upload"), {"Connection": "close"})
+
+    async def bug(_: Request, exc: Exception) -> JSONResponse:
+        log.exception("internal error", exc_info=exc)
+        return _error(500, f"Internal error (a bug in cadloc): {type(exc).__name__}.")
+
+    app.add_exception_handler(ServiceError, service_error)
+    app.add_exception_handler(AlignmentError, domain_error)
+    app.add_exception_handler(RobotError, domain_error)
+    app.add_exception_handler(CadError, cad_error)
+    app.add_exception_handler(RequestValidationError, invalid)
+    app.add_exception_handler(StarletteHTTPException, http_error)
+    app.add_exception_handler(BodyTooLarge, too_big)
+    app.add_exception_handler(Exception, bug)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
-    app = FastAPI(
+    store = Store(settings)
+    kernel = KernelPool(settings.kernel_workers, settings.kernel_queue, settings.extract_timeout, settings.extract_memory_mb)
+    corrections = CorrectionPool(
+        settings.url(), settings.correction_workers, settings.correction_queue, settings.correction_nice
+    )
+    jobs = JobRunner(store, kernel, settings.batch_workers, settings.dask_scheduler)
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        yield
+        jobs.shutdown()
+        corrections.shutdown()
+        kernel.shutdown()
+
+    app = FastAPIOffline(
         title="cadloc",
         version="1",
         summary="CAD-driven assembly localization and robot localization",
-        description="SI units on the wire: metres, radians, seconds; quaternions x, y, z, w.",
+        description=DESCRIPTION,
+        lifespan=lifespan,
     )
-    app.state.store = Store(settings)
-    app.state.jobs = JobRunner(app.state.store, settings.batch_workers, settings.dask_scheduler)
+    app.state.store = store
+    app.state.kernel = kernel
+    app.state.corrections = corrections
+    app.state.jobs = jobs
+    store.blobs.clean_staging()
     if settings.preload_cranfield:
-        app.state.cranfield = app.state.store.preload_cranfield()
-    resumed = app.state.jobs.resume()
+        app.state.cranfield = store.preload_cranfield(jobs.extract)
+        log.info("preloaded assembly 'cranfield': id %s", app.state.cranfield["id"])
+    resumed = jobs.resume()
     if resumed:
         log.info("resumed %d batch job(s) left by a stop", resumed)
-    for r in (parts.router, assemblies.router, robots.router, batches.router):
+    for r in (parts.router, assemblies.router, robots.router, rf.router, batches.router):
         app.include_router(r)
 
-    @app.middleware("http")
-    async def limit_json(request: Request, call_next):
-        length = request.headers.get("content-length")
-        if (
-            length
-            and length.isdigit()
-            and request.headers.get("content-type", "").startswith("application/json")
-            and int(length) > settings.max_json_bytes
-        ):
-            return JSONResponse(
-                {"detail": f"The request body is larger than the {settings.max_json_bytes} byte limit for JSON."},
-                status_code=413,
-            )
-        return await call_next(request)
-
-    @app.get("/health", tags=["health"])
-    def health() -> dict:
+    @app.get("/health", tags=["health"], response_model=Health, summary="Liveness: the process answers")
+    async def health() -> dict[str, str]:
         return {"status": "ok"}
 
-    def handler(status: int):
-        async def h(_: Request, exc: Exception) -> JSONResponse:
-            return JSONResponse({"detail": getattr(exc, "detail", str(exc))}, status_code=status)
+    @app.get(
+        "/ready",
+        tags=["health"],
+        response_model=Readiness,
+        responses=errors(503),
+        summary="Readiness: the database answers; the pools' load",
+    )
+    async def ready() -> JSONResponse:
+        def db() -> dict[str, Any]:
+            try:
+                with store.engine.connect() as c:
+                    c.execute(text("SELECT 1"))
+                return {"ok": True}
+            except Exception as exc:
+                return {"ok": False, "detail": f"{type(exc).__name__}: {exc}"[:300]}
 
-        return h
+        database = await run_in_threadpool(db)
+        doc = {
+            "status": "ready" if database["ok"] else "not_ready",
+            "database": database,
+            "kernel_pool": kernel.state(),
+            "correction_pool": corrections.state(),
+        }
+        if not database["ok"]:
+            doc["detail"] = "The database does not answer."
+        return JSONResponse(doc, status_code=200 if database["ok"] else 503)
 
-    app.add_exception_handler(NotFound, handler(404))
-    app.add_exception_handler(Conflict, handler(409))
-    app.add_exception_handler(TooLarge, handler(413))
-    app.add_exception_handler(AlignmentError, handler(422))
-    app.add_exception_handler(RobotError, handler(422))
-
-    async def cad_error(_: Request, exc: CadError) -> JSONResponse:
-        return JSONResponse({"detail": str(exc), "file": exc.source}, status_code=422)
-
-    app.add_exception_handler(CadError, cad_error)
-
-    async def invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
-        errs = exc.errors()
-        first = errs[0] if errs else {}
-        path = ".".join(str(p) for p in first.get("loc", ()))
-        return JSONResponse(
-            {
-                "detail": f"{path}: {first.get('msg', 'invalid')}",
-                "errors": [{"loc": list(e.get("loc", ())), "msg": e.get("msg")} for e in errs],
-            },
-            status_code=422,
-        )
-
-    app.add_exception_handler(RequestValidationError, invalid)
+    install_handlers(app)
+    app.add_middleware(EdgeMiddleware, settings=settings, keys=store.keys)
     return app

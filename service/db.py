@@ -1,16 +1,51 @@
-"""The relational store (SQLAlchemy 2): parts, assemblies, corrections, robots and their measurements.
-SQLite by default, PostgreSQL by URL. JSON documents are stored as text (the same on both)."""
+"""The relational store (SQLAlchemy 2): parts, assemblies, corrections, robots, their measurements,
+snapshots and trajectories, jobs and API keys. SQLite by default, PostgreSQL by URL. JSON documents
+are stored as text (the same on both); filter snapshots as bytes."""
 
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
 
-from sqlalchemy import DateTime, ForeignKey, Integer, String, Text, create_engine, event
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, sessionmaker
+from sqlalchemy import (
+    DateTime,
+    Dialect,
+    Engine,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    TypeDecorator,
+    UniqueConstraint,
+    create_engine,
+    event,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 
 
 def _now() -> datetime:
     return datetime.now(UTC)
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """A timestamp read back timezone-aware (UTC) on every backend; SQLite keeps it as naive UTC."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is not None and value.tzinfo is not None and dialect.name == "sqlite":
+            value = value.astimezone(UTC).replace(tzinfo=None)
+        return value
+
+    def process_result_value(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is not None and value.tzinfo is None:
+            value = value.replace(tzinfo=UTC)
+        return value
 
 
 class Base(DeclarativeBase):
@@ -19,13 +54,13 @@ class Base(DeclarativeBase):
 
 class PartRow(Base):
     __tablename__ = "parts"
-    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    id: Mapped[str] = mapped_column(String(128), primary_key=True)
     sha256: Mapped[str] = mapped_column(String(64), index=True)
-    name: Mapped[str] = mapped_column(String(256))
+    name: Mapped[str] = mapped_column(String(256), index=True)
     product: Mapped[str] = mapped_column(String(256))
     filename: Mapped[str] = mapped_column(String(256))
     features: Mapped[str] = mapped_column(Text)
-    created: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=_now)
+    created: Mapped[datetime] = mapped_column(UTCDateTime(), default=_now, index=True)
 
 
 class AssemblyRow(Base):
@@ -33,29 +68,64 @@ class AssemblyRow(Base):
     id: Mapped[str] = mapped_column(String(36), primary_key=True)
     name: Mapped[str] = mapped_column(String(256), index=True)
     document: Mapped[str] = mapped_column(Text)
-    created: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=_now)
+    created: Mapped[datetime] = mapped_column(UTCDateTime(), default=_now, index=True)
 
 
 class CorrectionRow(Base):
     __tablename__ = "corrections"
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    public_id: Mapped[str] = mapped_column(String(36), unique=True)
     assembly_id: Mapped[str] = mapped_column(ForeignKey("assemblies.id"), index=True)
     request: Mapped[str] = mapped_column(Text)
     result: Mapped[str] = mapped_column(Text)
-    created: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=_now)
+    created: Mapped[datetime] = mapped_column(UTCDateTime(), default=_now)
 
 
 class RobotRow(Base):
+    """A robot: its config, `generation` (new at creation and at each reset: caches of an older one are
+    stale), `seq` (how many measurements are stored) and `clock` (the newest measurement time)."""
+
     __tablename__ = "robots"
     id: Mapped[str] = mapped_column(String(128), primary_key=True)
     config: Mapped[str] = mapped_column(Text)
-    created: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=_now)
+    generation: Mapped[str] = mapped_column(String(32), default="")
+    seq: Mapped[int] = mapped_column(Integer, default=0)
+    clock: Mapped[float | None] = mapped_column(Float, nullable=True)
+    created: Mapped[datetime] = mapped_column(UTCDateTime(), default=_now, index=True)
 
 
 class MeasurementRow(Base):
     __tablename__ = "measurements"
+    __table_args__ = (UniqueConstraint("robot_id", "seq", name="uq_measurements_robot_seq"),)
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     robot_id: Mapped[str] = mapped_column(ForeignKey("robots.id"), index=True)
+    seq: Mapped[int] = mapped_column(Integer)
+    t: Mapped[float] = mapped_column(Float)
+    document: Mapped[str] = mapped_column(Text)
+
+
+class SnapshotRow(Base):
+    """The newest filter snapshot of a robot: the pickled Localizer after `seq` measurements."""
+
+    __tablename__ = "robot_snapshots"
+    robot_id: Mapped[str] = mapped_column(ForeignKey("robots.id"), primary_key=True)
+    seq: Mapped[int] = mapped_column(Integer)
+    code_version: Mapped[str] = mapped_column(String(64))
+    state: Mapped[bytes] = mapped_column(LargeBinary)
+    created: Mapped[datetime] = mapped_column(UTCDateTime(), default=_now)
+
+
+class TrajectoryRow(Base):
+    """One fused pose per distinct measurement time."""
+
+    __tablename__ = "trajectory"
+    __table_args__ = (
+        UniqueConstraint("robot_id", "t", name="uq_trajectory_robot_t"),
+        Index("ix_trajectory_robot_t", "robot_id", "t"),
+    )
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    robot_id: Mapped[str] = mapped_column(ForeignKey("robots.id"))
+    t: Mapped[float] = mapped_column(Float)
     document: Mapped[str] = mapped_column(Text)
 
 
@@ -66,37 +136,58 @@ class JobRow(Base):
     files: Mapped[str] = mapped_column(Text)  # [{"name", "sha256"}] in upload order
     results: Mapped[str] = mapped_column(Text, default="[]")
     errors: Mapped[str] = mapped_column(Text, default="[]")
-    created: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=_now)
+    created: Mapped[datetime] = mapped_column(UTCDateTime(), default=_now, index=True)
 
 
 class ApiKeyRow(Base):
     __tablename__ = "api_keys"
     hash: Mapped[str] = mapped_column(String(64), primary_key=True)
     scope: Mapped[str] = mapped_column(String(8))
-    created: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=_now)
+    created: Mapped[datetime] = mapped_column(UTCDateTime(), default=_now)
 
 
-def make_sessionmaker(url: str):
-    """An engine and session factory; the schema is created if missing."""
-    kw = {"connect_args": {"check_same_thread": False}} if url.startswith("sqlite") else {"pool_pre_ping": True}
-    engine = create_engine(url, **kw)
-    if url.startswith("sqlite"):
-
-        @event.listens_for(engine, "connect")
-        def _pragmas(conn, _):  # concurrent readers with one writer; foreign keys enforced
-            cur = conn.cursor()
-            cur.execute("PRAGMA journal_mode=WAL")
-            cur.execute("PRAGMA foreign_keys=ON")
-            cur.close()
-
-    migrate(engine)
-    return engine, sessionmaker(engine, expire_on_commit=False)
+Sessions = sessionmaker[Session]
 
 
-def migrate(engine) -> None:
+def make_engine(url: str) -> Engine:
+    """An engine for `url`. On SQLite: WAL (readers alongside one writer), foreign keys, a 30 s busy
+    wait, and transactions begun by us, so that a writer can ask for `BEGIN IMMEDIATE` (the engine's
+    `immediate=True` execution option) and several processes serialise their writes."""
+    if not url.startswith("sqlite"):
+        return create_engine(url, pool_pre_ping=True)
+    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30})
+
+    @event.listens_for(engine, "connect")
+    def _pragmas(conn: Any, _: Any) -> None:
+        conn.isolation_level = None  # pysqlite's own BEGIN handling off: the "begin" event below
+        cur = conn.cursor()
+        cur.execute("PRAGMA journal_mode=WAL")
+        cur.execute("PRAGMA foreign_keys=ON")
+        cur.execute("PRAGMA synchronous=NORMAL")
+        cur.close()
+
+    @event.listens_for(engine, "begin")
+    def _begin(conn: Any) -> None:
+        conn.exec_driver_sql("BEGIN IMMEDIATE" if conn.get_execution_options().get("immediate") else "BEGIN")
+
+    return engine
+
+
+def make_sessionmaker(url: str, migrate_schema: bool = True) -> tuple[Engine, Sessions, Sessions]:
+    """The engine, a session factory, and one for writers that must exclude each other (robots):
+    `BEGIN IMMEDIATE` on SQLite; on PostgreSQL they lock rows with SELECT ... FOR UPDATE."""
+    engine = make_engine(url)
+    if migrate_schema:
+        migrate(engine)
+    return (
+        engine,
+        sessionmaker(engine, expire_on_commit=False),
+        sessionmaker(engine.execution_options(immediate=True), expire_on_commit=False),
+    )
+
+
+def migrate(engine: Engine) -> None:
     """Bring the schema to the newest Alembic revision (at every start; a no-op when current)."""
-    from pathlib import Path
-
     from alembic import command
     from alembic.config import Config
     from sqlalchemy import inspect
@@ -104,6 +195,8 @@ def migrate(engine) -> None:
     cfg = Config()
     cfg.set_main_option("script_location", str(Path(__file__).with_name("migrations")))
     with engine.begin() as conn:
+        if engine.dialect.name == "postgresql":  # replicas starting together migrate one at a time
+            conn.exec_driver_sql("SELECT pg_advisory_xact_lock(7212)")
         cfg.attributes["connection"] = conn
         tables = set(inspect(conn).get_table_names())
         if "parts" in tables and "alembic_version" not in tables:

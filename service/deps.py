@@ -1,11 +1,73 @@
-"""FastAPI dependencies: the store of the running app."""
+"""FastAPI dependencies: the running app's store and pools, and the API key scheme (documented here,
+checked by the edge middleware)."""
 
 from __future__ import annotations
 
-from fastapi import Request
+from typing import Annotated, cast
 
-from .storage import Store
+from fastapi import Depends, Query, Request
+from fastapi.dependencies.models import Dependant
+from fastapi.routing import APIRoute
+from fastapi.security import HTTPAuthorizationCredentials
+
+from .jobs import JobRunner
+from .keys import bearer
+from .pools import CorrectionPool, KernelPool
+from .settings import Settings
+from .storage import Store, Unprocessable
 
 
 def get_store(request: Request) -> Store:
-    return request.app.state.store
+    return cast(Store, request.app.state.store)
+
+
+def get_kernel(request: Request) -> KernelPool:
+    return cast(KernelPool, request.app.state.kernel)
+
+
+def get_corrections(request: Request) -> CorrectionPool:
+    return cast(CorrectionPool, request.app.state.corrections)
+
+
+def get_jobs(request: Request) -> JobRunner:
+    return cast(JobRunner, request.app.state.jobs)
+
+
+def get_settings(request: Request) -> Settings:
+    return cast(Settings, request.app.state.store.settings)
+
+
+def api_key(credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]) -> None:
+    """The Bearer key (see the edge middleware for the check)."""
+
+
+def _query_names(d: Dependant) -> set[str]:
+    names = {p.alias for p in d.query_params}
+    for sub in d.dependencies:
+        names |= _query_names(sub)
+    return names
+
+
+def known_query(request: Request) -> None:
+    """A query parameter the endpoint does not take is refused (a typo would otherwise be ignored)."""
+    route = request.scope.get("route")
+    if not isinstance(route, APIRoute) or not request.query_params:
+        return
+    names = _query_names(route.dependant)
+    unknown = sorted(set(request.query_params) - names)
+    if unknown:
+        takes = ", ".join(sorted(names)) or "none"
+        raise Unprocessable(f"Unknown query parameter '{unknown[0]}'; this endpoint takes: {takes}.")
+
+
+def edge(credentials: Annotated[None, Depends(api_key)], query: Annotated[None, Depends(known_query)]) -> None:
+    """What every /v1 route shares."""
+
+
+StoreDep = Annotated[Store, Depends(get_store)]
+KernelDep = Annotated[KernelPool, Depends(get_kernel)]
+CorrectionsDep = Annotated[CorrectionPool, Depends(get_corrections)]
+JobsDep = Annotated[JobRunner, Depends(get_jobs)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+Limit = Annotated[int, Query(ge=1, le=1000, description="items per page")]
+After = Annotated[str | None, Query(max_length=512, description="the `next` cursor of the previous page")]

@@ -1,8 +1,9 @@
 """API keys: random tokens shown once, stored as SHA-256 hashes, with a read or write scope.
 
-Requests carry `Authorization: Bearer <key>`. With no key stored or provisioned the service is open
-(allowed on a loopback address only, with a warning); otherwise a missing or unknown key is 401 and a
-read key on a write endpoint 403. Hashes are compared in constant time.
+Requests to /v1 carry `Authorization: Bearer <key>`. With no key stored or provisioned the service is
+open (allowed on a loopback address only, with a warning); otherwise a missing or unknown key is 401
+and a read key on a write endpoint 403. Hashes are compared in constant time. The check runs in the
+edge middleware, before any byte of the body is read.
 """
 
 from __future__ import annotations
@@ -10,13 +11,20 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
+import threading
+import time
+from typing import Any
 
-from fastapi import HTTPException, Request
+from fastapi.security import HTTPBearer
 from sqlalchemy import select
 
-from .db import ApiKeyRow
+from .db import ApiKeyRow, Sessions
 
 SCOPES = ("read", "write")
+CACHE_SECONDS = 1.0  # a key created by another process (or replica) counts within this
+
+# documents the scheme in OpenAPI (the check itself is in the middleware)
+bearer = HTTPBearer(auto_error=False, description="An API key: `cadloc keys create --scope read|write`.")
 
 
 def new_key() -> str:
@@ -25,16 +33,6 @@ def new_key() -> str:
 
 def key_hash(key: str) -> str:
     return hashlib.sha256(key.encode()).hexdigest()
-
-
-def create_key(store, scope: str) -> str:
-    """A new key of `scope`; only its hash is stored. Returns the key (shown once)."""
-    if scope not in SCOPES:
-        raise ValueError(f"scope must be one of {', '.join(SCOPES)}")
-    key = new_key()
-    with store.session.begin() as s:
-        s.add(ApiKeyRow(hash=key_hash(key), scope=scope))
-    return key
 
 
 def provisioned(spec: str) -> list[tuple[str, str]]:
@@ -48,35 +46,59 @@ def provisioned(spec: str) -> list[tuple[str, str]]:
     return out
 
 
-def all_keys(store) -> list[tuple[str, str]]:
-    with store.session() as s:
-        rows = s.scalars(select(ApiKeyRow)).all()
-    return [(r.scope, r.hash) for r in rows] + provisioned(store.settings.api_keys)
+class KeyRing:
+    """The stored and provisioned keys, read from the database at most once a CACHE_SECONDS."""
 
+    def __init__(self, session: Sessions, spec: str) -> None:
+        self.session = session
+        self.provisioned = provisioned(spec)
+        self._keys: list[tuple[str, str]] = []
+        self._read_at = -1e18
+        self._lock = threading.Lock()
 
-def require(scope: str):
-    """A dependency: the request's key must exist and allow `scope` (write allows read)."""
+    def create(self, scope: str) -> str:
+        """A new key of `scope`; only its hash is stored. Returns the key (shown once)."""
+        if scope not in SCOPES:
+            raise ValueError(f"scope must be one of {', '.join(SCOPES)}")
+        key = new_key()
+        with self.session.begin() as s:
+            s.add(ApiKeyRow(hash=key_hash(key), scope=scope))
+        self._read_at = -1e18
+        return key
 
-    def check(request: Request) -> None:
-        store = request.app.state.store
-        keys = all_keys(store)
+    def keys(self) -> list[tuple[str, str]]:
+        with self._lock:
+            if time.monotonic() - self._read_at > CACHE_SECONDS:
+                with self.session() as s:
+                    rows = s.scalars(select(ApiKeyRow)).all()
+                self._keys = [(r.scope, r.hash) for r in rows] + self.provisioned
+                self._read_at = time.monotonic()
+            return self._keys
+
+    def check(self, authorization: str | None, scope: str) -> tuple[int, str] | None:
+        """None when the request may go on, else (status, sentence)."""
+        keys = self.keys()
         if not keys:
-            return  # open service (loopback only; see cli serve)
-        auth = request.headers.get("authorization", "")
+            return None  # open service (loopback only; see cli serve)
+        auth = authorization or ""
         if not auth.lower().startswith("bearer "):
-            raise HTTPException(
-                401,
-                "An API key is required: send 'Authorization: Bearer <key>'.",
-                headers={"WWW-Authenticate": "Bearer"},
-            )
+            return 401, "An API key is required: send 'Authorization: Bearer <key>'."
         h = key_hash(auth[7:].strip())
         found = None
         for sc, kh in keys:  # every hash compared, in constant time each
             if hmac.compare_digest(kh, h):
                 found = sc
         if found is None:
-            raise HTTPException(401, "The API key is not valid.", headers={"WWW-Authenticate": "Bearer"})
+            return 401, "The API key is not valid."
         if scope == "write" and found != "write":
-            raise HTTPException(403, "This API key may only read; this endpoint writes.")
+            return 403, "This API key may only read; this endpoint writes."
+        return None
 
-    return check
+
+def create_key(store: Any, scope: str) -> str:
+    """A new key of `scope` in `store` (a Store); the key is returned once."""
+    return store.keys.create(scope)  # type: ignore[no-any-return]
+
+
+def all_keys(store: Any) -> list[tuple[str, str]]:
+    return store.keys.keys()  # type: ignore[no-any-return]

@@ -50,7 +50,11 @@ def _serve(args: argparse.Namespace) -> int:
         f"cadloc: serving on http://{settings.host}:{settings.port} (docs at /docs), data in {settings.data_dir}",
         file=sys.stderr,
     )
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    app = create_app(settings)
+    cranfield = getattr(app.state, "cranfield", None)
+    if cranfield is not None:
+        print(f"cadloc: preloaded assembly 'cranfield': id {cranfield['id']}", file=sys.stderr, flush=True)
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info")
     return 0
 
 

@@ -1,36 +1,95 @@
-"""POST /v1/parts (multipart `files`), GET /v1/parts/{id}."""
+"""POST /v1/parts (multipart `files`, streamed), GET /v1/parts (a page), GET /v1/parts/{id}."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, HTTPException, UploadFile
+import asyncio
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
-from ..deps import get_store
-from ..keys import require
-from ..storage import Store
+from cadloc.cad.errors import CadError
 
-router = APIRouter(prefix="/v1/parts", tags=["parts"])
+from ..deps import After, KernelDep, Limit, StoreDep, edge
+from ..schemas.common import ID_PATTERN, Name, errors
+from ..schemas.parts import Part, PartList, Upload
+from ..uploads import FIELD, discard, receive_files
+
+router = APIRouter(prefix="/v1/parts", tags=["parts"], dependencies=[Depends(edge)])
+PartId = Annotated[str, Path(pattern=ID_PATTERN, description="`<sha256[:16]>:<instance path>` (URL-safe)")]
+
+MULTIPART = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "title": "StepFiles",
+                    "required": [FIELD],
+                    "properties": {
+                        FIELD: {
+                            "type": "array",
+                            "items": {"type": "string", "format": "binary"},
+                            "description": "one or more STEP files (AP203/AP214/AP242)",
+                        }
+                    },
+                }
+            }
+        },
+    }
+}
 
 
 @router.post(
     "",
     status_code=201,
-    dependencies=[Depends(require("write"))],
+    response_model=Upload,
+    responses=errors(401, 403, 413, 422, 503),
     summary="Upload STEP files; one entry per part they hold",
+    openapi_extra=MULTIPART,
 )
-async def upload_parts(files: list[UploadFile], store: Store = Depends(get_store)) -> dict:
-    limit = store.settings.max_upload_bytes
-    if len(files) > store.settings.max_files_per_request:
-        raise HTTPException(413, f"At most {store.settings.max_files_per_request} files per request.")
-    out = []
-    for f in files:
-        data = await f.read(limit + 1)
-        if len(data) > limit:
-            raise HTTPException(413, f"'{f.filename}' is larger than the {limit} byte upload limit.")
-        out.extend(await run_in_threadpool(store.parts.ingest, data, f.filename or "upload.step"))
+async def upload_parts(request: Request, store: StoreDep, kernel: KernelDep) -> dict[str, Any]:
+    """Each file is streamed to disk, limited as it arrives, then read by the kernel in a bounded pool of
+    child processes (503 with Retry-After when it is full). The same bytes give the same part ids."""
+    kernel.refuse_if_full()  # before the body is read
+    staged = await receive_files(request, store.blobs, store.settings)
+    out: list[dict[str, Any]] = []
+    try:
+        with kernel.admit():
+            for i, f in enumerate(staged):
+                sha = store.blobs.commit(f)
+                known = await run_in_threadpool(store.parts.known, sha)
+                if known is not None:
+                    out.extend(known)
+                    continue
+                data = await run_in_threadpool(store.blobs.get, sha)
+                try:
+                    features = await asyncio.wrap_future(kernel.extract(data, f.name))
+                except CadError:
+                    if not await run_in_threadpool(store.parts.referenced, sha):
+                        store.blobs.delete(sha)  # a file that fails is not kept
+                    discard(store.blobs, staged[i + 1 :])
+                    raise
+                out.extend(await run_in_threadpool(store.parts.store, features, sha, f.name))
+    except BaseException:
+        discard(store.blobs, staged)
+        raise
     return {"parts": out}
 
 
-@router.get("/{part_id}", dependencies=[Depends(require("read"))], summary="A part with its features")
-def get_part(part_id: str, store: Store = Depends(get_store)) -> dict:
-    return store.parts.get(part_id)
+@router.get("", response_model=PartList, responses=errors(401, 422), summary="Parts, newest first")
+def list_parts(
+    store: StoreDep,
+    limit: Limit = 100,
+    after: After = None,
+    name: Annotated[Name | None, Query(description="exact name")] = None,
+    sha256: Annotated[str | None, Query(pattern="^[0-9a-fA-F]{64}$", description="the file's SHA-256")] = None,
+) -> dict[str, Any]:
+    items, nxt = store.parts.list(name, sha256, limit, after)
+    return {"items": items, "next": nxt}
+
+
+@router.get("/{part_id}", response_model=Part, responses=errors(401, 404, 422), summary="A part with its features")
+def get_part(part_id: PartId, store: StoreDep) -> Response:
+    return Response(store.parts.get_json(part_id), media_type="application/json")

@@ -1,45 +1,52 @@
 """What the service stores and how, one store per resource: STEP blobs on disk by SHA-256 (`blobs`),
-parts (`parts`), assemblies and their corrections (`assemblies`), robots and their measurements
-(`robots`), all documents in the database. The domain work is done by cad/, alignment/, robot/."""
+parts (`parts`), assemblies and their corrections (`assemblies`), robots with their measurements,
+snapshots and trajectories (`robots`), all documents in the database. The domain work is done by
+cad/, alignment/, robot/."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+from cadloc.cad.model import PartFeatures
+
 from ..db import make_sessionmaker
+from ..keys import KeyRing
 from ..settings import Settings
 from .assemblies import AssemblyStore
 from .blobs import BlobStore
-from .errors import Conflict, NotFound, TooLarge
+from .errors import Busy, Conflict, NotFound, ServiceError, TooLarge, Unprocessable
 from .parts import PartStore
 from .robots import RobotStore
 
-__all__ = ["Conflict", "NotFound", "Store", "TooLarge"]
+__all__ = ["Busy", "Conflict", "NotFound", "ServiceError", "Store", "TooLarge", "Unprocessable"]
 
 
 class Store:
-    """The database engine and session factory, and the per-resource stores that share them."""
+    """The database engine and session factories, and the per-resource stores that share them."""
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
         settings.data_dir.mkdir(parents=True, exist_ok=True)
-        self.engine, self.session = make_sessionmaker(settings.url())
+        self.engine, self.session, self.write_session = make_sessionmaker(settings.url())
         self.blobs = BlobStore(settings.data_dir / "blobs")
         self.parts = PartStore(settings, self.session, self.blobs)
         self.assemblies = AssemblyStore(settings, self.session, self.parts)
-        self.robots = RobotStore(settings, self.session)
+        self.robots = RobotStore(settings, self.session, self.write_session)
+        self.keys = KeyRing(self.session, settings.api_keys)
 
-    def preload_cranfield(self) -> dict:
-        """The Cranfield benchmark assembly, stored once (its parts uploaded from generated STEP)."""
+    def preload_cranfield(self, extract: Callable[[bytes, str], list[PartFeatures]]) -> dict[str, Any]:
+        """The Cranfield benchmark assembly `cranfield`, stored once (its parts from generated STEP)."""
         found = self.assemblies.find("cranfield")
         if found:
             return found
         from cadloc.cad.cranfield import cranfield_layout, cranfield_step_files
 
-        files = cranfield_step_files()
-        ids = {}
-        for product, data in files.items():
-            if product != "assembly":
-                [p] = self.parts.ingest(data, f"{product}.step")
-                ids[product] = p["id"]
+        files = {k: v for k, v in cranfield_step_files().items() if k != "assembly"}
+        with ThreadPoolExecutor(2) as ex:
+            got = ex.map(lambda kv: (kv[0], self.parts.ingest(kv[1], f"{kv[0]}.step", extract)), files.items())
+            ids = {product: parts[0]["id"] for product, parts in got}
         instances, sequence = cranfield_layout()
         doc = {
             "name": "cranfield",

@@ -1,30 +1,50 @@
-"""What the stores raise; each carries the sentence of its 4xx answer in `detail`."""
+"""What the stores raise; each carries the sentence of its answer in `detail`."""
 
 from __future__ import annotations
 
 
-class NotFound(LookupError):
-    """An unknown id; `detail` is the sentence for the 404."""
+class ServiceError(Exception):
+    """A refusal with a status and one sentence (`detail`); `headers` go with the answer."""
 
-    def __init__(self, detail: str) -> None:
+    status = 400
+
+    def __init__(self, detail: str, headers: dict[str, str] | None = None) -> None:
         super().__init__(detail)
         self.detail = detail
+        self.headers = headers or {}
 
 
-class TooLarge(ValueError):
-    """A request over a count limit (413)."""
+class NotFound(ServiceError, LookupError):
+    """An unknown id (404)."""
 
-    def __init__(self, detail: str) -> None:
-        super().__init__(detail)
-        self.detail = detail
+    status = 404
 
 
-class Conflict(ValueError):
+class Conflict(ServiceError):
     """A resource that exists already (409)."""
 
-    def __init__(self, detail: str) -> None:
-        super().__init__(detail)
-        self.detail = detail
+    status = 409
+
+
+class TooLarge(ServiceError):
+    """A request over a size or count limit (413)."""
+
+    status = 413
+
+
+class Unprocessable(ServiceError):
+    """A well-formed request the service cannot act on (422)."""
+
+    status = 422
+
+
+class Busy(ServiceError):
+    """Every slot of a bounded pool is taken (503, with Retry-After)."""
+
+    status = 503
+
+    def __init__(self, detail: str, retry_after: int = 5) -> None:
+        super().__init__(detail, {"Retry-After": str(retry_after)})
 
 
 def check_count(n: int, what: str, limit: int) -> None:

@@ -143,7 +143,7 @@ def test_assembly_validation_and_corrections(client, step_files):
     for bad, words in (
         (cyclic, "cycle"),
         ({**doc, "parts": {"plate": "nope", "a": ids["pin"]}}, "nope"),
-        ({"parts": {}}, "no 'base'"),
+        ({"parts": {}}, "base: Field required"),
     ):
         r = client.post("/v1/assemblies", json=bad)
         assert r.status_code == 422 and words in r.json()["detail"], r.text
@@ -153,7 +153,7 @@ def test_assembly_validation_and_corrections(client, step_files):
         content=__import__("json").dumps(nan),
         headers={"content-type": "application/json"},
     )
-    assert r.status_code == 422 and "NaN" in r.json()["detail"]
+    assert r.status_code == 422 and "finite" in r.json()["detail"], r.text
     assert client.get("/v1/assemblies/nope").status_code == 404
     assert client.post("/v1/assemblies/nope/corrections", json=obs).status_code == 404
     assert client.get("/v1/parts/nope").status_code == 404
@@ -273,9 +273,9 @@ def test_migrations_are_applied_at_start(client):
 
     engine = client.app.state.store.engine
     with engine.connect() as c:
-        assert c.execute(sa.text("select version_num from alembic_version")).scalar() == "0001"
+        assert c.execute(sa.text("select version_num from alembic_version")).scalar() == "0002"
         tables = set(sa.inspect(c).get_table_names())
-    assert {"parts", "assemblies", "corrections", "robots", "measurements", "jobs", "api_keys"} <= tables
+    assert {"parts", "assemblies", "corrections", "robots", "measurements", "jobs", "api_keys", "trajectory", "robot_snapshots"} <= tables
 
 
 def test_correction_history_is_kept(client):

@@ -1,0 +1,139 @@
+"""The bounded pools: kernel children (STEP extraction) and correction processes.
+
+Each pool runs at most `workers` jobs at once and admits at most `workers + queue` (running and
+waiting); a request past that gets 503 with Retry-After, the only 5xx the service sends on purpose.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import multiprocessing
+import threading
+from collections.abc import Iterator
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from typing import Any
+
+from cadloc.cad.features import ExtractOptions
+from cadloc.cad.model import PartFeatures
+from cadloc.cad.sandbox import extract_sandboxed
+from cadloc.cad.step_import import sniff
+
+from .storage.errors import Busy
+from .workers import correct_job, init_worker
+
+log = logging.getLogger("cadloc.service.pools")
+
+
+class Admission:
+    """`workers + queue` slots; `admit()` takes one for the duration of a job or raises Busy."""
+
+    def __init__(self, what: str, workers: int, queue: int, retry_after: int) -> None:
+        self.what = what
+        self.workers = max(1, workers)
+        self.capacity = self.workers + max(0, queue)
+        self.retry_after = retry_after
+        self._slots = threading.BoundedSemaphore(self.capacity)
+        self._lock = threading.Lock()
+        self.admitted = 0
+
+    def _busy(self) -> Busy:
+        return Busy(
+            f"The {self.what} is busy: {self.capacity} jobs are running or waiting "
+            f"({self.workers} at a time); try again in {self.retry_after} s.",
+            self.retry_after,
+        )
+
+    def refuse_if_full(self) -> None:
+        """Busy now if no slot is free (a cheap test before a request body is read)."""
+        if self.admitted >= self.capacity:
+            raise self._busy()
+
+    @contextmanager
+    def admit(self, wait: bool = False) -> Iterator[None]:
+        if not self._slots.acquire(blocking=wait):
+            raise self._busy()
+        with self._lock:
+            self.admitted += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self.admitted -= 1
+            self._slots.release()
+
+    def state(self) -> dict[str, int]:
+        return {"workers": self.workers, "capacity": self.capacity, "admitted": self.admitted}
+
+
+class KernelPool(Admission):
+    """STEP extraction, each file's kernel in its own limited child process, `workers` at a time,
+    shared by uploads (which get 503 when it is full) and batch jobs (which wait for a slot)."""
+
+    def __init__(self, workers: int, queue: int, timeout: float, memory_mb: int) -> None:
+        super().__init__("kernel pool", workers, queue, retry_after=10)
+        self.timeout = timeout
+        self.memory_mb = memory_mb
+        self._executor: ThreadPoolExecutor | None = None
+        self._create_lock = threading.Lock()
+
+    def extract(self, data: bytes, filename: str) -> Future[list[PartFeatures]]:
+        """Extract in a child (call inside `admit`). Bytes that are plainly not a STEP file are refused
+        here, without a child (the same CadError the kernel side would raise)."""
+        sniff(data, filename)
+        with self._create_lock:
+            if self._executor is None:
+                self._executor = ThreadPoolExecutor(self.workers, thread_name_prefix="cadloc-kernel")
+            executor = self._executor
+        return executor.submit(
+            extract_sandboxed, data, filename, ExtractOptions(mesh=True), self.timeout, self.memory_mb
+        )
+
+    def shutdown(self) -> None:
+        with self._create_lock:
+            if self._executor is not None:
+                self._executor.shutdown(wait=False, cancel_futures=True)
+                self._executor = None
+
+
+class CorrectionPool(Admission):
+    """Corrections in worker processes (off the event loop's process and its GIL), started on first use."""
+
+    def __init__(self, database_url: str, workers: int, queue: int, nice: int = 5) -> None:
+        super().__init__("correction pool", workers, queue, retry_after=2)
+        self.database_url = database_url
+        self.nice = nice
+        self._executor: ProcessPoolExecutor | None = None
+        self._create_lock = threading.Lock()
+
+    def _pool(self) -> ProcessPoolExecutor:
+        with self._create_lock:
+            if self._executor is None:
+                ctx = multiprocessing.get_context("forkserver")
+                ctx.set_forkserver_preload(["cadloc.service.workers"])
+                self._executor = ProcessPoolExecutor(
+                    self.workers, mp_context=ctx, initializer=init_worker, initargs=(self.nice,)
+                )
+            return self._executor
+
+    async def correct(self, assembly_id: str, poses: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """Correction documents for each Poses document (already validated against the assembly)."""
+        with self.admit():
+            pool = self._pool()
+            try:
+                fut = pool.submit(correct_job, self.database_url, assembly_id, poses)
+                return await asyncio.wrap_future(fut)
+            except BrokenProcessPool:
+                log.error("a correction worker died; starting a new pool")
+                with self._create_lock:
+                    if self._executor is pool:
+                        self._executor = None
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+
+    def shutdown(self) -> None:
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            self._executor = None

@@ -1,0 +1,31 @@
+"""Liveness and readiness."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from .common import Response
+
+
+class Health(Response):
+    status: Literal["ok"]
+
+
+class Check(Response):
+    ok: bool
+    detail: str | None = None
+
+
+class PoolState(Response):
+    """A bounded pool: `workers` run at once, up to `capacity` are admitted (running + queued)."""
+
+    workers: int
+    capacity: int
+    admitted: int
+
+
+class Readiness(Response):
+    status: Literal["ready", "not_ready"]
+    database: Check
+    kernel_pool: PoolState
+    correction_pool: PoolState
