@@ -100,6 +100,8 @@ def install_handlers(app: FastAPI) -> None:
                 if isinstance(route, APIRoute) and route.matches(request.scope)[0] != Match.NONE:
                     allowed |= route.methods or set()
             return _error(405, "This method is not allowed here.", {"Allow": ", ".join(sorted(allowed))})
+        if exc.status_code == 404 and exc.detail == "Not Found":
+            return _error(404, f"There is no endpoint {request.method} {request.url.path}.")
         if exc.status_code == 400:  # FastAPI could not parse the body (e.g. an integer of over 4300 digits)
             return _error(422, "The body is not valid JSON, or holds a number beyond what can be read.")
         detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)

@@ -315,3 +315,113 @@ def test_a_job_left_running_by_a_stop_resumes(tmp_path, step_files):
                 break
             time.sleep(0.5)
         assert job["status"] == "done" and job["results"][0]["file"] == "pin.step"
+
+
+def test_lists_are_newest_first_paginated_and_filtered(client, step_files):
+    parts = client.post(
+        "/v1/parts", files=[("files", ("plate.step", step_files["plate"])), ("files", ("pin.step", step_files["pin"]))]
+    ).json()["parts"]
+    pin = next(p for p in parts if p["name"] == "pin")
+    got = client.get("/v1/parts", params={"name": "pin"}).json()
+    assert [p["id"] for p in got["items"]] == [pin["id"]] and got["next"] is None
+    assert client.get("/v1/parts", params={"sha256": pin["sha256"]}).json()["items"][0]["id"] == pin["id"]
+    assert client.get("/v1/parts", params={"name": "no such part"}).json() == {"items": [], "next": None}
+    # page through every part, one at a time: newest first, each once
+    seen, after = [], None
+    while True:
+        page = client.get("/v1/parts", params={"limit": 1, **({"after": after} if after else {})}).json()
+        seen += page["items"]
+        after = page["next"]
+        if after is None:
+            break
+    assert len(seen) == len({p["id"] for p in seen}) >= 9
+    created = [p["created"] for p in seen]
+    assert created == sorted(created, reverse=True)
+    # the preloaded assembly is found by name, and its id is what the app preloaded
+    found = client.get("/v1/assemblies", params={"name": "cranfield"}).json()["items"]
+    assert found[0]["id"] == client.app.state.cranfield["id"] and found[0]["instances"] == 10
+    for path in ("/v1/robots", "/v1/jobs", "/v1/assemblies"):
+        body = client.get(path, params={"limit": 2}).json()
+        assert set(body) == {"items", "next"}, path
+
+
+def test_corrections_have_ids_a_location_and_take_a_list(client):
+    aid = client.app.state.cranfield["id"]
+    from cadloc.alignment.experiment import draw_observations
+    from cadloc.cad.cranfield import cranfield_layout
+
+    instances, _ = cranfield_layout()
+    draws = draw_observations(instances, "plate_bottom", "table1", 5, 3)
+    bodies = [{"poses": {n: o.pose.to_dict() for n, o in d.items()}} for d in draws]
+    one = client.post(f"/v1/assemblies/{aid}/corrections", json=bodies[0])
+    assert one.status_code == 200
+    cid = one.json()["id"]
+    assert one.headers["location"] == f"/v1/assemblies/{aid}/corrections/{cid}"
+    rec = client.get(one.headers["location"]).json()
+    assert rec["id"] == cid and rec["request"] == bodies[0] and rec["result"]["parts"] == one.json()["parts"]
+    assert rec["created"].endswith(("+00:00", "Z"))
+    many = client.post(f"/v1/assemblies/{aid}/corrections", json=bodies)
+    assert many.status_code == 200 and len(many.json()) == 3
+    ids = [c["id"] for c in many.json()]
+    assert len(set(ids + [cid])) == 4
+    # the list's results are what each observation gives alone
+    assert many.json()[0]["parts"] == one.json()["parts"]
+    hist = client.get(f"/v1/assemblies/{aid}/corrections", params={"limit": 4}).json()["corrections"]
+    assert [h["id"] for h in hist] == ids[::-1] + [cid]
+    assert client.get(f"/v1/assemblies/{aid}/corrections/nope").status_code == 404
+    assert "no correction" in client.get(f"/v1/assemblies/{aid}/corrections/nope").json()["detail"]
+
+
+def test_readiness_reports_the_database_and_the_pools(client):
+    r = client.get("/ready")
+    assert r.status_code == 200
+    body = r.json()
+    assert body["status"] == "ready" and body["database"]["ok"]
+    assert body["kernel_pool"]["workers"] == 2 and body["correction_pool"]["capacity"] >= 2
+
+
+def test_full_pools_answer_503_with_retry_after(tmp_path, step_files):
+    app = create_app(
+        Settings(
+            data_dir=tmp_path, preload_cranfield=False, kernel_workers=1, kernel_queue=0, correction_workers=1,
+            correction_queue=0, max_pending_jobs=1,
+        )
+    )
+    with TestClient(app) as c:
+        with app.state.kernel.admit():  # the one kernel slot is taken
+            r = c.post("/v1/parts", files=[("files", ("pin.step", step_files["pin"]))])
+            assert r.status_code == 503 and r.headers["retry-after"] == "10" and "busy" in r.json()["detail"]
+            assert c.get("/ready").json()["kernel_pool"] == {"workers": 1, "capacity": 1, "admitted": 1}
+        ids = {p["name"]: p["id"] for p in c.post("/v1/parts", files=[("files", ("pin.step", step_files["pin"])), ("files", ("plate.step", step_files["plate"]))]).json()["parts"]}
+        aid = c.post(
+            "/v1/assemblies",
+            json={"parts": {"plate": ids["plate"], "a": ids["pin"]}, "base": "plate", "sequence": [{"part": "a", "onto": "plate"}]},
+        ).json()["id"]
+        obs = {"poses": {"a": {"position": [-0.03, 0, 0], "orientation": [0, 0, 0, 1]}}}
+        with app.state.corrections.admit():
+            r = c.post(f"/v1/assemblies/{aid}/corrections", json=obs)
+            assert r.status_code == 503 and r.headers["retry-after"] == "2"
+        assert c.post(f"/v1/assemblies/{aid}/corrections", json=obs).status_code == 200
+        from cadloc.service.db import JobRow
+
+        with app.state.store.session.begin() as s:  # one job waiting: the limit
+            s.add(JobRow(id="waiting", status="queued", files="[]", results="[]", errors="[]"))
+        r = c.post("/v1/batches", files=[("files", ("pin.step", step_files["pin"]))])
+        assert r.status_code == 503 and "queued or running" in r.json()["detail"]
+
+
+def test_a_failed_batch_file_is_not_kept(client, step_files):
+    import time
+
+    junk = b"ISO-10303-21;\nHEADER;\nENDSEC;\nDATA;\n#1=FOO();\nENDSEC;\nEND-ISO-10303-21;\n"
+    jid = client.post("/v1/batches", files=[("files", ("junk.step", junk)), ("files", ("pin.step", step_files["pin"]))]).json()["job"]
+    for _ in range(240):
+        job = client.get(f"/v1/jobs/{jid}").json()
+        if job["status"] in ("done", "failed"):
+            break
+        time.sleep(0.25)
+    assert job["status"] == "done" and [e["file"] for e in job["errors"]] == ["junk.step"]
+    sha = job["errors"][0]["sha256"]
+    assert not (client.data_dir / "blobs" / f"{sha}.step").exists()
+    assert (client.data_dir / "blobs" / f"{job['results'][0]['parts'][0]['sha256']}.step").exists()
+    assert any(j["id"] == jid for j in client.get("/v1/jobs", params={"status": "done"}).json()["items"])

@@ -4,6 +4,9 @@ filter snapshots and stored trajectories, indexes for the newest-first lists.
 - Part ids of assembly instances joined the instance path with `/` (`<sha256[:16]>:0/1`); they join it
   with `.` now (`<sha256[:16]>:0.1`), and every stored document that names one is rewritten: the part
   rows and their features, the assemblies' `parts`, the jobs' results.
+- Instance names follow the naming rule: a kernel auto-name (`=>[0:1:1:2]`, `SOLID`, empty) becomes
+  the product's name, and repeats within one file get `_2`, `_3`, ... in file order (the rule of
+  `cad.step_import.unique_names`, copied here as it stood: a migration does not change with the code).
 - Each correction gets a string `public_id`; each robot a `generation`, its measurement count `seq` and
   its clock; each measurement its number `seq` (in the order it was accepted) and time `t`.
 
@@ -12,6 +15,7 @@ Revises: 0001
 """
 
 import json
+import re
 import uuid
 
 import sqlalchemy as sa
@@ -27,6 +31,51 @@ def new_part_id(old: str) -> str:
     """`<hash>:0/1` -> `<hash>:0.1` (the instance path joined with dots); other ids are unchanged."""
     head, sep, path = old.partition(":")
     return f"{head}{sep}{path.replace('/', '.')}" if sep else old
+
+
+AUTO_NAME = re.compile(r"^(=>\[[0-9:]*\]|SOLID|)$")
+
+
+def unique_names(names: list[str]) -> list[str]:
+    """The first of a name keeps it, its repeats get _2, _3, ... (never a name that occurs itself)."""
+    taken, seen, out = set(names), set(), []
+    for name in names:
+        if name not in seen:
+            seen.add(name)
+            out.append(name)
+            continue
+        k = 2
+        while f"{name}_{k}" in taken:
+            k += 1
+        taken.add(f"{name}_{k}")
+        out.append(f"{name}_{k}")
+    return out
+
+
+def _file_order(part_id: str) -> list[int]:
+    """The instance path's indices ('0.10.2' -> [0, 10, 2]; a solid suffix ':1' counts after them)."""
+    path = part_id.partition(":")[2]
+    return [int(x) for x in re.split(r"[.:]", path) if x.isdigit()]
+
+
+def _rename_instances(conn: sa.Connection) -> None:
+    rows = conn.execute(sa.text("SELECT id, sha256, name, product, features FROM parts")).all()
+    by_file: dict[str, list] = {}
+    for r in rows:
+        by_file.setdefault(r.sha256, []).append(r)
+    for group in by_file.values():
+        if len(group) == 1 and not AUTO_NAME.match(group[0].name or ""):
+            continue
+        group.sort(key=lambda r: _file_order(r.id))
+        wanted = unique_names([r.product if AUTO_NAME.match(r.name or "") else r.name for r in group])
+        for r, name in zip(group, wanted, strict=True):
+            if name != r.name:
+                doc = json.loads(r.features)
+                doc["name"] = name
+                conn.execute(
+                    sa.text("UPDATE parts SET name = :n, features = :f WHERE id = :id"),
+                    {"n": name, "f": json.dumps(doc), "id": r.id},
+                )
 
 
 def _rewrite_part_ids(conn: sa.Connection) -> None:
@@ -74,6 +123,7 @@ def upgrade() -> None:
         b.create_index("ix_parts_created", ["created"])
         b.create_index("ix_parts_name", ["name"])
     _rewrite_part_ids(conn)
+    _rename_instances(conn)
     op.create_index("ix_assemblies_created", "assemblies", ["created"])
     op.create_index("ix_jobs_created", "jobs", ["created"])
 
