@@ -4,15 +4,18 @@ middleware (keys and size limits before any body is read), docs served offline."
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.openapi.docs import get_redoc_html
+from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.routing import APIRoute
 from fastapi_offline import FastAPIOffline
 from sqlalchemy import text
@@ -41,6 +44,23 @@ SI units on the wire: metres, radians, seconds; quaternions [x, y, z, w]. Under 
 needs `Authorization: Bearer <key>` once keys exist (GET a read key, anything else a write key).
 Every error is `{"detail": "<one sentence>"}`; 503 with Retry-After means a bounded pool is full.
 The reference is docs/http.md in the repository."""
+
+
+DOCS_STATIC = "/static-offline-docs"  # fastapi-offline's assets (Swagger UI, ReDoc)
+DOCS_CSP = (
+    "default-src 'self'; img-src 'self' data: blob:; style-src 'self' 'unsafe-inline'; "
+    "script-src 'self' 'unsafe-inline' blob:; worker-src 'self' blob:; connect-src 'self'"
+)
+
+
+@functools.cache
+def redoc_bundle() -> bytes:
+    """fastapi-offline's ReDoc bundle, its one remote asset (the sidebar's logo, on its makers' CDN)
+    pointed at the local favicon: the page loads nothing from another host."""
+    import fastapi_offline
+
+    js = (Path(fastapi_offline.__file__).parent / "static" / "redoc.standalone.js").read_bytes()
+    return js.replace(b"https://cdn.redoc.ly/redoc/logo-mini.svg", f"{DOCS_STATIC}/favicon.png".encode())
 
 
 def validation_sentence(errs: list[Any]) -> str:
@@ -142,6 +162,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         kernel.shutdown()
 
     app = FastAPIOffline(
+        redoc_url=None,
+        generate_unique_id_function=lambda route: route.name,  # operationId = the function's name
         title="cadloc",
         version="1",
         summary="CAD-driven assembly localization and robot localization",
@@ -192,6 +214,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if not database["ok"]:
             doc["detail"] = "The database does not answer."
         return JSONResponse(doc, status_code=200 if database["ok"] else 503)
+
+    @app.get("/docs-assets/redoc.standalone.js", include_in_schema=False)
+    async def redoc_js() -> Response:
+        return Response(redoc_bundle(), media_type="text/javascript", headers={"Cache-Control": "max-age=86400"})
+
+    @app.get("/redoc", include_in_schema=False)
+    async def redoc() -> HTMLResponse:
+        page = get_redoc_html(
+            openapi_url="/openapi.json",
+            title="cadloc - ReDoc",
+            redoc_js_url="/docs-assets/redoc.standalone.js",
+            redoc_favicon_url=f"{DOCS_STATIC}/favicon.png",
+            with_google_fonts=False,
+        )
+        page.headers["Content-Security-Policy"] = DOCS_CSP
+        return page
 
     install_handlers(app)
     app.add_middleware(EdgeMiddleware, settings=settings, keys=store.keys)
