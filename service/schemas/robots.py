@@ -256,6 +256,7 @@ class TrajectoryEntry(Response):
     yaw: Finite
     covariance: list[list[Finite]]
     status: Status | None = None
+    gyro_bias: Finite | None = Field(default=None, description="rad/s, the filter's gyro bias estimate")
 
 
 class Trajectory(Response):
