@@ -109,7 +109,9 @@ def install_handlers(app: FastAPI) -> None:
         errs = list(exc.errors())
         if errs and errs[0].get("type") == "json_invalid":
             return _error(422, f"The body is not valid JSON: {errs[0].get('ctx', {}).get('error', 'parse error')}.")
-        items = [{"loc": [p for p in e.get("loc", ()) if isinstance(p, (str, int))], "msg": str(e.get("msg"))} for e in errs]
+        items = [
+            {"loc": [p for p in e.get("loc", ()) if isinstance(p, (str, int))], "msg": str(e.get("msg"))} for e in errs
+        ]
         return _error(422, validation_sentence(errs), errors=items[:50])
 
     async def http_error(request: Request, exc: Exception) -> JSONResponse:
@@ -148,7 +150,9 @@ def install_handlers(app: FastAPI) -> None:
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
     store = Store(settings)
-    kernel = KernelPool(settings.kernel_workers, settings.kernel_queue, settings.extract_timeout, settings.extract_memory_mb)
+    kernel = KernelPool(
+        settings.kernel_workers, settings.kernel_queue, settings.extract_timeout, settings.extract_memory_mb
+    )
     corrections = CorrectionPool(
         settings.url(), settings.correction_workers, settings.correction_queue, settings.correction_nice
     )

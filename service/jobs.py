@@ -56,7 +56,7 @@ class JobRunner:
         if self._dask is None and self.dask_scheduler:
             from distributed import Client
 
-            self._dask = Client(self.dask_scheduler, timeout=30)
+            self._dask = Client(self.dask_scheduler, timeout=30)  # type: ignore[no-untyped-call]  # untyped library
         return self._dask
 
     @property
@@ -115,7 +115,7 @@ class JobRunner:
             r = s.get(JobRow, jid)
             return None if r is None else self._doc(r)
 
-    def list(self, status: str | None, limit: int, after: str | None) -> tuple[list[dict[str, Any]], str | None]:
+    def page(self, status: str | None, limit: int, after: str | None) -> tuple[list[dict[str, Any]], str | None]:
         stmt = select(JobRow)
         if status is not None:
             stmt = stmt.where(JobRow.status == status)
@@ -151,12 +151,17 @@ class JobRunner:
                 except CadError as exc:
                     errors.append({"index": i, "file": f["name"], "sha256": f["sha256"], "detail": str(exc)})
                 except FileNotFoundError:
-                    errors.append({"index": i, "file": f["name"], "sha256": f["sha256"], "detail": "the stored copy is gone"})
+                    errors.append(
+                        {"index": i, "file": f["name"], "sha256": f["sha256"], "detail": "the stored copy is gone"}
+                    )
                 with self.store.session.begin() as s:
                     r = s.get(JobRow, jid)
+                    assert r is not None
                     r.results, r.errors = json.dumps(results), json.dumps(errors)
             with self.store.session.begin() as s:
-                s.get(JobRow, jid).status = "done"
+                r = s.get(JobRow, jid)
+                assert r is not None
+                r.status = "done"
             self._clean(files, errors)
         except Exception:  # a bug: the job says so, the service goes on
             log.exception("job %s failed", jid)

@@ -14,7 +14,6 @@ def default_data_dir() -> Path:
     return Path.home() / ".local" / "share" / "cadloc"
 
 
-
 class Settings(BaseSettings):
     """`database_url` defaults to SQLite in `data_dir`."""
 

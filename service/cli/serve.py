@@ -6,12 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from cadloc.service.settings import Settings
+
 from .common import UsageError
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
-def _keys_exist(settings) -> bool:
+def _keys_exist(settings: Settings) -> bool:
     from cadloc.service.keys import all_keys
     from cadloc.service.storage import Store
 
@@ -23,7 +25,7 @@ def _keys(args: argparse.Namespace) -> int:
     from cadloc.service.settings import Settings
     from cadloc.service.storage import Store
 
-    settings = Settings(**({"data_dir": Path(args.data)} if args.data else {}))
+    settings = Settings(data_dir=Path(args.data)) if args.data else Settings()
     print(create_key(Store(settings), args.scope))
     print("cadloc: the key is shown once; only its hash is stored", file=sys.stderr)
     return 0
@@ -35,10 +37,9 @@ def _serve(args: argparse.Namespace) -> int:
     from cadloc.service.app import create_app
     from cadloc.service.settings import Settings
 
-    kw = {"host": args.host, "port": args.port}
+    settings = Settings(host=args.host, port=args.port)
     if args.data:
-        kw["data_dir"] = Path(args.data)
-    settings = Settings(**kw)
+        settings = Settings(host=args.host, port=args.port, data_dir=Path(args.data))
     if not _keys_exist(settings) and settings.host not in LOOPBACK:
         raise UsageError(
             f"refusing to serve on {settings.host} without API keys: create one with "
@@ -58,7 +59,7 @@ def _serve(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     srv = sub.add_parser("serve", help="run the HTTP service (SQLite in --data, Cranfield preloaded)")
     srv.add_argument("--host", default="127.0.0.1")
     srv.add_argument("--port", type=int, default=8000)

@@ -3,19 +3,23 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 
+from cadloc.cad.model import PartFeatures
 
-def _mm(v) -> str:
+
+def _mm(v: float | None) -> str:
     return "-" if v is None else f"{v * 1e3:9.4f}"
 
 
-def _deg(v) -> str:
+def _deg(v: float | None) -> str:
     return "-" if v is None else f"{np.degrees(v):9.4f}"
 
 
-def experiment_table(res: dict) -> str:
+def experiment_table(res: dict[str, Any]) -> str:
     n = res["runs"]
     lines = [
         f"Cranfield experiment: {n} runs, seed {res['seed']}, method {res['method']}, "
@@ -58,7 +62,7 @@ def experiment_table(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def correction_table(doc: dict) -> str:
+def correction_table(doc: dict[str, Any]) -> str:
     lines = [
         f"{'instance':<20} {'status':<15} {'confidence':>10} {'moved mm':>9} {'turned deg':>10}  free / constraints"
     ]
@@ -74,7 +78,7 @@ def correction_table(doc: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def features_table(parts) -> str:
+def features_table(parts: Iterable[PartFeatures]) -> str:
     """A human-readable summary of PartFeatures (millimetres and degrees, labelled)."""
     lines = []
     for p in parts:
@@ -101,20 +105,24 @@ def features_table(parts) -> str:
                 f"  {h.id:<10} {2e3 * h.radius:8.3f} {1e3 * h.depth:9.3f}  {'yes' if h.through else 'no':<7}  "
                 + ", ".join(mouths)
             )
-        for h in p.polygonal_holes:
+        for ph in p.polygonal_holes:
             lines.append(
-                f"  {h.id:<10} {h.sides}-sided {1e3 * h.width:.2f} x {1e3 * h.height:.2f} mm, "
-                f"corner R{1e3 * h.corner_radius:.2f}, depth {1e3 * h.depth:.2f} mm, "
-                f"{'through' if h.through else 'blind'}"
+                f"  {ph.id:<10} {ph.sides}-sided {1e3 * ph.width:.2f} x {1e3 * ph.height:.2f} mm, "
+                f"corner R{1e3 * ph.corner_radius:.2f}, depth {1e3 * ph.depth:.2f} mm, "
+                f"{'through' if ph.through else 'blind'}"
             )
         for g in p.pegs:
-            size = f"dia {2e3 * g.radius:.2f}" if g.shape == "round" else f"{1e3 * g.width:.2f} x {1e3 * g.height:.2f}"
+            size = (
+                f"dia {2e3 * (g.radius or 0.0):.2f}"
+                if g.shape == "round"
+                else f"{1e3 * (g.width or 0.0):.2f} x {1e3 * (g.height or 0.0):.2f}"
+            )
             lines.append(f"  {g.id:<10} {g.shape} peg {size} mm, length {1e3 * g.length:.2f} mm")
         lines.append("")
     return "\n".join(lines)
 
 
-def trajectory_table(trajectory: list[dict], accepted: int, rejected: int) -> str:
+def trajectory_table(trajectory: list[dict[str, Any]], accepted: int, rejected: int) -> str:
     """About 40 rows of a fused trajectory (m, mm and degrees), then the gate counts."""
     lines = [f"{'t s':>10} {'x m':>10} {'y m':>10} {'yaw deg':>9} {'sd x mm':>8} {'sd y mm':>8} {'sd yaw deg':>10}"]
     step = max(1, len(trajectory) // 40)
@@ -129,7 +137,7 @@ def trajectory_table(trajectory: list[dict], accepted: int, rejected: int) -> st
     return "\n".join(lines) + "\n"
 
 
-def evaluation_table(res: dict, interval: float) -> str:
+def evaluation_table(res: dict[str, Any], interval: float) -> str:
     """ATE, RPE and NEES of a replay against ground truth (mm)."""
     lines = [
         f"ATE {res['ate'] * 1e3:.1f} mm, RPE over {interval:g} s {res['rpe'] * 1e3:.1f} mm, "
@@ -144,7 +152,7 @@ def evaluation_table(res: dict, interval: float) -> str:
     return "\n".join(lines) + "\n"
 
 
-def rf_table(res: dict) -> str:
+def rf_table(res: dict[str, Any]) -> str:
     """The RF experiment: sigma_r / R against its bound, per noise point (degrees and pixels)."""
     lines = [
         f"RF single-receiver method: {res['runs']} runs per point, seed {res['seed']}, 270 x 270 px maps",

@@ -50,7 +50,7 @@ def list_assemblies(
     after: After = None,
     name: Annotated[Name | None, Query(description="exact name (the preloaded one is `cranfield`)")] = None,
 ) -> dict[str, Any]:
-    items, nxt = store.assemblies.list(name, limit, after)
+    items, nxt = store.assemblies.page(name, limit, after)
     return {"items": items, "next": nxt}
 
 

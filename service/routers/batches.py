@@ -46,7 +46,7 @@ def list_jobs(
     after: After = None,
     status: Annotated[Literal["queued", "running", "done", "failed"] | None, Query()] = None,
 ) -> dict[str, Any]:
-    items, nxt = jobs.list(status, limit, after)
+    items, nxt = jobs.page(status, limit, after)
     return {"items": items, "next": nxt}
 
 

@@ -86,7 +86,7 @@ def list_parts(
     name: Annotated[Name | None, Query(description="exact name")] = None,
     sha256: Annotated[str | None, Query(pattern="^[0-9a-fA-F]{64}$", description="the file's SHA-256")] = None,
 ) -> dict[str, Any]:
-    items, nxt = store.parts.list(name, sha256, limit, after)
+    items, nxt = store.parts.page(name, sha256, limit, after)
     return {"items": items, "next": nxt}
 
 

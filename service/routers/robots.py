@@ -55,7 +55,7 @@ def create_robot(config: RobotConfig, store: StoreDep, settings: SettingsDep, re
 
 @router.get("", response_model=RobotList, responses=errors(401, 422), summary="Robots, newest first")
 def list_robots(store: StoreDep, limit: Limit = 100, after: After = None) -> dict[str, Any]:
-    items, nxt = store.robots.list(limit, after)
+    items, nxt = store.robots.page(limit, after)
     return {"items": items, "next": nxt}
 
 

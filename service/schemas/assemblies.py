@@ -158,4 +158,3 @@ class CorrectionRecord(Response):
 
 class CorrectionHistory(Response):
     corrections: list[CorrectionRecord]
-

@@ -17,7 +17,6 @@ from .common import (
     Matrix2,
     Matrix3,
     Matrix6,
-
     NonNegative,
     Quaternion,
     Request,
@@ -36,7 +35,6 @@ WheelRadius = Annotated[float, Field(allow_inf_nan=False, gt=0, le=100.0)]  # m
 WheelBase = Annotated[float, Field(allow_inf_nan=False, gt=0, le=1000.0)]  # m
 Topic = Annotated[str, StringConstraints(min_length=1, max_length=256)]
 Key = Annotated[str, StringConstraints(min_length=1, max_length=128)]
-
 
 
 Gyro = Annotated[list[Rate], Field(min_length=3, max_length=3)]
@@ -88,7 +86,7 @@ class RobotConfig(Request):
     """The contract's RobotConfig; wheel fields are needed only when wheel ticks are fed (v2)."""
 
     id: Id
-    type: Literal["config"] | None = Field(default=None, description='as on the first line of a log; ignored')
+    type: Literal["config"] | None = Field(default=None, description="as on the first line of a log; ignored")
     wheel_radius: WheelRadius | None = None
     wheel_base: WheelBase | None = None
     ticks_per_rev: Annotated[int, Field(ge=1, le=2**31)] | None = None

@@ -55,7 +55,7 @@ class AssemblyStore:
             r = s.scalars(select(AssemblyRow).where(AssemblyRow.name == name).order_by(AssemblyRow.created)).first()
             return None if r is None else {"id": r.id, **json.loads(r.document), "created": r.created}
 
-    def list(self, name: str | None, limit: int, after: str | None) -> tuple[list[dict[str, Any]], str | None]:
+    def page(self, name: str | None, limit: int, after: str | None) -> tuple[list[dict[str, Any]], str | None]:
         stmt = select(AssemblyRow)
         if name is not None:
             stmt = stmt.where(AssemblyRow.name == name)

@@ -94,7 +94,8 @@ class PartStore:
             r = s.get(PartRow, part_id)
             if r is None:
                 raise NotFound(f"There is no part '{part_id}'.")
-            return f'{{"id": {json.dumps(r.id)}, "name": {json.dumps(r.name)}, "sha256": "{r.sha256}", "features": {r.features}}}'
+            head = f'{{"id": {json.dumps(r.id)}, "name": {json.dumps(r.name)}, "sha256": "{r.sha256}"'
+            return f'{head}, "features": {r.features}}}'
 
     def features(self, part_id: str) -> PartFeatures:
         f = self._features.get(part_id)
@@ -110,7 +111,7 @@ class PartStore:
         with self.session() as s:
             return set(s.scalars(select(PartRow.id).where(PartRow.id.in_(sorted(part_ids)))).all())
 
-    def list(
+    def page(
         self, name: str | None, sha256: str | None, limit: int, after: str | None
     ) -> tuple[list[dict[str, Any]], str | None]:
         stmt = select(PartRow).options(defer(PartRow.features))

@@ -158,7 +158,7 @@ class RobotStore:
                 raise NotFound(f"There is no robot '{rid}'.")
             return self._doc(row)
 
-    def list(self, limit: int, after: str | None) -> tuple[list[dict[str, Any]], str | None]:
+    def page(self, limit: int, after: str | None) -> tuple[list[dict[str, Any]], str | None]:
         with self.session() as s:
             rows, nxt = newest_first(s, select(RobotRow), RobotRow.created, RobotRow.id, limit, after)
             return [{k: v for k, v in self._doc(r).items() if k != "config"} for r in rows], nxt
@@ -219,7 +219,9 @@ class RobotStore:
         ts = [float(m["t"]) for m in measurements]
         if any(b < a for a, b in zip(ts, ts[1:], strict=False)):
             k = next(i for i in range(1, len(ts)) if ts[i] < ts[i - 1])
-            raise OutOfOrder(f"the measurements of a batch must be in time order (t = {ts[k]:g} s after {ts[k - 1]:g} s).", k + 1)
+            raise OutOfOrder(
+                f"the measurements of a batch must be in time order (t = {ts[k]:g} s after {ts[k - 1]:g} s).", k + 1
+            )
         limit = self.settings.max_time_jump
         with self._lock(rid):
             try:
@@ -261,7 +263,10 @@ class RobotStore:
                 "accepted": len(measurements),
                 "measurements": live.seq,
                 "pose": live.loc.pose(),
-                "gates": {"accepted": dict(getattr(stats, "accepted", {})), "rejected": dict(getattr(stats, "rejected", {}))},
+                "gates": {
+                    "accepted": dict(getattr(stats, "accepted", {})),
+                    "rejected": dict(getattr(stats, "rejected", {})),
+                },
             }
 
     @staticmethod
@@ -269,7 +274,9 @@ class RobotStore:
         for t, e in entries.items():
             doc = json.dumps(e)
             if old_clock is not None and t <= old_clock:  # the same time as the last stored entry: replaced
-                got = s.scalars(select(TrajectoryRow).where(TrajectoryRow.robot_id == rid, TrajectoryRow.t == t)).first()
+                got = s.scalars(
+                    select(TrajectoryRow).where(TrajectoryRow.robot_id == rid, TrajectoryRow.t == t)
+                ).first()
                 if got is not None:
                     got.document = doc
                     continue

@@ -44,7 +44,16 @@ class Server:
         self.data.mkdir(parents=True, exist_ok=True)
         with open(self.log, "wb") as log:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "cadloc.service.cli", "serve", "--port", str(self.port), "--data", str(self.data)],
+                [
+                    sys.executable,
+                    "-m",
+                    "cadloc.service.cli",
+                    "serve",
+                    "--port",
+                    str(self.port),
+                    "--data",
+                    str(self.data),
+                ],
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 env=self.env,

@@ -275,7 +275,17 @@ def test_migrations_are_applied_at_start(client):
     with engine.connect() as c:
         assert c.execute(sa.text("select version_num from alembic_version")).scalar() == "0002"
         tables = set(sa.inspect(c).get_table_names())
-    assert {"parts", "assemblies", "corrections", "robots", "measurements", "jobs", "api_keys", "trajectory", "robot_snapshots"} <= tables
+    assert {
+        "parts",
+        "assemblies",
+        "corrections",
+        "robots",
+        "measurements",
+        "jobs",
+        "api_keys",
+        "trajectory",
+        "robot_snapshots",
+    } <= tables
 
 
 def test_correction_history_is_kept(client):
@@ -383,8 +393,13 @@ def test_readiness_reports_the_database_and_the_pools(client):
 def test_full_pools_answer_503_with_retry_after(tmp_path, step_files):
     app = create_app(
         Settings(
-            data_dir=tmp_path, preload_cranfield=False, kernel_workers=1, kernel_queue=0, correction_workers=1,
-            correction_queue=0, max_pending_jobs=1,
+            data_dir=tmp_path,
+            preload_cranfield=False,
+            kernel_workers=1,
+            kernel_queue=0,
+            correction_workers=1,
+            correction_queue=0,
+            max_pending_jobs=1,
         )
     )
     with TestClient(app) as c:
@@ -392,10 +407,20 @@ def test_full_pools_answer_503_with_retry_after(tmp_path, step_files):
             r = c.post("/v1/parts", files=[("files", ("pin.step", step_files["pin"]))])
             assert r.status_code == 503 and r.headers["retry-after"] == "10" and "busy" in r.json()["detail"]
             assert c.get("/ready").json()["kernel_pool"] == {"workers": 1, "capacity": 1, "admitted": 1}
-        ids = {p["name"]: p["id"] for p in c.post("/v1/parts", files=[("files", ("pin.step", step_files["pin"])), ("files", ("plate.step", step_files["plate"]))]).json()["parts"]}
+        ids = {
+            p["name"]: p["id"]
+            for p in c.post(
+                "/v1/parts",
+                files=[("files", ("pin.step", step_files["pin"])), ("files", ("plate.step", step_files["plate"]))],
+            ).json()["parts"]
+        }
         aid = c.post(
             "/v1/assemblies",
-            json={"parts": {"plate": ids["plate"], "a": ids["pin"]}, "base": "plate", "sequence": [{"part": "a", "onto": "plate"}]},
+            json={
+                "parts": {"plate": ids["plate"], "a": ids["pin"]},
+                "base": "plate",
+                "sequence": [{"part": "a", "onto": "plate"}],
+            },
         ).json()["id"]
         obs = {"poses": {"a": {"position": [-0.03, 0, 0], "orientation": [0, 0, 0, 1]}}}
         with app.state.corrections.admit():
@@ -414,7 +439,9 @@ def test_a_failed_batch_file_is_not_kept(client, step_files):
     import time
 
     junk = b"ISO-10303-21;\nHEADER;\nENDSEC;\nDATA;\n#1=FOO();\nENDSEC;\nEND-ISO-10303-21;\n"
-    jid = client.post("/v1/batches", files=[("files", ("junk.step", junk)), ("files", ("pin.step", step_files["pin"]))]).json()["job"]
+    jid = client.post(
+        "/v1/batches", files=[("files", ("junk.step", junk)), ("files", ("pin.step", step_files["pin"]))]
+    ).json()["job"]
     for _ in range(240):
         job = client.get(f"/v1/jobs/{jid}").json()
         if job["status"] in ("done", "failed"):

@@ -29,7 +29,10 @@ ROBOT = {"id": "agv", "wheel_radius": 0.05, "wheel_base": 0.4, "ticks_per_rev": 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     with Server(
-        tmp_path_factory.mktemp("edge"), max_json_bytes=1_000_000, max_upload_bytes=2_000_000, max_request_bytes=6_000_000
+        tmp_path_factory.mktemp("edge"),
+        max_json_bytes=1_000_000,
+        max_upload_bytes=2_000_000,
+        max_request_bytes=6_000_000,
     ) as s:
         yield s
 
@@ -82,7 +85,9 @@ def test_the_key_is_checked_before_the_body_is_read(server):
     )
     assert status == 401 and "API key" in json.loads(body)["detail"] and hdrs["www-authenticate"] == "Bearer"
     # chunked JSON without a key, and with a read key on a write endpoint
-    status, _, _ = _raw(server, "POST", "/v1/robots", {"Transfer-Encoding": "chunked", "Content-Type": "application/json"}, b"10\r\n")
+    status, _, _ = _raw(
+        server, "POST", "/v1/robots", {"Transfer-Encoding": "chunked", "Content-Type": "application/json"}, b"10\r\n"
+    )
     assert status == 401
     status, _, body = _raw(server, "POST", "/v1/robots", {**READ, "Content-Length": "999999999"}, b"{")
     assert status == 403 and "only read" in json.loads(body)["detail"]
@@ -90,7 +95,9 @@ def test_the_key_is_checked_before_the_body_is_read(server):
     assert not list((server.data / "blobs" / "staging").iterdir())
 
 
-@pytest.mark.parametrize("ctype", ["application/json", "APPLICATION/JSON", "application/merge-patch+json", "text/plain", None])
+@pytest.mark.parametrize(
+    "ctype", ["application/json", "APPLICATION/JSON", "application/merge-patch+json", "text/plain", None]
+)
 @pytest.mark.parametrize("chunked", [False, True])
 def test_json_limits_hold_for_any_content_type_chunked_or_not(server, ctype, chunked):
     body = json.dumps({"measurements": [IMU] * 20000}).encode()  # about 1.4 MB, over the 1 MB limit
@@ -149,10 +156,21 @@ def _hostile(world) -> list[tuple[str, str, object, int, str]]:
     asm = {"name": "x", "parts": {"plate": world["parts"]["plate"]}, "base": "plate", "sequence": []}
     corr = f"/v1/assemblies/{aid}/corrections"
     meas = "/v1/robots/agv/measurements"
-    cov3 = [[1e-4, 0, 0], [0, 1e-4, 0], [0, 0, 1e-4]]
     return [
-        ("POST", meas, f'{{"measurements": [{{"t": {BIG_INT}, "type": "imu", "gyro": [0,0,0], "accel": [0,0,9.8]}}]}}'.encode(), 422, "line 1: measurements[0].t"),
-        ("POST", meas, f'{{"measurements": [{{"t": 2, "type": "wheel_ticks", "left": {BIG_INT}, "right": 0}}]}}'.encode(), 422, "left"),
+        (
+            "POST",
+            meas,
+            f'{{"measurements": [{{"t": {BIG_INT}, "type": "imu", "gyro": [0,0,0], "accel": [0,0,9.8]}}]}}'.encode(),
+            422,
+            "line 1: measurements[0].t",
+        ),
+        (
+            "POST",
+            meas,
+            f'{{"measurements": [{{"t": 2, "type": "wheel_ticks", "left": {BIG_INT}, "right": 0}}]}}'.encode(),
+            422,
+            "left",
+        ),
         ("POST", meas, f'{{"measurements": [{{"t": {HUGE_INT}, "type": "imu"}}]}}'.encode(), 422, "not valid JSON"),
         ("POST", meas, {"measurements": [{**IMU, "t": "abc"}]}, 422, "t: Input should be a valid number"),
         ("POST", meas, {"measurements": [{**IMU, "t": 1e308}]}, 422, "less than or equal to 10000000000"),
@@ -161,26 +179,93 @@ def _hostile(world) -> list[tuple[str, str, object, int, str]]:
         ("POST", meas, {"measurements": [{**IMU, "t": 0.5}]}, 422, "older"),
         ("POST", meas, {"measurements": [{**IMU, "t": 3.0}, {**IMU, "t": 2.5}]}, 422, "time order"),
         ("POST", meas, {"measurements": [{"t": 2.0, "type": "warp"}]}, 422, "line 1"),
-        ("POST", meas, {"measurements": [{"t": 2.0, "type": "pose_fix", "x": 0, "y": 0, "yaw": 0, "covariance": [[1, 0], [0]]}]}, 422, "covariance"),
-        ("POST", meas, {"measurements": [{"t": 2.0, "type": "pose_fix", "x": 0, "y": 0, "yaw": 0, "covariance": [["a"] * 3] * 3}]}, 422, "covariance"),
-        ("POST", meas, {"measurements": [{"t": 2.0, "type": "pose_fix", "x": 0, "y": 0, "yaw": 0, "covariance": [[1e308] * 3] * 3}]}, 422, "covariance"),
-        ("POST", meas, {"measurements": [{"t": 2.0, "type": "marker", "marker_id": 7, "x": 0, "y": 0, "yaw": 0}]}, 422, "marker"),
+        (
+            "POST",
+            meas,
+            {"measurements": [{"t": 2.0, "type": "pose_fix", "x": 0, "y": 0, "yaw": 0, "covariance": [[1, 0], [0]]}]},
+            422,
+            "covariance",
+        ),
+        (
+            "POST",
+            meas,
+            {"measurements": [{"t": 2.0, "type": "pose_fix", "x": 0, "y": 0, "yaw": 0, "covariance": [["a"] * 3] * 3}]},
+            422,
+            "covariance",
+        ),
+        (
+            "POST",
+            meas,
+            {
+                "measurements": [
+                    {"t": 2.0, "type": "pose_fix", "x": 0, "y": 0, "yaw": 0, "covariance": [[1e308] * 3] * 3}
+                ]
+            },
+            422,
+            "covariance",
+        ),
+        (
+            "POST",
+            meas,
+            {"measurements": [{"t": 2.0, "type": "marker", "marker_id": 7, "x": 0, "y": 0, "yaw": 0}]},
+            422,
+            "marker",
+        ),
         ("POST", meas, {"measurements": []}, 422, "measurements"),
         ("POST", meas, [1, 2], 422, "the body"),
         ("POST", meas, b"{not json", 422, "not valid JSON"),
         ("POST", meas, b"[" * 100_000 + b"]" * 100_000, 422, "JSON"),
-        ("POST", "/v1/robots", {**ROBOT, "id": "b1", "wheel_radius": float("1e400") if False else 1e300}, 422, "wheel_radius"),
-        ("POST", "/v1/robots", f'{{"id": "b2", "wheel_radius": {BIG_INT}, "wheel_base": 0.4, "ticks_per_rev": 10}}'.encode(), 422, "wheel_radius"),
+        (
+            "POST",
+            "/v1/robots",
+            {**ROBOT, "id": "b1", "wheel_radius": 1e300},
+            422,
+            "wheel_radius",
+        ),
+        (
+            "POST",
+            "/v1/robots",
+            f'{{"id": "b2", "wheel_radius": {BIG_INT}, "wheel_base": 0.4, "ticks_per_rev": 10}}'.encode(),
+            422,
+            "wheel_radius",
+        ),
         ("POST", "/v1/robots", {**ROBOT, "id": "a/b"}, 422, "id"),
         ("POST", "/v1/robots", {**ROBOT, "id": "a b"}, 422, "id"),
         ("POST", "/v1/robots", {**ROBOT, "id": "b3", "sensors": "abc"}, 422, "sensors"),
         ("POST", "/v1/robots", {**ROBOT, "id": "b4", "markers": [1, 2]}, 422, "markers"),
         ("POST", "/v1/robots", {**ROBOT, "id": "b5", "initial_covariance": [[1, 2], [3]]}, 422, "initial_covariance"),
-        ("POST", "/v1/robots", {**ROBOT, "id": "b6", "map": {"image": _png_header(12000, 12000), "resolution": 0.05}}, 422, "max_map_pixels"),
-        ("POST", "/v1/robots", {**ROBOT, "id": "b7", "map": {"image": "bm90IGFuIGltYWdl", "resolution": 0.05}}, 422, "PGM or PNG"),
+        (
+            "POST",
+            "/v1/robots",
+            {**ROBOT, "id": "b6", "map": {"image": _png_header(12000, 12000), "resolution": 0.05}},
+            422,
+            "max_map_pixels",
+        ),
+        (
+            "POST",
+            "/v1/robots",
+            {**ROBOT, "id": "b7", "map": {"image": "bm90IGFuIGltYWdl", "resolution": 0.05}},
+            422,
+            "PGM or PNG",
+        ),
         ("POST", "/v1/robots", ROBOT, 409, "exists already"),
-        ("POST", "/v1/rf/localize", f'{{"receiver": [{BIG_INT}, 0], "los_bearing": 0, "paths": [{{"bearing": 1, "delay": 1e-9}}], "reflectors": []}}'.encode(), 422, "receiver"),
-        ("POST", "/v1/rf/localize", {"receiver": [0, 0], "los_bearing": 0, "paths": [], "reflectors": []}, 422, "paths"),
+        (
+            "POST",
+            "/v1/rf/localize",
+            (
+                f'{{"receiver": [{BIG_INT}, 0], "los_bearing": 0, '
+                '"paths": [{"bearing": 1, "delay": 1e-9}], "reflectors": []}'
+            ).encode(),
+            422,
+            "receiver",
+        ),
+        (
+            "POST",
+            "/v1/rf/localize",
+            {"receiver": [0, 0], "los_bearing": 0, "paths": [], "reflectors": []},
+            422,
+            "paths",
+        ),
         ("POST", "/v1/assemblies", {**asm, "base": ["a"]}, 422, "base"),
         ("POST", "/v1/assemblies", {**asm, "gravity": ["a", "b", "c"]}, 422, "gravity"),
         ("POST", "/v1/assemblies", {**asm, "gravity": [1e308, 1e308, 1e308]}, 422, "gravity"),
@@ -191,7 +276,13 @@ def _hostile(world) -> list[tuple[str, str, object, int, str]]:
         ("POST", corr, {"poses": {"a": {"pose": pose, "stamp": "abc"}}}, 422, "stamp"),
         ("POST", corr, {"poses": {"a": {"pose": pose, "covariance": [[1, 2], [3]]}}}, 422, "covariance"),
         ("POST", corr, {"poses": {"a": {"pose": pose, "covariance": [[1e308] * 6] * 6}}}, 422, "covariance"),
-        ("POST", corr, {"poses": {"a": {"position": [float("nan"), 0, 0], "orientation": [0, 0, 0, 1]}}}, 422, "finite"),
+        (
+            "POST",
+            corr,
+            {"poses": {"a": {"position": [float("nan"), 0, 0], "orientation": [0, 0, 0, 1]}}},
+            422,
+            "finite",
+        ),
         ("POST", corr, {"poses": {"a": {"position": [0, 0, 0], "orientation": [0, 0, 0, 2]}}}, 422, "orientation"),
         ("POST", corr, {"poses": {"ghost": pose}}, 422, "ghost"),
         ("POST", corr, [{"poses": {"a": pose}}] * 101, 413, "101 observations"),
@@ -202,9 +293,27 @@ def _hostile(world) -> list[tuple[str, str, object, int, str]]:
         ("GET", "/v1/parts?nmae=x", None, 422, "Unknown query parameter 'nmae'"),
         ("GET", "/v1/robots/ghost/pose", None, 404, "no robot"),
         ("GET", "/v1/robots/agv/trajectory?limit=0", None, 422, "limit"),
-        ("POST", "/v1/parts", b"--x\r\nContent-Disposition: form-data; name=\"files\"; filename=\"e.step\"\r\n\r\n\r\n--x--\r\n", 422, "empty"),
-        ("POST", "/v1/parts", b"--x\r\nContent-Disposition: form-data; name=\"files\"; filename=\"r.step\"\r\n\r\n\x00\xff\x00\r\n--x--\r\n", 422, "not a STEP file"),
-        ("POST", "/v1/parts", b"--x\r\nContent-Disposition: form-data; name=\"other\"\r\n\r\nhello\r\n--x--\r\n", 422, "no 'files'"),
+        (
+            "POST",
+            "/v1/parts",
+            b'--x\r\nContent-Disposition: form-data; name="files"; filename="e.step"\r\n\r\n\r\n--x--\r\n',
+            422,
+            "empty",
+        ),
+        (
+            "POST",
+            "/v1/parts",
+            b'--x\r\nContent-Disposition: form-data; name="files"; filename="r.step"\r\n\r\n\x00\xff\x00\r\n--x--\r\n',
+            422,
+            "not a STEP file",
+        ),
+        (
+            "POST",
+            "/v1/parts",
+            b'--x\r\nContent-Disposition: form-data; name="other"\r\n\r\nhello\r\n--x--\r\n',
+            422,
+            "no 'files'",
+        ),
         ("POST", "/v1/batches", b"no multipart here", 422, "multipart"),
         ("DELETE", "/v1/robots/ghost", None, 404, "no robot"),
     ]
@@ -244,7 +353,7 @@ def test_concurrent_creation_of_one_id_is_one_201_and_one_409(server):
         got: list[int] = []
         barrier = threading.Barrier(2)
 
-        def post():
+        def post(doc=doc, got=got, barrier=barrier):
             barrier.wait()
             got.append(httpx.post(f"{server.url}/v1/robots", json=doc, headers=WRITE, timeout=30).status_code)
 

@@ -33,9 +33,21 @@ def client_package(tmp_path_factory):
         cfg = out / "generator.yaml"
         cfg.write_text("post_hooks: []\nproject_name_override: cadloc_client\npackage_name_override: cadloc_client\n")
         r = subprocess.run(
-            [str(GENERATOR), "generate", "--url", f"{server.url}/openapi.json", "--config", str(cfg), "--meta", "none",
-             "--output-path", str(out / "cadloc_client")],
-            capture_output=True, text=True, timeout=180,
+            [
+                str(GENERATOR),
+                "generate",
+                "--url",
+                f"{server.url}/openapi.json",
+                "--config",
+                str(cfg),
+                "--meta",
+                "none",
+                "--output-path",
+                str(out / "cadloc_client"),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=180,
         )
         assert r.returncode == 0 and "Warning" not in r.stdout + r.stderr, r.stdout + r.stderr
         sys.path.insert(0, str(out))
@@ -59,8 +71,15 @@ def test_the_generated_client_drives_the_whole_service(client_package, tmp_path)
     c = pkg.AuthenticatedClient(base_url=server.url, token=WRITE_KEY, raise_on_unexpected_status=True)
 
     files = [
-        types.File(payload=io.BytesIO(to_step(tmp_path, base_plate(round_holes=[(-30, 0), (30, 0)]), name="plate").read_bytes()), file_name="plate.step"),
-        types.File(payload=io.BytesIO(to_step(tmp_path, collared_pin(), name="pin").read_bytes()), file_name="pin.step"),
+        types.File(
+            payload=io.BytesIO(
+                to_step(tmp_path, base_plate(round_holes=[(-30, 0), (30, 0)]), name="plate").read_bytes()
+            ),
+            file_name="plate.step",
+        ),
+        types.File(
+            payload=io.BytesIO(to_step(tmp_path, collared_pin(), name="pin").read_bytes()), file_name="pin.step"
+        ),
     ]
     from cadloc_client.api.parts import get_part, upload_parts
 
@@ -72,8 +91,12 @@ def test_the_generated_client_drives_the_whole_service(client_package, tmp_path)
 
     from cadloc_client.api.assemblies import create_assembly, create_correction, get_correction
 
-    doc = {"name": "pins", "parts": {"plate": ids["plate"], "a": ids["pin"]}, "base": "plate",
-           "sequence": [{"part": "a", "onto": "plate"}]}
+    doc = {
+        "name": "pins",
+        "parts": {"plate": ids["plate"], "a": ids["pin"]},
+        "base": "plate",
+        "sequence": [{"part": "a", "onto": "plate"}],
+    }
     made = create_assembly.sync_detailed(client=c, body=models.Assembly.from_dict(doc))
     assert made.status_code == 201, made.content
     aid = made.parsed.id
@@ -84,7 +107,9 @@ def test_the_generated_client_drives_the_whole_service(client_package, tmp_path)
     assert np.allclose(a.pose.position, [-0.03, 0, 0], atol=1e-9) and a.status.value in ("corrected", "low_confidence")
     rec = get_correction.sync(aid, corr.id, client=c)
     assert rec.id == corr.id
-    bad = create_assembly.sync_detailed(client=c, body=models.Assembly.from_dict({**doc, "parts": {"plate": "nope", "a": ids["pin"]}}))
+    bad = create_assembly.sync_detailed(
+        client=c, body=models.Assembly.from_dict({**doc, "parts": {"plate": "nope", "a": ids["pin"]}})
+    )
     assert bad.status_code == 422 and isinstance(bad.parsed, models.Error) and "nope" in bad.parsed.detail
     assert asm_api
 
@@ -95,7 +120,9 @@ def test_the_generated_client_drives_the_whole_service(client_package, tmp_path)
     r = create_robot.sync_detailed(client=c, body=models.RobotConfig.from_dict({**cfg, "id": "gen-1"}))
     assert r.status_code == 201, r.content
     for k in range(0, len(log), 250):
-        got = add_measurements.sync_detailed("gen-1", client=c, body=models.MeasurementBatch.from_dict({"measurements": log[k : k + 250]}))
+        got = add_measurements.sync_detailed(
+            "gen-1", client=c, body=models.MeasurementBatch.from_dict({"measurements": log[k : k + 250]})
+        )
         assert got.status_code == 200, got.content
     pose = robot_pose.sync("gen-1", client=c)
     ref = replay(list(enumerate(log, 1)), cfg).pose()

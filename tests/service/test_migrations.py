@@ -30,7 +30,12 @@ def test_part_ids_names_and_robots_are_rewritten(tmp_path):
     url = f"sqlite:///{tmp_path / 'old.sqlite3'}"
     engine = _at_0001(url)
     sha = "ab" * 32
-    old = {f"{sha[:16]}:0/0": "=>[0:1:1:2]", f"{sha[:16]}:0/1": "bolt", f"{sha[:16]}:0/2": "=>[0:1:1:4]", f"{sha[:16]}:0/10": "bolt"}
+    old = {
+        f"{sha[:16]}:0/0": "=>[0:1:1:2]",
+        f"{sha[:16]}:0/1": "bolt",
+        f"{sha[:16]}:0/2": "=>[0:1:1:4]",
+        f"{sha[:16]}:0/10": "bolt",
+    }
     with engine.begin() as c:
         for pid, name in old.items():
             c.execute(
@@ -38,12 +43,19 @@ def test_part_ids_names_and_robots_are_rewritten(tmp_path):
                 {"id": pid, "sha": sha, "name": name, "f": json.dumps({"id": pid, "name": name, "product": "bolt"})},
             )
         doc = {"name": "a", "parts": {"x": f"{sha[:16]}:0/0", "y": f"{sha[:16]}:0/1"}, "base": "x", "sequence": []}
-        c.execute(sa.text("insert into assemblies values ('asm', 'a', :d, '2026-01-01 00:00:00')"), {"d": json.dumps(doc)})
+        c.execute(
+            sa.text("insert into assemblies values ('asm', 'a', :d, '2026-01-01 00:00:00')"), {"d": json.dumps(doc)}
+        )
         results = [{"index": 0, "file": "a.step", "parts": [{"id": f"{sha[:16]}:0/2", "name": "x", "sha256": sha}]}]
-        c.execute(sa.text("insert into jobs values ('j', 'done', '[]', :r, '[]', '2026-01-01 00:00:00')"), {"r": json.dumps(results)})
+        c.execute(
+            sa.text("insert into jobs values ('j', 'done', '[]', :r, '[]', '2026-01-01 00:00:00')"),
+            {"r": json.dumps(results)},
+        )
         c.execute(sa.text("insert into robots values ('r', '{}', '2026-01-01 00:00:00')"))
         for t in (3.0, 1.0, 2.0):
-            c.execute(sa.text("insert into measurements (robot_id, document) values ('r', :d)"), {"d": json.dumps({"t": t})})
+            c.execute(
+                sa.text("insert into measurements (robot_id, document) values ('r', :d)"), {"d": json.dumps({"t": t})}
+            )
         c.execute(sa.text("insert into corrections (assembly_id, request, result) values ('asm', '{}', '{}')"))
     migrate(engine)
     with engine.connect() as c:

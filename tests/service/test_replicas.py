@@ -56,7 +56,9 @@ def test_alternated_batches_give_the_single_process_pose_on_either(replicas):
     batches = [log[k : k + 150] for k in range(0, len(log), 150)]
     for i, batch in enumerate(batches):
         server = (a, b)[i % 2]
-        r = httpx.post(f"{server.url}/v1/robots/alt/measurements", json={"measurements": batch}, headers=WRITE, timeout=60)
+        r = httpx.post(
+            f"{server.url}/v1/robots/alt/measurements", json={"measurements": batch}, headers=WRITE, timeout=60
+        )
         assert r.status_code == 200, r.text
     ref = replay(list(enumerate(log, 1)), cfg).pose()
     for server in (a, b):
@@ -76,9 +78,11 @@ def test_racing_writers_never_interleave_a_history(replicas):
         codes: dict[str, int] = {}
         barrier = threading.Barrier(2)
 
-        def post(server, name, batch=batch):
+        def post(server, name, batch=batch, codes=codes, barrier=barrier):
             barrier.wait()
-            r = httpx.post(f"{server.url}/v1/robots/race/measurements", json={"measurements": batch}, headers=WRITE, timeout=60)
+            r = httpx.post(
+                f"{server.url}/v1/robots/race/measurements", json={"measurements": batch}, headers=WRITE, timeout=60
+            )
             codes[name] = r.status_code
 
         threads = [threading.Thread(target=post, args=(s, n)) for s, n in ((a, "a"), (b, "b"))]

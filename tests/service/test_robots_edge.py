@@ -38,7 +38,9 @@ def _reference(cfg, batches):
 
 
 def _close(a, b, tol=1e-9):
-    return all(abs(a[k] - b[k]) < tol for k in ("x", "y", "yaw")) and np.allclose(a["covariance"], b["covariance"], atol=tol)
+    return all(abs(a[k] - b[k]) < tol for k in ("x", "y", "yaw")) and np.allclose(
+        a["covariance"], b["covariance"], atol=tol
+    )
 
 
 def test_a_batch_the_filter_cannot_use_moves_nothing_then_a_restart_is_right(tmp_path, sim, monkeypatch):
@@ -134,7 +136,9 @@ def test_trajectory_pages_delete_reset_and_clock_jumps(tmp_path, sim):
         c.post("/v1/robots/r3/measurements", json={"measurements": log[:600]})
         items, after = [], None
         while True:
-            page = c.get("/v1/robots/r3/trajectory", params={"limit": 100, **({"after": after} if after else {})}).json()
+            page = c.get(
+                "/v1/robots/r3/trajectory", params={"limit": 100, **({"after": after} if after else {})}
+            ).json()
             items += page["items"]
             after = page["next"]
             if after is None:
@@ -147,7 +151,9 @@ def test_trajectory_pages_delete_reset_and_clock_jumps(tmp_path, sim):
         # a clock that jumps: refused with the limit and the way out named
         late = {**log[600], "t": log[599]["t"] + 60}
         r = c.post("/v1/robots/r3/measurements", json={"measurements": [late]})
-        assert r.status_code == 422 and "5 s limit (max_time_jump)" in r.json()["detail"] and "reset" in r.json()["detail"]
+        assert (
+            r.status_code == 422 and "5 s limit (max_time_jump)" in r.json()["detail"] and "reset" in r.json()["detail"]
+        )
         # reset: the history goes, the robot starts again from its config, and takes the new clock
         r = c.post("/v1/robots/r3/reset")
         assert r.status_code == 200 and r.json()["t"] is None

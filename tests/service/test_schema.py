@@ -11,7 +11,6 @@ import pytest
 
 schemathesis = pytest.importorskip("schemathesis")
 from hypothesis import HealthCheck, settings  # noqa: E402
-
 from schemathesis.specs.openapi.checks import positive_data_acceptance  # noqa: E402
 
 from cadloc.service.app import create_app  # noqa: E402
@@ -46,10 +45,17 @@ def test_no_server_errors_and_conforming_responses(case):
     _check(case)
 
 
-FUZZED = ("/v1/robots", "/v1/robots/{robot_id}/measurements", "/v1/assemblies/{assembly_id}/corrections", "/v1/rf/localize")
+FUZZED = (
+    "/v1/robots",
+    "/v1/robots/{robot_id}/measurements",
+    "/v1/assemblies/{assembly_id}/corrections",
+    "/v1/rf/localize",
+)
 
 
-@schema.include(method="POST", path_regex="|".join(p.replace("{", r"\{").replace("}", r"\}") + "$" for p in FUZZED)).parametrize()
+@schema.include(
+    method="POST", path_regex="|".join(p.replace("{", r"\{").replace("}", r"\}") + "$" for p in FUZZED)
+).parametrize()
 @settings(max_examples=50, deadline=None, suppress_health_check=list(HealthCheck))
 def test_fuzz_robot_and_correction_bodies(case):
     _check(case)

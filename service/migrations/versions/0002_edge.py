@@ -17,6 +17,7 @@ Revises: 0001
 import json
 import re
 import uuid
+from typing import Any
 
 import sqlalchemy as sa
 from alembic import op
@@ -60,7 +61,7 @@ def _file_order(part_id: str) -> list[int]:
 
 def _rename_instances(conn: sa.Connection) -> None:
     rows = conn.execute(sa.text("SELECT id, sha256, name, product, features FROM parts")).all()
-    by_file: dict[str, list] = {}
+    by_file: dict[str, list[Any]] = {}
     for r in rows:
         by_file.setdefault(r.sha256, []).append(r)
     for group in by_file.values():
@@ -129,7 +130,9 @@ def upgrade() -> None:
 
     op.add_column("corrections", sa.Column("public_id", sa.String(36)))
     for (cid,) in conn.execute(sa.text("SELECT id FROM corrections")).all():
-        conn.execute(sa.text("UPDATE corrections SET public_id = :p WHERE id = :id"), {"p": uuid.uuid4().hex, "id": cid})
+        conn.execute(
+            sa.text("UPDATE corrections SET public_id = :p WHERE id = :id"), {"p": uuid.uuid4().hex, "id": cid}
+        )
     op.create_index("ix_corrections_public_id", "corrections", ["public_id"], unique=True)
 
     op.add_column("robots", sa.Column("generation", sa.String(32), server_default=""))
@@ -146,7 +149,9 @@ def upgrade() -> None:
         for n, (mid, document) in enumerate(rows, 1):
             t = float(json.loads(document)["t"])
             clock = t if clock is None else max(clock, t)
-            conn.execute(sa.text("UPDATE measurements SET seq = :s, t = :t WHERE id = :id"), {"s": n, "t": t, "id": mid})
+            conn.execute(
+                sa.text("UPDATE measurements SET seq = :s, t = :t WHERE id = :id"), {"s": n, "t": t, "id": mid}
+            )
         conn.execute(
             sa.text("UPDATE robots SET generation = :g, seq = :s, clock = :c WHERE id = :r"),
             {"g": uuid.uuid4().hex, "s": len(rows), "c": clock, "r": rid},
