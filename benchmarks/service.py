@@ -1,87 +1,122 @@
-"""Corrections per second and latency of the HTTP service on the Cranfield assembly, against the
-same correction called in-process.
+"""The HTTP service under load, against the same work in-process, on loopback.
 
-The real server (`cadloc serve` on a free loopback port, its own data directory, Cranfield preloaded)
-takes POST /v1/assemblies/{id}/corrections from 16 concurrent clients for a bounded time; the
-observations are the experiment's draws. The in-process baseline runs `correct` on the same draws in
-this process. The ratio (service rate / in-process rate) is the service's overhead, and its absolute
-targets are 300 corrections/s on 2 cores with p99 under 50 ms.
+Parts (each a real `cadloc serve` on a free port with its own data directory):
 
-    .venv/bin/python benchmarks/service.py [--clients 16] [--seconds 20]
+- corrections: 16 closed-loop clients post Cranfield corrections (the experiment's draws) for a bounded
+  time while a probe asks /health 20 times a second; corrections/s, their p50/p99, and /health p50/p99.
+  The in-process baseline runs `correct` on the same draws in this process.
+- upload: the server's memory before and after a 1 GB multipart upload without a key (refused before
+  its body is read).
+- restart: the time of the first pose after a restart with 10k, 50k and 150k stored measurements (from
+  the newest snapshot and the tail), against a replay of all of them (snapshots ignored).
+- robots: measurements/s of one robot fed alone, and of each of two robots fed at once.
+
+    .venv/bin/python benchmarks/service.py [--clients 16] [--seconds 20] [--parts corrections,upload,restart,robots]
+
+The last line is the contract's JSON object for the corrections (ratio: service rate / in-process rate).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 import subprocess
 import sys
 import tempfile
 import threading
 import time
+from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
 
-from cadloc.alignment.correction import correct
-from cadloc.alignment.experiment import cranfield_assembly_doc, draw_observations
-from cadloc.cad.cranfield import cranfield_features, cranfield_layout
+from cadloc.service.keys import key_hash
+
+KEY = "cl_bench_write_key"
+AUTH = {"Authorization": f"Bearer {KEY}"}
 
 
 def _port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+        return int(s.getsockname()[1])
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--clients", type=int, default=16)
-    ap.add_argument("--seconds", type=float, default=20.0)
-    args = ap.parse_args()
+class Server:
+    def __init__(self, data: str, preload: bool = False, **env: Any) -> None:
+        self.port = _port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        e = {
+            **os.environ,
+            "CADLOC_PRELOAD_CRANFIELD": str(preload).lower(),
+            "CADLOC_API_KEYS": f"write:{key_hash(KEY)}",
+        }
+        e.update({f"CADLOC_{k.upper()}": str(v) for k, v in env.items()})
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "cadloc.service.cli", "serve", "--port", str(self.port), "--data", data],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=e,
+        )
+        for _ in range(1200):
+            try:
+                if httpx.get(f"{self.url}/health", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            if self.proc.poll() is not None:
+                raise RuntimeError("the server stopped")
+            time.sleep(0.25)
+        raise RuntimeError("the server did not come up")
+
+    def rss_mb(self) -> float:
+        with open(f"/proc/{self.proc.pid}/status") as fh:
+            return next(int(line.split()[1]) / 1024 for line in fh if line.startswith("VmRSS:"))
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(timeout=60)
+
+
+def pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(np.array(xs) * 1e3, q)) if xs else float("nan")
+
+
+def corrections(clients: int, seconds: float) -> dict[str, float]:
+    from cadloc.alignment.correction import correct
+    from cadloc.alignment.experiment import cranfield_assembly_doc, draw_observations
+    from cadloc.cad.cranfield import cranfield_features, cranfield_layout
+
     instances, sequence = cranfield_layout()
     draws = draw_observations(instances, "plate_bottom", "table1", 7, 64)
     bodies = [{"poses": {n: o.pose.to_dict() for n, o in d.items()}} for d in draws]
-
-    # in-process baseline
     features = cranfield_features()
     asm = cranfield_assembly_doc(instances, sequence)
     correct(asm, features, draws[0])
     t0, n = time.perf_counter(), 0
-    while time.perf_counter() - t0 < min(args.seconds, 10.0):
+    while time.perf_counter() - t0 < min(seconds, 10.0):
         correct(asm, features, draws[n % len(draws)])
         n += 1
     inproc = n / (time.perf_counter() - t0)
 
-    port = _port()
-    data = tempfile.mkdtemp(prefix="cadloc-bench-")
-    server = subprocess.Popen(
-        [sys.executable, "-m", "cadloc.service.cli", "serve", "--port", str(port), "--data", data],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    base = f"http://127.0.0.1:{port}"
+    server = Server(tempfile.mkdtemp(prefix="cadloc-bench-"), preload=True)
     try:
-        for _ in range(600):
-            try:
-                if httpx.get(f"{base}/health", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.5)
-        from sqlite3 import connect
-
-        aid = (
-            connect(f"{data}/cadloc.sqlite3").execute("select id from assemblies where name='cranfield'").fetchone()[0]
-        )
-        url = f"{base}/v1/assemblies/{aid}/corrections"
+        aid = httpx.get(f"{server.url}/v1/assemblies", params={"name": "cranfield"}, headers=AUTH).json()["items"][0][
+            "id"
+        ]
+        url = f"{server.url}/v1/assemblies/{aid}/corrections"
+        httpx.post(url, json=bodies[0], headers=AUTH, timeout=120)  # the workers read the assembly once
         latencies: list[float] = []
+        health: list[float] = []
         errors = [0]
-        stop = time.perf_counter() + args.seconds
+        stop = time.perf_counter() + seconds
         lock = threading.Lock()
 
         def client(k: int) -> None:
-            with httpx.Client(timeout=60) as c:
+            with httpx.Client(timeout=300, headers=AUTH) as c:
                 i = k
                 while time.perf_counter() < stop:
                     t = time.perf_counter()
@@ -92,37 +127,187 @@ def main() -> None:
                             latencies.append(dt)
                         else:
                             errors[0] += 1
-                    i += args.clients
+                    i += clients
+
+        def probe() -> None:
+            with httpx.Client(timeout=30) as c:
+                time.sleep(1.0)  # let the clients start
+                while time.perf_counter() < stop:
+                    t = time.perf_counter()
+                    c.get(f"{server.url}/health")
+                    health.append(time.perf_counter() - t)
+                    time.sleep(0.05)
 
         start = time.perf_counter()
-        threads = [threading.Thread(target=client, args=(k,)) for k in range(args.clients)]
+        threads = [threading.Thread(target=client, args=(k,)) for k in range(clients)]
+        threads.append(threading.Thread(target=probe))
         for t in threads:
             t.start()
         for t in threads:
             t.join()
         elapsed = time.perf_counter() - start
     finally:
-        server.terminate()
-        server.wait(timeout=30)
+        server.stop()
     rate = len(latencies) / elapsed
-    lat = np.array(latencies) * 1e3
-    print(f"Cranfield corrections, {args.clients} clients for {args.seconds:g} s on loopback")
+    print(f"Cranfield corrections, {clients} closed-loop clients for {seconds:g} s on loopback")
     print(
-        f"  service     {rate:8.2f} corrections/s   p50 {np.percentile(lat, 50):8.1f} ms   "
-        f"p99 {np.percentile(lat, 99):8.1f} ms   errors {errors[0]}"
+        f"  service     {rate:8.2f} corrections/s   p50 {pct(latencies, 50):9.1f} ms   p99 {pct(latencies, 99):9.1f} ms"
+        f"   errors {errors[0]}"
     )
     print(f"  in-process  {inproc:8.2f} corrections/s (one thread)")
-    print(f"  ratio service / in-process {rate / inproc:.2f}; absolute targets: 300 corrections/s, p99 < 50 ms")
+    print(
+        f"  /health under that load: p50 {pct(health, 50):.1f} ms, p99 {pct(health, 99):.1f} ms ({len(health)} probes)"
+    )
+    return {"rate": rate, "inproc": inproc, "health_p50": pct(health, 50), "health_p99": pct(health, 99)}
+
+
+def upload() -> None:
+    server = Server(tempfile.mkdtemp(prefix="cadloc-bench-"))
+    try:
+        before = server.rss_mb()
+        sent = [0]
+
+        head = b'--b\r\nContent-Disposition: form-data; name="files"; filename="big.step"\r\n\r\n'
+        tail = b"\r\n--b--\r\n"
+
+        def body():
+            yield head
+            chunk = b"x" * (1 << 20)
+            for _ in range(1024):
+                sent[0] += len(chunk)
+                yield chunk
+            yield tail
+
+        t = time.perf_counter()
+        try:
+            r = httpx.post(
+                f"{server.url}/v1/parts",
+                content=body(),
+                headers={
+                    "Content-Type": "multipart/form-data; boundary=b",
+                    "Content-Length": str((1 << 30) + len(head) + len(tail)),
+                },
+                timeout=120,
+            )
+            status = str(r.status_code)
+        except httpx.HTTPError as exc:
+            status = f"closed ({type(exc).__name__})"
+        dt = time.perf_counter() - t
+        time.sleep(0.5)
+        after = server.rss_mb()
+    finally:
+        server.stop()
+    print("A 1 GB multipart upload without a key")
+    print(f"  answer {status} after {dt * 1e3:.0f} ms; the client had written {sent[0] / 2**20:.0f} MiB")
+    print(f"  server memory: {before:.0f} MB before, {after:.0f} MB after")
+
+
+def restart(sizes: list[int]) -> None:
+    from cadloc.robot.simulate import SimConfig, simulate
+    from cadloc.service.settings import Settings
+    from cadloc.service.storage import Store
+    from cadloc.service.storage import robots as robot_store
+
+    print("First pose after a restart, against stored measurements")
+    print(f"  {'stored':>8} {'from snapshot':>14} {'full replay':>12}")
+    config, log, _ = simulate(1, SimConfig(duration=700))  # about 150k measurements at 100+20+2 Hz
+    cfg = {k: v for k, v in config.items() if k != "type"}
+    for n in sizes:
+        data = tempfile.mkdtemp(prefix="cadloc-bench-")
+        store = Store(Settings(data_dir=Path(data), preload_cranfield=False))
+        store.robots.create({**cfg, "id": "r"})
+        for k in range(0, n, 5000):
+            store.robots.add_measurements("r", log[k : min(k + 5000, n)])
+        store.engine.dispose()
+        times = {}
+        for mode in ("snapshot", "replay"):
+            if mode == "replay":  # other code's snapshot is ignored: everything is replayed
+                from sqlalchemy import create_engine, text
+
+                e = create_engine(f"sqlite:///{data}/cadloc.sqlite3")
+                with e.begin() as c:
+                    c.execute(text("update robot_snapshots set code_version = 'other'"))
+                e.dispose()
+            server = Server(data)
+            try:
+                t = time.perf_counter()
+                r = httpx.get(f"{server.url}/v1/robots/r/pose", headers=AUTH, timeout=600)
+                times[mode] = time.perf_counter() - t
+                assert r.status_code == 200, r.text
+            finally:
+                server.stop()
+        print(f"  {n:>8} {times['snapshot'] * 1e3:11.0f} ms {times['replay'] * 1e3:9.0f} ms")
+    del robot_store
+
+
+def robots(seconds: float) -> None:
+    from cadloc.robot.simulate import SimConfig, simulate
+
+    config, log, _ = simulate(4, SimConfig(duration=400))
+    cfg = {k: v for k, v in config.items() if k != "type"}
+    batches = [log[k : k + 100] for k in range(0, len(log), 100)]
+    server = Server(tempfile.mkdtemp(prefix="cadloc-bench-"))
+
+    def feed(rid: str, out: dict[str, float]) -> None:
+        with httpx.Client(base_url=server.url, headers=AUTH, timeout=120) as c:
+            c.post("/v1/robots", json={**cfg, "id": rid})
+            n, t0 = 0, time.perf_counter()
+            for b in batches:
+                if time.perf_counter() - t0 > seconds:
+                    break
+                r = c.post(f"/v1/robots/{rid}/measurements", json={"measurements": b})
+                assert r.status_code == 200, r.text
+                n += len(b)
+            out[rid] = n / (time.perf_counter() - t0)
+
+    try:
+        alone: dict[str, float] = {}
+        feed("alone", alone)
+        both: dict[str, float] = {}
+        threads = [threading.Thread(target=feed, args=(rid, both)) for rid in ("a", "b")]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        server.stop()
+    print(f"Robots fed over HTTP, batches of 100, {seconds:g} s each")
+    print(f"  one robot alone:      {alone['alone']:8.0f} measurements/s")
+    print(
+        f"  two robots at once:   {both['a']:8.0f} and {both['b']:.0f} measurements/s (sum {both['a'] + both['b']:.0f})"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--clients", type=int, default=16)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--parts", default="corrections,upload,restart,robots")
+    ap.add_argument("--sizes", default="10000,50000,150000")
+    args = ap.parse_args()
+    parts = set(args.parts.split(","))
+    print(f"load average before: {os.getloadavg()[0]:.2f}")
+    if "upload" in parts:
+        upload()
+    if "restart" in parts:
+        restart([int(x) for x in args.sizes.split(",")])
+    if "robots" in parts:
+        robots(min(args.seconds, 15.0))
+    got = corrections(args.clients, args.seconds) if "corrections" in parts else None
+    if got is None:
+        return
     print(
         json.dumps(
             {
                 "benchmark": "service",
-                "ours": rate,
-                "baseline": inproc,
+                "ours": got["rate"],
+                "baseline": got["inproc"],
                 "baseline_name": "the same correction in-process, one thread",
                 "unit": "corrections/s",
-                "ratio": rate / inproc,
+                "ratio": got["rate"] / got["inproc"],
                 "target": 1.0,
+                "health_p50_ms": got["health_p50"],
+                "health_p99_ms": got["health_p99"],
             }
         )
     )

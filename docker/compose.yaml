@@ -1,5 +1,6 @@
-# The service on PostgreSQL, with a Dask scheduler and worker for batch jobs (CADLOC_DASK_SCHEDULER is
-# read by the service once Dask scale-out lands; the local pool is used until then).
+# The service on PostgreSQL, with a Dask scheduler and worker for batch jobs (CADLOC_DASK_SCHEDULER).
+# Replicas of `cadloc` may share the database (robots agree through row locks): put a load balancer in
+# front of `docker compose up --scale cadloc=N` with the ports mapping removed.
 services:
   db:
     image: postgres:15

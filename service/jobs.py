@@ -86,7 +86,7 @@ class JobRunner:
         """A job over (file name, sha256) pairs whose bytes are in the blob store."""
         entries = [{"name": name, "sha256": sha} for name, sha in files]
         jid = str(uuid.uuid4())
-        with self.store.session.begin() as s:
+        with self.store.write_session.begin() as s:
             s.add(JobRow(id=jid, status="queued", files=json.dumps(entries), results="[]", errors="[]"))
         self.pool.submit(self._run, jid)
         return jid
@@ -127,7 +127,7 @@ class JobRunner:
 
     def _run(self, jid: str) -> None:
         try:
-            with self.store.session.begin() as s:
+            with self.store.write_session.begin() as s:
                 r = s.get(JobRow, jid)
                 if r is None:
                     return
@@ -154,18 +154,18 @@ class JobRunner:
                     errors.append(
                         {"index": i, "file": f["name"], "sha256": f["sha256"], "detail": "the stored copy is gone"}
                     )
-                with self.store.session.begin() as s:
+                with self.store.write_session.begin() as s:
                     r = s.get(JobRow, jid)
                     assert r is not None
                     r.results, r.errors = json.dumps(results), json.dumps(errors)
-            with self.store.session.begin() as s:
+            with self.store.write_session.begin() as s:
                 r = s.get(JobRow, jid)
                 assert r is not None
                 r.status = "done"
             self._clean(files, errors)
         except Exception:  # a bug: the job says so, the service goes on
             log.exception("job %s failed", jid)
-            with self.store.session.begin() as s:
+            with self.store.write_session.begin() as s:
                 r = s.get(JobRow, jid)
                 if r is not None:
                     r.status = "failed"

@@ -49,8 +49,9 @@ def provisioned(spec: str) -> list[tuple[str, str]]:
 class KeyRing:
     """The stored and provisioned keys, read from the database at most once a CACHE_SECONDS."""
 
-    def __init__(self, session: Sessions, spec: str) -> None:
+    def __init__(self, session: Sessions, spec: str, writes: Sessions | None = None) -> None:
         self.session = session
+        self.writes = writes or session
         self.provisioned = provisioned(spec)
         self._keys: list[tuple[str, str]] = []
         self._read_at = -1e18
@@ -61,7 +62,7 @@ class KeyRing:
         if scope not in SCOPES:
             raise ValueError(f"scope must be one of {', '.join(SCOPES)}")
         key = new_key()
-        with self.session.begin() as s:
+        with self.writes.begin() as s:
             s.add(ApiKeyRow(hash=key_hash(key), scope=scope))
         self._read_at = -1e18
         return key

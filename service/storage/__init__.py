@@ -31,10 +31,10 @@ class Store:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         self.engine, self.session, self.write_session = make_sessionmaker(settings.url())
         self.blobs = BlobStore(settings.data_dir / "blobs")
-        self.parts = PartStore(settings, self.session, self.blobs)
-        self.assemblies = AssemblyStore(settings, self.session, self.parts)
+        self.parts = PartStore(settings, self.session, self.blobs, self.write_session)
+        self.assemblies = AssemblyStore(settings, self.session, self.parts, self.write_session)
         self.robots = RobotStore(settings, self.session, self.write_session)
-        self.keys = KeyRing(self.session, settings.api_keys)
+        self.keys = KeyRing(self.session, settings.api_keys, self.write_session)
 
     def preload_cranfield(self, extract: Callable[[bytes, str], list[PartFeatures]]) -> dict[str, Any]:
         """The Cranfield benchmark assembly `cranfield`, stored once (its parts from generated STEP)."""

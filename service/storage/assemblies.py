@@ -21,9 +21,10 @@ from .parts import PartStore
 
 
 class AssemblyStore:
-    def __init__(self, settings: Settings, session: Sessions, parts: PartStore) -> None:
+    def __init__(self, settings: Settings, session: Sessions, parts: PartStore, writes: Sessions) -> None:
         self.settings = settings
         self.session = session
+        self.writes = writes  # BEGIN IMMEDIATE on SQLite: concurrent writers wait instead of failing
         self.parts = parts
 
     def create(self, doc: dict[str, Any]) -> dict[str, Any]:
@@ -38,7 +39,7 @@ class AssemblyStore:
                 raise UnknownPart(f"Instance '{inst}' names part '{ref}', which has not been uploaded.")
         aid = str(uuid.uuid4())
         stored = asm.to_dict()
-        with self.session.begin() as s:
+        with self.writes.begin() as s:
             row = AssemblyRow(id=aid, name=asm.name[:256], document=json.dumps(stored))
             s.add(row)
         return {"id": aid, **stored, "created": row.created}
@@ -78,7 +79,7 @@ class AssemblyStore:
     def record(self, aid: str, requests: list[dict[str, Any]], results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         """Store each (request, result) pair; the results come back with their correction ids."""
         out = []
-        with self.session.begin() as s:
+        with self.writes.begin() as s:
             for req, res in zip(requests, results, strict=True):
                 cid = uuid.uuid4().hex
                 s.add(CorrectionRow(public_id=cid, assembly_id=aid, request=json.dumps(req), result=json.dumps(res)))

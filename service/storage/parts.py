@@ -26,9 +26,10 @@ MAX_CACHED_FEATURES = 256
 
 
 class PartStore:
-    def __init__(self, settings: Settings, session: Sessions, blobs: BlobStore) -> None:
+    def __init__(self, settings: Settings, session: Sessions, blobs: BlobStore, writes: Sessions) -> None:
         self.settings = settings
         self.session = session
+        self.writes = writes  # BEGIN IMMEDIATE on SQLite: concurrent writers wait instead of failing
         self.blobs = blobs
         self._features: OrderedDict[str, PartFeatures] = OrderedDict()
 
@@ -52,7 +53,7 @@ class PartStore:
     def store(self, parts: list[PartFeatures], sha: str, filename: str) -> list[dict[str, Any]]:
         """Keep extracted parts (a concurrent upload of the same bytes may have stored them first)."""
         try:
-            with self.session.begin() as s:
+            with self.writes.begin() as s:
                 for p in parts:
                     if s.get(PartRow, p.id) is None:
                         s.add(

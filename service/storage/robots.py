@@ -142,7 +142,7 @@ class RobotStore:
         new_localizer(doc)  # the domain's checks, and a filter it can build
         rid = doc["id"]
         try:
-            with self.session.begin() as s:
+            with self.write_session.begin() as s:
                 if s.get(RobotRow, rid) is not None:
                     raise Conflict(f"A robot '{rid}' exists already.")
                 row = RobotRow(id=rid, config=json.dumps(doc), generation=uuid.uuid4().hex, seq=0, clock=None)

@@ -37,9 +37,13 @@ def test_cadloc_serve_answers_over_http(tmp_path):
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/docs", timeout=5) as r:
             assert b"swagger" in r.read().lower()
         assert (tmp_path / "cadloc.sqlite3").exists()
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/v1/assemblies?name=cranfield", timeout=5) as r:
+            aid = json.load(r)["items"][0]["id"]
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+    # the preloaded assembly's id is printed at start
+    assert f"preloaded assembly 'cranfield': id {aid}" in proc.stdout.read().decode()
 
 
 def test_keys_create_and_serve_refuses_an_open_public_bind(tmp_path):
