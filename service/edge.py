@@ -68,7 +68,10 @@ class EdgeMiddleware:
             refusal = await run_in_threadpool(self.keys.check, headers.get("authorization"), need)
             if refusal is not None:
                 status, detail = refusal
-                await send_error(send, status, detail, {"WWW-Authenticate": "Bearer"} if status == 401 else None)
+                extra = {"WWW-Authenticate": "Bearer"} if status == 401 else {}
+                if _big_body(headers):  # do not drain what was refused: close once answered
+                    extra["Connection"] = "close"
+                await send_error(send, status, detail, extra)
                 return
         multipart = scope["path"] in UPLOAD_PATHS and headers.get("content-type", "").strip().lower().startswith(
             "multipart/"
@@ -101,6 +104,11 @@ class EdgeMiddleware:
             if not message.get("more_body", False):
                 break
         await self.app(scope, replay(bytes(body), receive), send)
+
+
+def _big_body(headers: dict[str, str]) -> bool:
+    length = headers.get("content-length", "0").strip()
+    return "transfer-encoding" in headers or not length.isdigit() or int(length) > 65536
 
 
 def counting(receive: Receive, limit: int) -> Receive:

@@ -13,9 +13,11 @@ import hmac
 import secrets
 import threading
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import Annotated, Any
 
-from fastapi.security import HTTPBearer
+from fastapi import Depends
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
 
 from .db import ApiKeyRow, Sessions
@@ -94,6 +96,18 @@ class KeyRing:
         if scope == "write" and found != "write":
             return 403, "This API key may only read; this endpoint writes."
         return None
+
+
+def require(scope: str) -> Callable[..., None]:
+    """A route dependency naming the scope a route needs: it documents the Bearer scheme in OpenAPI;
+    the check itself (GET/HEAD read, anything else write) is the edge middleware's, before the body."""
+    if scope not in SCOPES:
+        raise ValueError(f"scope must be one of {', '.join(SCOPES)}")
+
+    def documented(credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]) -> None:
+        return None
+
+    return documented
 
 
 def create_key(store: Any, scope: str) -> str:

@@ -244,6 +244,7 @@ class RobotStore:
                         if live.loc.trajectory:
                             e = live.loc.trajectory[-1]
                             entries[float(e["t"])] = e
+                    _trim(live.loc)
                     seq0 = row.seq
                     s.add_all(
                         MeasurementRow(robot_id=rid, seq=seq0 + k, t=ts[k - 1], document=json.dumps(m))
@@ -257,7 +258,6 @@ class RobotStore:
             except BaseException:
                 self._live.pop(rid, None)  # rebuilt from what is stored, at the next use
                 raise
-            _trim(live.loc)
             stats = getattr(live.loc.ekf, "stats", None)
             return {
                 "accepted": len(measurements),
