@@ -73,6 +73,17 @@ def test_a_batch_the_filter_cannot_use_moves_nothing_then_a_restart_is_right(tmp
         r = c.post("/v1/robots/r1/measurements", json={"measurements": poisoned})
         assert r.status_code == 422 and r.json()["detail"].startswith("line 3: the filter could not use"), r.text
         monkeypatch.undo()
+        # the poisoning batches of the issue: a tick count of 400 digits; a gyro of 1e308 then wheel readings
+        t0 = log[399]["t"]
+        ticks = f'{{"measurements": [{{"t": {t0 + 0.01}, "type": "wheel_ticks", "left": 1{"0" * 400}, "right": 0}}]}}'
+        r = c.post("/v1/robots/r1/measurements", content=ticks, headers={"content-type": "application/json"})
+        assert r.status_code == 422 and "line 1" in r.json()["detail"], r.text
+        gyro = [
+            {"t": t0 + 0.01, "type": "imu", "gyro": [0, 0, 1e308], "accel": [0, 0, 9.8]},
+            {"t": t0 + 0.02, "type": "wheel_ticks", "left": 10, "right": 12},
+        ]
+        r = c.post("/v1/robots/r1/measurements", json={"measurements": gyro})
+        assert r.status_code == 422 and "gyro" in r.json()["detail"], r.text
         assert c.get("/v1/robots/r1").json()["measurements"] == 400
         assert c.get("/v1/robots/r1/pose").json() == before
         assert c.get("/v1/robots/r1/trajectory").json()["items"] == traj_before
