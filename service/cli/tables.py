@@ -168,7 +168,7 @@ def rf_table(res: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def robot_replay_table(trajectory: list[dict], gates: dict, events: list[dict]) -> str:
+def robot_replay_table(trajectory: list[dict[str, Any]], gates: dict[str, Any], events: list[dict[str, Any]]) -> str:
     """About 40 rows of a fused trajectory with its status (m, mm and degrees), the status changes with
     their times and reasons, then the gate counts per source."""
     lines = [

@@ -60,17 +60,8 @@ class FilterFailure(InvalidMeasurement):
 
 
 def new_localizer(config_doc: dict[str, Any]) -> Localizer:
-    config = parse_config(config_doc)
-    try:
-        return Localizer(config, trajectory_limit=TRAJECTORY_LIMIT)  # type: ignore[call-arg, unused-ignore]
-    except TypeError:  # robot/ before trajectory_limit: trimmed by _trim
-        return Localizer(config)
-
-
-def _trim(loc: Localizer) -> None:
-    traj = loc.trajectory
-    if isinstance(traj, list) and len(traj) > TRAJECTORY_LIMIT:
-        del traj[:-TRAJECTORY_LIMIT]
+    """A filter for this RobotConfig, keeping the newest TRAJECTORY_LIMIT entries in memory."""
+    return Localizer(parse_config(config_doc), trajectory_limit=TRAJECTORY_LIMIT)
 
 
 def _finite_pose(pose: dict[str, Any]) -> bool:
@@ -193,7 +184,6 @@ class RobotStore:
                     log.warning("robot %s: replaying measurement %d: %s", row.id, seq, exc.detail)
                 live.seq = seq
             live.seq = row.seq
-            _trim(live.loc)
         self._live[row.id] = live
         return live
 
@@ -244,7 +234,6 @@ class RobotStore:
                         if live.loc.trajectory:
                             e = live.loc.trajectory[-1]
                             entries[float(e["t"])] = e
-                    _trim(live.loc)
                     seq0 = row.seq
                     s.add_all(
                         MeasurementRow(robot_id=rid, seq=seq0 + k, t=ts[k - 1], document=json.dumps(m))
