@@ -6,11 +6,12 @@ from __future__ import annotations
 import threading
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Path, Query, Request, Response
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.responses import FileResponse
 
 from cadloc.cad.model import PartFeatures
 
+from ..deps import edge
 from ..experiments import (
     JOB_ID_PATTERN,
     ExperimentJob,
@@ -21,13 +22,11 @@ from ..experiments import (
     QueueFull,
     TooLargeExperiment,
 )
-from ..keys import require
-from ..storage import NotFound, Store
+from ..schemas.common import errors
+from ..storage import Busy, Conflict, NotFound, Store, TooLarge
 
-router = APIRouter(prefix="/v1/experiments", tags=["experiments"])
+router = APIRouter(prefix="/v1/experiments", tags=["experiments"], dependencies=[Depends(edge)])
 _CREATE = threading.Lock()
-
-ERROR = {"content": {"application/json": {"example": {"detail": "One sentence saying what is wrong."}}}}
 BINARY = {"schema": {"type": "string", "format": "binary"}}
 
 
@@ -77,26 +76,18 @@ JobId = Annotated[str, Path(pattern=JOB_ID_PATTERN, description="an experiment j
     "",
     status_code=202,
     response_model=ExperimentJob,
-    dependencies=[Depends(require("write"))],
     summary="Run a bounded Cranfield experiment as a job (runs x parts under a limit)",
-    responses={
-        401: ERROR,
-        403: ERROR,
-        409: ERROR,
-        413: ERROR,
-        422: ERROR,
-        429: {**ERROR, "headers": {"Retry-After": {"schema": {"type": "integer"}}}},
-    },
+    responses=errors(401, 403, 409, 413, 422, 503),
 )
 def create_experiment(body: ExperimentRequest, response: Response, runner: Runner) -> ExperimentJob:
     try:
         job = runner.submit(body)
     except TooLargeExperiment as exc:
-        raise HTTPException(413, exc.detail) from None
+        raise TooLarge(exc.detail) from None
     except QueueFull as exc:
-        raise HTTPException(429, exc.detail, headers={"Retry-After": "30"}) from None
+        raise Busy(exc.detail, retry_after=30) from None
     except NotAvailable as exc:
-        raise HTTPException(409, exc.detail) from None
+        raise Conflict(exc.detail) from None
     response.headers["Location"] = f"/v1/experiments/{job.id}"
     return job
 
@@ -104,9 +95,8 @@ def create_experiment(body: ExperimentRequest, response: Response, runner: Runne
 @router.get(
     "",
     response_model=ExperimentList,
-    dependencies=[Depends(require("read"))],
     summary="The experiment jobs, newest first",
-    responses={401: ERROR, 403: ERROR, 422: ERROR},
+    responses=errors(401, 422),
 )
 def list_experiments(runner: Runner, limit: Annotated[int, Query(ge=1, le=200)] = 50) -> ExperimentList:
     return ExperimentList(items=runner.recent(limit))
@@ -115,9 +105,8 @@ def list_experiments(runner: Runner, limit: Annotated[int, Query(ge=1, le=200)] 
 @router.get(
     "/{experiment_id}",
     response_model=ExperimentJob,
-    dependencies=[Depends(require("read"))],
     summary="An experiment job: its state, and once done its summary and figures",
-    responses={401: ERROR, 403: ERROR, 404: ERROR, 422: ERROR},
+    responses=errors(401, 404, 422),
 )
 def get_experiment(experiment_id: JobId, runner: Runner) -> ExperimentJob:
     job = runner.get(experiment_id)
@@ -128,7 +117,6 @@ def get_experiment(experiment_id: JobId, runner: Runner) -> ExperimentJob:
 
 @router.get(
     "/{experiment_id}/figures/{instance}.png",
-    dependencies=[Depends(require("read"))],
     summary="One part's figure of a finished experiment (PNG: errors before and after, mm and degrees)",
     response_class=FileResponse,
     responses={
@@ -136,10 +124,7 @@ def get_experiment(experiment_id: JobId, runner: Runner) -> ExperimentJob:
             "description": "the figure; application/octet-stream when only that is accepted",
             "content": {"image/png": BINARY, "application/octet-stream": BINARY},
         },
-        401: ERROR,
-        403: ERROR,
-        404: ERROR,
-        422: ERROR,
+        **errors(401, 404, 422),
     },
 )
 def get_figure(

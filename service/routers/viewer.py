@@ -14,7 +14,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi import APIRouter, Depends, Request
+from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, HTMLResponse, Response
 
@@ -22,9 +23,9 @@ from cadloc.alignment.model import parse_poses
 from cadloc.cad.model import PartFeatures, Pose
 
 from .. import scenes
-from ..deps import get_store
-from ..keys import require
-from ..storage import NotFound, Store
+from ..deps import StoreDep, edge
+from ..schemas.common import ID_PATTERN, errors
+from ..storage import NotFound, Store, Unprocessable
 from . import experiments
 from .experiments import BINARY, negotiated
 
@@ -32,11 +33,12 @@ THREE_VERSION = "0.187.0"
 STATIC = Path(__file__).resolve().parent.parent / "static"
 MEDIA_TYPES = {".js": "text/javascript", ".html": "text/html", ".md": "text/markdown", "": "text/plain"}
 
-router = APIRouter()
-router.include_router(experiments.router)
-StoreDep = Annotated[Store, Depends(get_store)]
+router = APIRouter()  # the page and its files: no key, no data
+api = APIRouter(dependencies=[Depends(edge)])  # the scenes, under /v1 like every resource
+PartId = Annotated[str, PathParam(pattern=ID_PATTERN)]
+AssemblyId = Annotated[str, PathParam(pattern=ID_PATTERN)]
+CorrectionId = Annotated[str, PathParam(pattern=ID_PATTERN)]
 
-ERROR = {"content": {"application/json": {"example": {"detail": "One sentence saying what is wrong."}}}}
 GLB = {
     "description": "binary glTF (Z-up world under the root node 'world'); application/octet-stream when only "
     "that is accepted",
@@ -83,18 +85,8 @@ def viewer_static(path: str) -> FileResponse:
 
 
 def stored_correction(store: Store, assembly_id: str, correction_id: str) -> dict[str, Any]:
-    """The stored correction `{id, created, request, result}` of an assembly, by its id (a string).
-
-    The one place that knows how corrections are addressed: until the store has a getter by id, the
-    assembly's history is searched (it holds every correction, newest first)."""
-    getter = getattr(store.assemblies, "correction", None)
-    if callable(getter):
-        found: dict[str, Any] = getter(assembly_id, correction_id)
-        return found
-    for item in store.assemblies.corrections(assembly_id, 1_000_000):
-        if str(item["id"]) == correction_id:
-            return item
-    raise NotFound(f"Assembly '{assembly_id}' has no correction '{correction_id}'.")
+    """The stored correction `{id, created, request, result}` of an assembly, by its id (a string)."""
+    return store.assemblies.correction(assembly_id, correction_id)
 
 
 def _glb(request: Request, data: bytes, filename: str) -> Response:
@@ -105,19 +97,18 @@ def _glb(request: Request, data: bytes, filename: str) -> Response:
     )
 
 
-def _scene_error(exc: scenes.SceneError) -> HTTPException:
-    return HTTPException(422, exc.detail)
+def _scene_error(exc: scenes.SceneError) -> Unprocessable:
+    return Unprocessable(exc.detail)
 
 
-@router.get(
+@api.get(
     "/v1/parts/{part_id}/scene.glb",
     tags=["parts"],
-    dependencies=[Depends(require("read"))],
     summary="The part's mesh and features as a glTF scene (binary glTF, Z-up world under a root node 'world')",
     response_class=Response,
-    responses={200: GLB, 401: ERROR, 403: ERROR, 404: ERROR, 422: ERROR},
+    responses={200: GLB, **errors(401, 404, 422)},
 )
-async def part_scene(part_id: str, store: StoreDep, request: Request) -> Response:
+async def part_scene(part_id: PartId, store: StoreDep, request: Request) -> Response:
     def build() -> bytes:
         pf: PartFeatures = store.parts.features(part_id)
         try:
@@ -145,14 +136,19 @@ def correction_glb(store: Store, assembly_id: str, correction_id: str) -> bytes:
         raise _scene_error(exc) from None
 
 
-@router.get(
+@api.get(
     "/v1/assemblies/{assembly_id}/corrections/{correction_id}/scene.glb",
     tags=["assemblies"],
-    dependencies=[Depends(require("read"))],
     summary="A stored correction as a glTF scene: corrected poses by status, observed ghosts, alternatives, spins",
     response_class=Response,
-    responses={200: GLB, 401: ERROR, 403: ERROR, 404: ERROR, 422: ERROR},
+    responses={200: GLB, **errors(401, 404, 422)},
 )
-async def correction_scene(assembly_id: str, correction_id: str, store: StoreDep, request: Request) -> Response:
+async def correction_scene(
+    assembly_id: AssemblyId, correction_id: CorrectionId, store: StoreDep, request: Request
+) -> Response:
     data = await run_in_threadpool(correction_glb, store, assembly_id, correction_id)
     return _glb(request, data, "correction.glb")
+
+
+router.include_router(api)
+router.include_router(experiments.router)
