@@ -45,6 +45,7 @@ def stored(client, tmp_path_factory):
     poses = {"poses": {"a": {"position": [-0.034, 0.004, -0.006], "orientation": [0, 0, 0.1, 0.99498743710662]}}}
     result = client.post(f"/v1/assemblies/{aid}/corrections", json=poses).json()
     [item] = client.get(f"/v1/assemblies/{aid}/corrections").json()["corrections"]
+    assert isinstance(item["id"], str) and item["id"] == result["id"]  # the scene is addressed by that id
     return {"ids": ids, "aid": aid, "cid": str(item["id"]), "poses": poses, "result": result}
 
 
