@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -112,32 +111,30 @@ def test_a_snapshot_from_other_code_is_not_used(tmp_path, sim, monkeypatch):
 
 
 def test_each_robot_has_its_own_lock(tmp_path, sim):
-    """Rebuilding one robot (a long replay, no snapshot) does not hold another robot's GET."""
+    """While one robot's lock is held (as during a long rebuild), another robot's GET answers, and the
+    held robot's GET waits for its own lock only."""
     cfg, log = sim
-    with TestClient(_app(tmp_path, snapshot_every=10**9)) as c:
-        for rid in ("slow", "fast"):
-            c.post("/v1/robots", json={**cfg, "id": rid})
-        for k in range(0, len(log), 2000):
-            c.post("/v1/robots/slow/measurements", json={"measurements": log[k : k + 2000]})
-        c.post("/v1/robots/fast/measurements", json={"measurements": log[:50]})
     app = _app(tmp_path)
     with TestClient(app) as c:
-        c.get("/v1/robots/fast/pose")
-        done = {}
+        for rid in ("slow", "fast"):
+            c.post("/v1/robots", json={**cfg, "id": rid})
+            c.post(f"/v1/robots/{rid}/measurements", json={"measurements": log[:50]})
+        held = app.state.store.robots._lock("slow")
+        done: dict[str, int] = {}
 
-        def slow():
-            t = time.perf_counter()
-            c.get("/v1/robots/slow/pose")
-            done["slow"] = time.perf_counter() - t
+        def get(rid: str) -> threading.Thread:
+            th = threading.Thread(target=lambda: done.update({rid: c.get(f"/v1/robots/{rid}/pose").status_code}))
+            th.start()
+            return th
 
-        th = threading.Thread(target=slow)
-        th.start()
-        time.sleep(0.05)
-        t = time.perf_counter()
-        assert c.get("/v1/robots/fast/pose").status_code == 200
-        fast = time.perf_counter() - t
-        th.join()
-        assert fast < done["slow"] / 3, (fast, done)
+        with held:
+            slow = get("slow")
+            get("fast").join(timeout=30)
+            assert done.get("fast") == 200  # not blocked by the other robot's lock
+            slow.join(timeout=0.5)
+            assert slow.is_alive() and "slow" not in done  # waits for its own
+        slow.join(timeout=30)
+        assert done == {"fast": 200, "slow": 200}
 
 
 def test_trajectory_pages_delete_reset_and_clock_jumps(tmp_path, sim):
