@@ -58,6 +58,11 @@ def known_query(request: Request) -> None:
     if unknown:
         takes = ", ".join(sorted(names)) or "none"
         raise Unprocessable(f"Unknown query parameter '{unknown[0]}'; this endpoint takes: {takes}.")
+    # every parameter is a single value: a repeated one would silently keep only its last value
+    repeated = sorted(k for k in set(request.query_params) if len(request.query_params.getlist(k)) > 1)
+    if repeated:
+        n = len(request.query_params.getlist(repeated[0]))
+        raise Unprocessable(f"Query parameter '{repeated[0]}' is given {n} times; give it once.")
 
 
 def edge(credentials: Annotated[None, Depends(api_key)], query: Annotated[None, Depends(known_query)]) -> None:

@@ -291,6 +291,7 @@ def _hostile(world) -> list[tuple[str, str, object, int, str]]:
         ("GET", "/v1/parts/a%20b", None, 422, "part_id"),
         ("GET", "/v1/parts?after=zzz", None, 422, "cursor"),
         ("GET", "/v1/parts?nmae=x", None, 422, "Unknown query parameter 'nmae'"),
+        ("GET", "/v1/assemblies?name=a&name=b", None, 422, "given 2 times"),
         ("GET", "/v1/robots/ghost/pose", None, 404, "no robot"),
         ("GET", "/v1/robots/agv/trajectory?limit=0", None, 422, "limit"),
         (
