@@ -1,5 +1,8 @@
+"""`python -m cadloc.service.cli`: the same as the `cadloc` command."""
+
 import sys
 
 from . import main
 
-sys.exit(main())
+if __name__ == "__main__":
+    sys.exit(main())
