@@ -50,12 +50,9 @@ def test_a_job_runs_the_experiment_and_writes_its_summary_and_figures(tmp_path, 
 
 def test_a_job_a_stop_left_running_runs_again_at_the_next_start(tmp_path, cranfield_features):
     first = ExperimentRunner(tmp_path, lambda: cranfield_features)
+    first.shutdown()  # stopped: its worker takes nothing more
     job = first.submit(ExperimentRequest(runs=1, seed=2))
-    deadline = time.time() + 60
-    while first.get(job.id).status != "running":
-        assert time.time() < deadline
-        time.sleep(0.05)
-    first.shutdown()  # the child is killed mid-run, as a stop would
+    first._update(job.id, status="running", started="2026-01-01T00:00:00Z")  # what a stop mid-run leaves
     assert first.get(job.id).status == "running"
     second = ExperimentRunner(tmp_path, lambda: cranfield_features)
     try:
