@@ -108,7 +108,8 @@ def placements(correction: Correction | Mapping[str, Any]) -> dict[str, Placemen
         out = {}
         for name, pc in correction.parts.items():
             alt = pc.alternative.get("pose") if pc.alternative else None
-            out[name] = Placement(pc.status, pc.confidence, pc.pose, Pose.from_dict(alt) if alt else None, pc.spin_axis)
+            ghost = Pose.from_dict(alt) if isinstance(alt, Mapping) else None
+            out[name] = Placement(pc.status, pc.confidence, pc.pose, ghost, pc.spin_axis)
         return out
     parts = correction.get("parts") if isinstance(correction, Mapping) else None
     if not isinstance(parts, Mapping):

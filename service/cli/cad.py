@@ -34,7 +34,7 @@ def _cranfield(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     feat = sub.add_parser("features", help="extract assembly features from STEP files")
     feat.add_argument("files", nargs="+", metavar="FILE")
     feat.add_argument("--json", action="store_true", help="print the contract's JSON document")
