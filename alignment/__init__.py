@@ -1,11 +1,12 @@
 """cadloc.alignment: correct noisy observed part poses by the mates the CAD and the sequence allow.
 
 Works on plain numpy data only (features from `cadloc.cad.model`); nothing here imports the kernel.
-Entry points: `correct` (one observation of an assembly), `Assembly` / `parse_poses` (the contract's
+Entry points: `correct` (one observation of an assembly), `compile_plan` / `correct_planned` (compile
+an assembly once, correct many observations of it), `Assembly` / `parse_poses` (the contract's
 documents), `NoiseModel` (the vision noise the likelihood is built on).
 """
 
-from .correction import CorrectionOptions, correct
+from .correction import correct, correct_many
 from .errors import (
     AlignmentError,
     BaseMounted,
@@ -19,10 +20,13 @@ from .errors import (
 )
 from .model import Assembly, Correction, Observation, PartCorrection, parse_poses
 from .noise import NoiseModel, noise_model
+from .options import CorrectionOptions
+from .plan import AssemblyPlan, compile_plan, correct_planned, correct_planned_many
 
 __all__ = [
     "AlignmentError",
     "Assembly",
+    "AssemblyPlan",
     "BaseMounted",
     "Correction",
     "CorrectionOptions",
@@ -36,7 +40,11 @@ __all__ = [
     "PartCorrection",
     "UnknownInstance",
     "UnknownPart",
+    "compile_plan",
     "correct",
+    "correct_many",
+    "correct_planned",
+    "correct_planned_many",
     "noise_model",
     "parse_poses",
 ]

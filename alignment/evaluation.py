@@ -7,6 +7,7 @@ remaining rotation error."""
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,28 +16,27 @@ from cadloc.cad.model import Pose
 
 from .frames import spin, twist_angle
 from .parts import PartGeometry
+from .types import FloatArray, Line, floats
 
 
 @dataclass(frozen=True)
 class PoseError:
     position: float
     angle: float
-    rpy: np.ndarray
+    rpy: FloatArray
 
 
-def pose_error(
-    est: Pose, true: Pose, geom: PartGeometry, spin_axes: list[tuple[np.ndarray, np.ndarray]] = ()
-) -> PoseError:
+def pose_error(est: Pose, true: Pose, geom: PartGeometry, spin_axes: Sequence[Line] = ()) -> PoseError:
     """Error of `est` against `true` (both in one frame); `spin_axes` (point, direction) in that frame
     are free spins of the estimate, turned in order to the truth. The part's continuous symmetry axis
     is always free."""
     rt, pt = true.rotation, true.position
     c = geom.sym_center
-    best = None
+    best: PoseError | None = None
     for i in range(len(geom.sym_rotations)):
         r = est.rotation * geom.sym_rotations[i]
         p = est.position + est.rotation.apply(c) - r.apply(c)
-        lines = list(spin_axes)
+        lines: list[Line | None] = list(spin_axes)
         if geom.sym_axis is not None:
             lines.append(None)
         for line in lines:
@@ -49,5 +49,6 @@ def pose_error(
         if best is None or pos / 1e-3 + ang / 1e-2 < best.position / 1e-3 + best.angle / 1e-2:
             with warnings.catch_warnings():  # gimbal lock in a near-zero error is harmless here
                 warnings.simplefilter("ignore", UserWarning)
-                best = PoseError(pos, ang, err.as_euler("xyz"))
+                best = PoseError(pos, ang, floats(err.as_euler("xyz")))
+    assert best is not None
     return best

@@ -11,18 +11,24 @@ from __future__ import annotations
 import itertools
 import math
 import os
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
 from cadloc.cad.model import PartFeatures, Pose
 
-from .correction import CorrectionOptions, GeometryCache, correct
-from .evaluation import pose_error
+from .correction import PlanCache
+from .evaluation import PoseError, pose_error
 from .frames import compose, inverse
-from .model import Assembly, Observation
-from .noise import noise_model
+from .model import Assembly, Correction, Observation
+from .noise import NoiseModel, noise_model
+from .options import CorrectionOptions
+from .parts import PartGeometry
+from .plan import AssemblyPlan, compile_plan, correct_planned
+from .types import Line, Method
 
 RIGHT_POSITION = 1e-3  # m: a placement within this (and RIGHT_ANGLE) of the truth used the right features
 RIGHT_ANGLE = 1e-2  # rad; wrong features are off by centimetres or tens of degrees
@@ -38,30 +44,23 @@ class ExperimentConfig:
     runs: int = 100
     seed: int = 0
     noise: str = "table1"
-    told: str = "matched"
-    method: str = "ours"
+    told: Literal["matched", "zero-mean"] = "matched"
+    method: Method = "ours"
     workers: int = 1
 
 
-@dataclass
-class PartRecord:
-    """Per run: before and after errors (m, rad, rpy), right or not, confidence, status."""
-
-    before_pos: list = field(default_factory=list)
-    before_ang: list = field(default_factory=list)
-    before_rpy: list = field(default_factory=list)
-    after_pos: list = field(default_factory=list)
-    after_ang: list = field(default_factory=list)
-    after_rpy: list = field(default_factory=list)
-    right: list = field(default_factory=list)
-    confidence: list = field(default_factory=list)
+Instance = tuple[str, str, Pose]  # (instance name, product, designed world pose)
+Sequence_ = Sequence[tuple[str, tuple[str, ...]]]
+Record = dict[str, dict[str, Any]]  # per run: per part, its errors before and after, confidence, status
 
 
-def cranfield_assembly_doc(instances, sequence, base: str = "plate_bottom") -> Assembly:
+def cranfield_assembly_doc(instances: Sequence[Instance], sequence: Sequence_, base: str = "plate_bottom") -> Assembly:
     return Assembly("cranfield", {n: p for n, p, _ in instances}, base, tuple(sequence))
 
 
-def draw_observations(instances, base: str, noise: str, seed: int, runs: int) -> list[dict[str, Observation]]:
+def draw_observations(
+    instances: Sequence[Instance], base: str, noise: str, seed: int, runs: int
+) -> list[dict[str, Observation]]:
     """`runs` observation sets (by instance; the base exact), reproducible from the seed."""
     model = noise_model(noise)
     rng = np.random.default_rng(seed)
@@ -78,23 +77,37 @@ def draw_observations(instances, base: str, noise: str, seed: int, runs: int) ->
     return out
 
 
-_WORKER: dict = {}
+@dataclass
+class _Worker:
+    plan: AssemblyPlan
+    instances: list[Instance]
+    geometry: PlanCache
 
 
-def _init_worker(features, instances, sequence, options):
-    _WORKER.update(features=features, instances=instances, sequence=sequence, options=options, cache=GeometryCache())
+_WORKER: list[_Worker] = []  # the plan of this process (a pool worker's, or the caller's)
 
 
-def _one_run(obs: dict[str, Observation]) -> dict:
-    w = _WORKER
-    asm = cranfield_assembly_doc(w["instances"], w["sequence"])
-    corr = correct(asm, w["features"], obs, w["options"], w["cache"])
-    return _judge(asm, w["features"], w["instances"], obs, corr, w["cache"])
+def _init_worker(plan: bytes, instances: list[Instance]) -> None:
+    _WORKER[:] = [_Worker(AssemblyPlan.from_bytes(plan), instances, PlanCache())]
 
 
-def _judge(asm: Assembly, features, instances, obs, corr, cache) -> dict:
+def _one_run(obs: dict[str, Observation]) -> Record:
+    w = _WORKER[0]
+    corr = correct_planned(w.plan, obs)
+    features = {ref: g.features for ref, g in w.plan.geometries.items()}
+    return _judge(w.plan.assembly, features, w.instances, obs, corr, w.geometry)
+
+
+def _judge(
+    asm: Assembly,
+    features: Mapping[str, PartFeatures],
+    instances: Sequence[Instance],
+    obs: Mapping[str, Observation],
+    corr: Correction,
+    cache: PlanCache,
+) -> Record:
     truth = {n: p for n, _, p in instances}
-    out = {}
+    out: Record = {}
     for name, part in asm.parts.items():
         if name == asm.base:
             continue
@@ -103,7 +116,7 @@ def _judge(asm: Assembly, features, instances, obs, corr, cache) -> dict:
         true_rel = compose(inverse(truth[t0]), truth[name])
         before = pose_error(obs[name].pose, truth[name], geom)
         pc = corr.parts[name]
-        rec = {
+        rec: dict[str, Any] = {
             "before": (before.position, before.angle, before.rpy.tolist()),
             "confidence": pc.confidence,
             "status": pc.status,
@@ -118,33 +131,51 @@ def _judge(asm: Assembly, features, instances, obs, corr, cache) -> dict:
     return out
 
 
-def relative_error(pc, target_pc, true_rel: Pose, geom, target_geom):
+class _Posed(Protocol):
+    """A corrected pose and its free spin line (a PartCorrection, or what a benchmark makes of a solver's)."""
+
+    @property
+    def pose(self) -> Pose | None: ...
+
+    @property
+    def spin_axis(self) -> Line | None: ...
+
+
+def relative_error(
+    pc: _Posed, target_pc: _Posed, true_rel: Pose, geom: PartGeometry, target_geom: PartGeometry
+) -> PoseError:
     """The error of a part's pose relative to its target, modulo both parts' symmetries and free spins:
     the target's frame may be any of its symmetric twins, and what rides on a freely turning target is
     judged only in what the target's mates fix."""
-    best = None
+    assert pc.pose is not None and target_pc.pose is not None
+    best: PoseError | None = None
     c = target_geom.sym_center
     for i in range(len(target_geom.sym_rotations)):
         s = target_geom.sym_rotations[i]
         frame = compose(target_pc.pose, Pose(c - s.apply(c), s.as_quat()))
         to_target = inverse(frame)
-        axes = [a for a in (pc.spin_axis, target_pc.spin_axis) if a is not None]
+        axes: list[Line] = [a for a in (pc.spin_axis, target_pc.spin_axis) if a is not None]
         if target_geom.sym_axis is not None:
             axes.append((frame.rotation.apply(c) + frame.position, frame.rotation.apply(target_geom.sym_axis)))
         axes = [(to_target.rotation.apply(q) + to_target.position, to_target.rotation.apply(u)) for q, u in axes]
         err = pose_error(compose(to_target, pc.pose), true_rel, geom, axes)
         if best is None or _size(err) < _size(best):
             best = err
+    assert best is not None
     return best
 
 
-def _size(err) -> float:
+def _size(err: PoseError) -> float:
     return err.position / RIGHT_POSITION + err.angle / RIGHT_ANGLE
 
 
 def run_experiment(
-    features: dict[str, PartFeatures], instances, sequence, config: ExperimentConfig, progress=None
-) -> dict:
+    features: Mapping[str, PartFeatures],
+    instances: Sequence[Instance],
+    sequence: Sequence_,
+    config: ExperimentConfig,
+    progress: Callable[[], object] | None = None,
+) -> dict[str, Any]:
     """Run the experiment; `features` by product name, `instances` (name, product, designed Pose),
     `sequence` (part, targets). Returns the contract's document plus per-run records under "runs_data"
     (left out of the JSON output by the CLI unless asked)."""
@@ -153,17 +184,16 @@ def run_experiment(
     told = model if config.told == "matched" else model.zero_mean()
     options = CorrectionOptions(noise=told, method=config.method)
     observations = draw_observations(instances, base, config.noise, config.seed, config.runs)
+    plan = compile_plan(cranfield_assembly_doc(instances, sequence, base), features, options).to_bytes()
     records = []
     if config.workers > 1:
-        with ProcessPoolExecutor(
-            config.workers, initializer=_init_worker, initargs=(features, instances, sequence, options)
-        ) as pool:
+        with ProcessPoolExecutor(config.workers, initializer=_init_worker, initargs=(plan, list(instances))) as pool:
             for rec in pool.map(_one_run, observations, chunksize=max(1, config.runs // (8 * config.workers))):
                 records.append(rec)
                 if progress:
                     progress()
     else:
-        _init_worker(features, instances, sequence, options)
+        _init_worker(plan, list(instances))
         for obs in observations:
             records.append(_one_run(obs))
             if progress:
@@ -171,7 +201,7 @@ def run_experiment(
     return summarise(records, config, model, told)
 
 
-def _stats(values) -> dict:
+def _stats(values: Sequence[float]) -> dict[str, float | None]:
     v = np.asarray(values, float)
     if not len(v):
         return {"median": None, "p95": None, "max": None}
@@ -189,7 +219,7 @@ def wilson(k: int, n: int, z: float = 1.959963984540054) -> list[float]:
     return [max(0.0, c - h), min(1.0, c + h)]
 
 
-def summarise(records: list[dict], config: ExperimentConfig, model, told) -> dict:
+def summarise(records: list[Record], config: ExperimentConfig, model: NoiseModel, told: NoiseModel) -> dict[str, Any]:
     names = list(records[0]) if records else []
     parts = {}
     all_right, all_conf = [], []
@@ -235,9 +265,9 @@ def summarise(records: list[dict], config: ExperimentConfig, model, told) -> dic
     }
 
 
-def reliability(conf, right) -> list[dict]:
+def reliability(confidences: Sequence[float], rights: Sequence[bool]) -> list[dict[str, Any]]:
     """Of the placements given a confidence in each bin, how many were right."""
-    conf, right = np.asarray(conf, float), np.asarray(right, bool)
+    conf, right = np.asarray(confidences, float), np.asarray(rights, bool)
     out = []
     for lo, hi in itertools.pairwise(RELIABILITY_BINS):
         sel = (conf >= lo) & (conf < hi)

@@ -1,64 +1,142 @@
-"""Geometric feasibility of a hypothesis: no interpenetration with the parts already placed (on the
-parts' meshes, with open3d's signed distance), and support under gravity (from the mates)."""
+"""Geometric feasibility of a hypothesis: support under gravity (from the mates), and no
+interpenetration with the parts already placed.
+
+Penetration is measured on samples of each part (its mesh surface and interior points) against the
+other part's mesh, with open3d's occupancy and distance queries: the depth is how far a sample of
+either part lies inside the other. `Collisions` answers the same question as the reference `Collider`
+but asks the mesh only where cheap bounds cannot: oriented bounding boxes first, then only the samples
+inside the other part's box, and it remembers each answer by the two parts' relative pose (so a pin next
+to a bracket is tested once, whatever the pin's spin). `BroadPhase` finds the placed parts whose boxes a
+part can reach at all, so that the cost of a placement does not grow with the assembly.
+"""
 
 from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 
 from .mates import Mate, Placed
 from .parts import PartGeometry
+from .types import FloatArray, IntArray, floats
 
-SUPPORT_COS = np.cos(np.deg2rad(60.0))
+SUPPORT_COS = float(np.cos(np.deg2rad(60.0)))
+INTERIOR_DEPTH = 1e-3  # m: interior samples lie at least this deep inside their part
+INTERIOR_SAMPLES = 2000  # about this many grid points over the part's box, before keeping the inside ones
+OCCUPANCY_RAYS = 3  # rays per occupancy query (a majority vote)
+POSE_KEY_RESOLUTION = 1e-6  # m and quaternion units: relative poses this close share a cached depth
+CACHE_LIMIT = 200_000  # cached depths kept (oldest dropped first)
+BROADPHASE_MAX_CELLS = 4096  # a part spanning more grid cells than this is tested against every part
+
+
+def supported(mates: list[Mate], gravity: FloatArray) -> bool:
+    """A part is supported if it rests on an upward-facing contact, or hangs on a pin or in a hole whose
+    axis is far from vertical."""
+    up = -floats(gravity)
+    for m in mates:
+        if m.kind == "plane" and m.normal is not None and m.normal @ up >= SUPPORT_COS:
+            return True
+        if m.line is not None and abs(m.line[1] @ up) < SUPPORT_COS:
+            return True
+    return False
+
+
+# ------------------------------------------------------------------------------------------ meshes
+
+
+def _open3d() -> Any:
+    """open3d, typed loosely: its stubs do not cover the tensor API used here (Tensor from numpy)."""
+    import open3d
+
+    return open3d
+
+
+_SCENES: dict[str, Any] = {}  # per process: open3d scenes cannot be pickled, so each process builds its own
+
+
+def mesh_digest(geom: PartGeometry) -> str:
+    """A content key of the part's mesh (the key of its raycasting scene and of its cached depths)."""
+    mesh = geom.features.mesh
+    h = hashlib.sha256(geom.id.encode())
+    if mesh is not None:
+        h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(mesh.triangles, dtype=np.int64).tobytes())
+    return h.hexdigest()[:24]
+
+
+def _scene(key: str, vertices: FloatArray, triangles: IntArray) -> Any:
+    scene = _SCENES.get(key)
+    if scene is None:
+        o3d = _open3d()
+        tm = o3d.t.geometry.TriangleMesh()
+        tm.vertex.positions = o3d.core.Tensor(vertices.astype(np.float32))
+        tm.triangle.indices = o3d.core.Tensor(triangles.astype(np.int32))
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(tm)
+        _SCENES[key] = scene
+    return scene
+
+
+def signed_distance(key: str, vertices: FloatArray, triangles: IntArray, local: FloatArray) -> FloatArray:
+    """Signed distance (m, negative inside) of part-frame points to the mesh; 0 for the points outside
+    (only the points inside need their distance)."""
+    o3d = _open3d()
+    if not len(local):
+        return np.zeros(0)
+    scene = _scene(key, vertices, triangles)
+    occ = scene.compute_occupancy(o3d.core.Tensor(local.astype(np.float32)), nsamples=OCCUPANCY_RAYS)
+    inside = floats(occ.numpy()) > 0.5
+    out = np.zeros(len(local))
+    if inside.any():  # the (slower) closest-point distance only for the points inside
+        dist = scene.compute_distance(o3d.core.Tensor(local[inside].astype(np.float32)))
+        out[inside] = -floats(dist.numpy())
+    return out
+
+
+def collision_samples(geom: PartGeometry, key: str, depth: float = INTERIOR_DEPTH) -> FloatArray:
+    """Surface samples and interior points at least `depth` (m) inside the part (part frame): the
+    interior points catch a part lying exactly where another one is."""
+    mesh = geom.features.mesh
+    if mesh is None:
+        return np.zeros((0, 3))
+    v = floats(mesh.vertices)
+    lo, hi = v.min(0), v.max(0)
+    size = hi - lo
+    step = max(size.min() / 4, (np.prod(size) / INTERIOR_SAMPLES) ** (1 / 3))
+    axes = [np.arange(lo[i] + step / 2, hi[i], step) for i in range(3)]
+    grid = floats(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3))
+    tri = np.asarray(mesh.triangles, dtype=np.int64)
+    inside = grid[signed_distance(key, v, tri, grid) < -depth] if len(grid) else grid
+    return floats(np.vstack([geom.surface_samples, inside]))
 
 
 class Collider:
-    """Penetration depth between placed parts; one raycasting scene per part id, built on first use."""
+    """The reference's penetration depth between placed parts (today's path, kept for
+    `reference.correct`): a bounding-sphere test, then every sample inside the other's sphere."""
 
     def __init__(self) -> None:
-        self._scenes: dict[str, object] = {}
-        self._samples: dict[str, np.ndarray] = {}
+        self._samples: dict[str, FloatArray] = {}
+        self._keys: dict[str, str] = {}
 
-    def samples(self, geom: PartGeometry, depth: float = 1e-3) -> np.ndarray:
-        """Surface samples and interior points at least `depth` (m) inside the part (part frame): the
-        interior points catch a part lying exactly where another one is."""
+    def _key(self, geom: PartGeometry) -> str:
+        k = self._keys.get(geom.id)
+        if k is None:
+            k = self._keys[geom.id] = mesh_digest(geom)
+        return k
+
+    def samples(self, geom: PartGeometry) -> FloatArray:
         pts = self._samples.get(geom.id)
         if pts is None:
-            v = geom.features.mesh.vertices
-            lo, hi = v.min(0), v.max(0)
-            size = hi - lo
-            step = max(size.min() / 4, (np.prod(size) / 2000) ** (1 / 3))
-            axes = [np.arange(lo[i] + step / 2, hi[i], step) for i in range(3)]
-            grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-            inside = grid[self._signed(geom, grid) < -depth] if len(grid) else grid
-            pts = self._samples[geom.id] = np.vstack([geom.surface_samples, inside])
+            pts = self._samples[geom.id] = collision_samples(geom, self._key(geom))
         return pts
 
-    def _scene(self, geom: PartGeometry):
-        scene = self._scenes.get(geom.id)
-        if scene is None:
-            import open3d as o3d
-
-            mesh = geom.features.mesh
-            tm = o3d.t.geometry.TriangleMesh()
-            tm.vertex.positions = o3d.core.Tensor(mesh.vertices.astype(np.float32))
-            tm.triangle.indices = o3d.core.Tensor(mesh.triangles.astype(np.int32))
-            scene = o3d.t.geometry.RaycastingScene()
-            scene.add_triangles(tm)
-            self._scenes[geom.id] = scene
-        return scene
-
-    def _signed(self, geom: PartGeometry, local: np.ndarray) -> np.ndarray:
-        import open3d as o3d
-
-        if not len(local):
-            return np.zeros(0)
-        scene = self._scene(geom)
-        inside = scene.compute_occupancy(o3d.core.Tensor(local.astype(np.float32)), nsamples=3).numpy() > 0.5
-        out = np.zeros(len(local))
-        if inside.any():  # the (slower) closest-point distance only for the points inside
-            pts = o3d.core.Tensor(local[inside].astype(np.float32))
-            out[inside] = -scene.compute_distance(pts).numpy()
-        return out
+    def _signed(self, geom: PartGeometry, local: FloatArray) -> FloatArray:
+        mesh = geom.features.mesh
+        assert mesh is not None
+        return signed_distance(self._key(geom), floats(mesh.vertices), np.asarray(mesh.triangles), local)
 
     def depth(self, a: Placed, b: Placed) -> float:
         """How deep (m) either part's surface reaches into the other; 0 if they only touch or are apart."""
@@ -77,13 +155,358 @@ class Collider:
         return worst
 
 
-def supported(mates: list[Mate], gravity: np.ndarray) -> bool:
-    """A part is supported if it rests on an upward-facing contact, or hangs on a pin or in a hole whose
-    axis is far from vertical."""
-    up = -np.asarray(gravity, float)
-    for m in mates:
-        if m.kind == "plane" and m.normal is not None and m.normal @ up >= SUPPORT_COS:
+# ------------------------------------------------------------------------------------- fast path
+
+
+VOXELS = 4096  # about this many voxels in a part's bound grid (its cells are then a few mm)
+
+CLEAR, PENETRATES, UNSURE = 0, 1, 2
+
+
+class CollisionShape:
+    """What the fast collision test needs of one part, in its own frame (picklable: the open3d scene
+    is rebuilt from `vertices` and `triangles` in each process that needs it).
+
+    `samples` (n, 3): surface and interior samples; `lo`, `hi` (3,): the mesh's bounding box; `com`,
+    `radius`: a bounding sphere; `axis`: the continuous symmetry line (point, direction), if any; and,
+    built on first use, a coarse grid of signed distances at cell centres (`bound`): with the distance
+    1-Lipschitz, it proves a point clear of the part, or deep inside it, without the mesh."""
+
+    def __init__(self, geom: PartGeometry) -> None:
+        mesh = geom.features.mesh
+        self.key = mesh_digest(geom)
+        self.has_mesh = mesh is not None
+        self.vertices = floats(mesh.vertices) if mesh is not None else np.zeros((0, 3))
+        self.triangles = np.asarray(mesh.triangles, dtype=np.int64) if mesh is not None else np.zeros((0, 3), np.int64)
+        self.samples = collision_samples(geom, self.key) if mesh is not None else np.zeros((0, 3))
+        v = self.vertices if len(self.vertices) else floats(geom.points).reshape(-1, 3)
+        self.lo = floats(v.min(0)) if len(v) else np.zeros(3)
+        self.hi = floats(v.max(0)) if len(v) else np.zeros(3)
+        self.center = 0.5 * (self.lo + self.hi)
+        self.half = 0.5 * (self.hi - self.lo)
+        self.com = floats(geom.com)
+        self.radius = geom.radius
+        self.axis = None if geom.sym_axis is None else (floats(geom.sym_center), floats(geom.sym_axis))
+        self.spin: tuple[_V, _V] | None = None  # the same line, as plain floats
+        if self.axis is not None:
+            c, u = self.axis[0].tolist(), self.axis[1].tolist()
+            self.spin = ((c[0], c[1], c[2]), (u[0], u[1], u[2]))
+        self.support_normals, self.support_offsets = _supporting_planes(geom, self.vertices, self.lo, self.hi)
+        self._grid: tuple[FloatArray, float, FloatArray] | None = None
+
+    def signed(self, local: FloatArray) -> FloatArray:
+        return signed_distance(self.key, self.vertices, self.triangles, local)
+
+    def bound(self) -> tuple[FloatArray, float, FloatArray]:
+        """(origin (3,), cell (m), signed distance (nx, ny, nz) at cell centres; +inf outside the grid)."""
+        if self._grid is None:
+            size = np.maximum(self.hi - self.lo, 1e-6)
+            cell = float((np.prod(size) / VOXELS) ** (1 / 3))
+            cell = max(cell, float(size.max()) / 64)
+            origin = self.lo - cell
+            n = np.ceil((size + 2 * cell) / cell).astype(np.int64)
+            axes = [origin[i] + cell * (np.arange(n[i]) + 0.5) for i in range(3)]
+            centres = floats(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3))
+            sd = self._exact_signed(centres).reshape(tuple(n.tolist()))
+            self._grid = (floats(origin), cell, sd)
+        return self._grid
+
+    def _exact_signed(self, pts: FloatArray) -> FloatArray:
+        o3d = _open3d()
+        scene = _scene(self.key, self.vertices, self.triangles)
+        t = o3d.core.Tensor(pts.astype(np.float32))
+        occ = floats(scene.compute_occupancy(t, nsamples=OCCUPANCY_RAYS).numpy()) > 0.5
+        dist = floats(scene.compute_distance(t).numpy())
+        return floats(np.where(occ, -dist, dist))
+
+    def classify(self, local: FloatArray, penetration: float) -> tuple[bool, FloatArray]:
+        """For part-frame points: whether one is surely deeper inside than `penetration`, and the
+        points that may be (the others surely are not). A point within `penetration` of the outer side of a
+        supporting plane (the part lies wholly on its inner side) cannot be deeper than that; the
+        others are bounded by the distance grid."""
+        if len(self.support_offsets):
+            height = (local @ self.support_normals.T - self.support_offsets).max(1)
+            local = local[height < -penetration]
+            if not len(local):
+                return False, local
+        origin, cell, sd = self.bound()
+        idx = np.floor((local - origin) / cell).astype(np.int64)
+        inside = ((idx >= 0) & (idx < np.array(sd.shape))).all(1)
+        d = np.full(len(local), np.inf)
+        ii = idx[inside]
+        d[inside] = sd[ii[:, 0], ii[:, 1], ii[:, 2]]
+        h = cell * np.sqrt(3) / 2  # a point is at most this far from its cell's centre
+        deep = bool((d + h < -penetration).any())
+        return deep, floats(local[d - h < -penetration])
+
+
+def _supporting_planes(
+    geom: PartGeometry, vertices: FloatArray, lo: FloatArray, hi: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The part's planes (and its box faces) that it lies wholly behind: (k, 3) outward normals, (k,)
+    offsets, with n . x <= offset for every point x of the part."""
+    box_n = np.vstack([np.eye(3), -np.eye(3)])
+    box_d = np.concatenate([hi, -lo])
+    if not len(vertices) or not len(geom.normals):
+        return box_n, box_d
+    off = np.einsum("ij,ij->i", geom.normals, geom.points)
+    behind = (vertices @ geom.normals.T - off).max(0) <= 1e-9
+    return floats(np.vstack([box_n, geom.normals[behind]])), floats(np.concatenate([box_d, off[behind]]))
+
+
+def _obb_separated(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> bool:
+    """Whether the parts' oriented bounding boxes are disjoint (separating axis test, 15 axes)."""
+    r = a.matrix.T @ b.matrix  # b's box axes in a's frame
+    t = a.matrix.T @ (b.position + b.matrix @ sb.center - a.position) - sa.center
+    ar = np.abs(r) + 1e-12
+    ha, hb = sa.half, sb.half
+    if (np.abs(t) > ha + ar @ hb).any() or (np.abs(t @ r) > ha @ ar + hb).any():
+        return True
+    i1, i2 = _NEXT, _NEXT2  # the edge-edge axes a_i x b_j
+    lhs = np.abs(t[i2][:, None] * r[i1] - t[i1][:, None] * r[i2])
+    rhs = (
+        ha[i1][:, None] * ar[i2] + ha[i2][:, None] * ar[i1] + hb[i1][None, :] * ar[:, i2] + hb[i2][None, :] * ar[:, i1]
+    )
+    return bool((lhs > rhs).any())
+
+
+_NEXT = np.array([1, 2, 0])
+_NEXT2 = np.array([2, 0, 1])
+
+
+# Single poses in plain floats: numpy's per-call cost is larger than the arithmetic on 4 numbers.
+_Q = tuple[float, float, float, float]
+_V = tuple[float, float, float]
+
+
+def _qmul(a: _Q, b: _Q) -> _Q:
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+def _qrot(q: _Q, v: _V) -> _V:
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+
+
+def _about(u: _V, angle: float) -> _Q:
+    s = math.sin(angle / 2)
+    return (s * u[0], s * u[1], s * u[2], math.cos(angle / 2))
+
+
+def _dot(a: _V, b: _V) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _angle_in_plane(v: _V, u: _V) -> float | None:
+    """The angle of v's part perpendicular to unit u, in a fixed basis of that plane (None if v is along u)."""
+    d = _dot(v, u)
+    w = (v[0] - d * u[0], v[1] - d * u[1], v[2] - d * u[2])
+    if _dot(w, w) < 1e-18:
+        return None
+    r = (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0)
+    e1 = (u[1] * r[2] - u[2] * r[1], u[2] * r[0] - u[0] * r[2], u[0] * r[1] - u[1] * r[0])
+    n = math.sqrt(_dot(e1, e1))
+    e1 = (e1[0] / n, e1[1] / n, e1[2] / n)
+    e2 = (u[1] * e1[2] - u[2] * e1[1], u[2] * e1[0] - u[0] * e1[2], u[0] * e1[1] - u[1] * e1[0])
+    return math.atan2(_dot(w, e2), _dot(w, e1))
+
+
+def relative_key(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> tuple[object, ...]:
+    """A key of a's pose in b's frame that does not change when either part turns about its own axis of
+    revolution (a pin's spin), rounded to POSE_KEY_RESOLUTION. Each turn is removed by bringing a
+    direction that turns with it to angle 0 about the axis."""
+    bx, by, bz, bw = b.quat.tolist()
+    qb_inv: _Q = (-bx, -by, -bz, bw)
+    ax_, ay_, az_, aw_ = a.quat.tolist()
+    q = _qmul(qb_inv, (ax_, ay_, az_, aw_))  # a in b's frame: x -> q x + p
+    d = (a.position - b.position).tolist()
+    p = _qrot(qb_inv, (d[0], d[1], d[2]))
+    if sb.spin is not None:  # b turns about its axis: x -> S x on the left
+        cb, ub = sb.spin
+        if sa.spin is not None:  # a's centre, else its axis, as it turns about b's axis
+            ca = _qrot(q, sa.spin[0])
+            angle = _angle_in_plane((ca[0] + p[0] - cb[0], ca[1] + p[1] - cb[1], ca[2] + p[2] - cb[2]), ub)
+            if angle is None:
+                angle = _angle_in_plane(_qrot(q, sa.spin[1]), ub)
+        else:  # a's frame axis least along b's axis
+            frame = [_qrot(q, e) for e in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]
+            angle = _angle_in_plane(min(frame, key=lambda v: abs(_dot(v, ub))), ub)
+        if angle is not None:  # else coaxial: one spin, removed on the right below
+            s = _about(ub, -angle)
+            q = _qmul(s, q)
+            r = _qrot(s, (p[0] - cb[0], p[1] - cb[1], p[2] - cb[2]))
+            p = (r[0] + cb[0], r[1] + cb[1], r[2] + cb[2])
+    if sa.spin is not None:  # a turns about its own axis: x -> x S on the right
+        ca, ua = sa.spin
+        w = (0.0, ua[2], -ua[1]) if abs(ua[0]) < 0.9 else (-ua[2], 0.0, ua[0])  # a direction across ua
+        angle = _angle_in_plane(_qrot(q, w), _qrot(q, ua)) or 0.0
+        s = _about(ua, -angle)
+        sc = _qrot(s, ca)
+        r = _qrot(q, (ca[0] - sc[0], ca[1] - sc[1], ca[2] - sc[2]))
+        p = (r[0] + p[0], r[1] + p[1], r[2] + p[2])
+        q = _qmul(q, s)
+    res = POSE_KEY_RESOLUTION
+    qi = [round(v / res) for v in q]
+    lead = qi[3] if qi[3] else next((v for v in qi[:3] if v), 0)
+    if lead < 0:  # q and -q are one rotation
+        qi = [-v for v in qi]
+    return (sa.key, sb.key, *qi, *(round(v / res) for v in p))
+
+
+class Collisions:
+    """Penetration between placed parts, as the reference measures it (how deep a sample of either part
+    lies inside the other), asked of the mesh only where cheap bounds cannot answer: bounding spheres
+    and boxes, then the parts' distance grids, then the mesh for the samples the grids leave unsure.
+    Answers are cached by relative pose. `tests` counts mesh queries, `hits` cache hits."""
+
+    def __init__(self) -> None:
+        self._verdicts: dict[tuple[object, ...], bool] = {}
+        self._depths: dict[tuple[object, ...], float] = {}
+        self.tests = 0
+        self.hits = 0
+
+    def _remember(
+        self,
+        cache: dict[tuple[object, ...], float] | dict[tuple[object, ...], bool],
+        key: tuple[object, ...],
+        value: object,
+    ) -> None:
+        if len(cache) >= CACHE_LIMIT:
+            cache.pop(next(iter(cache)))
+        cache[key] = value  # type: ignore[assignment]
+
+    @staticmethod
+    def _apart(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> bool:
+        if not sa.has_mesh or not sb.has_mesh:
             return True
-        if m.line is not None and abs(m.line[1] @ up) < SUPPORT_COS:
-            return True
-    return False
+        ca, cb = a.to_world(sa.com), b.to_world(sb.com)
+        return bool(np.linalg.norm(ca - cb) > sa.radius + sb.radius) or _obb_separated(a, sa, b, sb)
+
+    @staticmethod
+    def _near(x: Placed, sx: CollisionShape, y: Placed, sy: CollisionShape) -> FloatArray:
+        """x's samples in y's frame that lie inside y's box and sphere (only those can be inside y)."""
+        m = y.matrix.T @ x.matrix  # x's frame to y's
+        pts = sx.samples @ m.T + y.matrix.T @ (x.position - y.position)
+        near = (np.abs(pts - sy.center) <= sy.half + 1e-9).all(1)
+        pts = pts[near]
+        return floats(pts[((pts - sy.com) ** 2).sum(1) <= sy.radius**2])
+
+    def penetrates(self, a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape, penetration: float) -> bool:
+        """Whether either part reaches deeper than `penetration` (m) into the other."""
+        if self._apart(a, sa, b, sb):
+            return False
+        key = (*relative_key(a, sa, b, sb), penetration)
+        found = self._verdicts.get(key)
+        if found is not None:
+            self.hits += 1
+            return found
+        unsure: list[tuple[CollisionShape, FloatArray]] = []
+        verdict = False
+        for x, sx, y, sy in ((a, sa, b, sb), (b, sb, a, sa)):
+            pts = self._near(x, sx, y, sy)
+            if not len(pts):
+                continue
+            deep, maybe = sy.classify(pts, penetration)
+            if deep:
+                verdict = True
+                break
+            if len(maybe):
+                unsure.append((sy, maybe))
+        if not verdict:
+            for sy, pts in unsure:
+                self.tests += 1
+                if float(-min(0.0, sy.signed(pts).min())) > penetration:
+                    verdict = True
+                    break
+        self._remember(self._verdicts, key, verdict)
+        return verdict
+
+    def depth(self, a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> float:
+        """How deep (m) either part reaches into the other; 0 if they only touch or are apart."""
+        if self._apart(a, sa, b, sb):
+            return 0.0
+        key = relative_key(a, sa, b, sb)
+        d = self._depths.get(key)
+        if d is not None:
+            return d
+        self.tests += 1
+        d = 0.0
+        for x, sx, y, sy in ((a, sa, b, sb), (b, sb, a, sa)):
+            pts = self._near(x, sx, y, sy)
+            if len(pts):
+                d = max(d, float(-min(0.0, sy.signed(pts).min())))
+        self._remember(self._depths, key, d)
+        return d
+
+
+class BroadPhase:
+    """A uniform grid over the world bounding boxes of the placed parts: which of them a box can reach.
+
+    `cell` (m): the grid step, about the size of a typical part."""
+
+    def __init__(self, cell: float) -> None:
+        self.cell = max(cell, 1e-6)
+        self._cells: dict[tuple[int, int, int], list[str]] = {}
+        self._large: list[str] = []
+        self._order: dict[str, int] = {}
+
+    @staticmethod
+    def world_box(p: Placed, s: CollisionShape) -> tuple[FloatArray, FloatArray]:
+        r = floats(p.rotation.as_matrix())
+        c = p.position + r @ s.center
+        e = np.abs(r) @ s.half
+        return floats(c - e), floats(c + e)
+
+    def _range(self, lo: FloatArray, hi: FloatArray) -> tuple[IntArray, IntArray]:
+        return np.floor(lo / self.cell).astype(np.int64), np.floor(hi / self.cell).astype(np.int64)
+
+    def add(self, name: str, lo: FloatArray, hi: FloatArray) -> None:
+        self._order.setdefault(name, len(self._order))
+        a, b = self._range(lo, hi)
+        if np.prod(b - a + 1) > BROADPHASE_MAX_CELLS:
+            self._large.append(name)
+            return
+        for i in range(a[0], b[0] + 1):
+            for j in range(a[1], b[1] + 1):
+                for k in range(a[2], b[2] + 1):
+                    self._cells.setdefault((i, j, k), []).append(name)
+
+    def remove(self, name: str, lo: FloatArray, hi: FloatArray) -> None:
+        if name in self._large:
+            self._large.remove(name)
+            return
+        a, b = self._range(lo, hi)
+        for i in range(a[0], b[0] + 1):
+            for j in range(a[1], b[1] + 1):
+                for k in range(a[2], b[2] + 1):
+                    cell = self._cells.get((i, j, k))
+                    if cell is not None and name in cell:
+                        cell.remove(name)
+
+    def near(self, lo: FloatArray, hi: FloatArray) -> list[str]:
+        """The parts whose boxes may overlap the box (lo, hi), in the order they were first added."""
+        a, b = self._range(lo, hi)
+        found: set[str] = set(self._large)
+        if np.prod(b - a + 1) > BROADPHASE_MAX_CELLS:
+            found.update(n for c in self._cells.values() for n in c)
+        else:
+            for i in range(a[0], b[0] + 1):
+                for j in range(a[1], b[1] + 1):
+                    for k in range(a[2], b[2] + 1):
+                        found.update(self._cells.get((i, j, k), ()))
+        return sorted(found, key=self._order.__getitem__)
+
+
+def ordered(names: Iterable[str], first: str) -> list[str]:
+    """`names` with `first` moved to the front (the part hit last is the likeliest to be hit again)."""
+    ns = list(names)
+    return sorted(ns, key=lambda n: n != first)

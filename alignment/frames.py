@@ -7,10 +7,13 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import Pose
 
+from . import quat
+from .types import FloatArray, floats
 
-def unit(v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, float)
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+def unit(v: FloatArray) -> FloatArray:
+    w = np.asarray(v, float)
+    return floats(w / np.linalg.norm(w, axis=-1, keepdims=True))
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> Rotation:
@@ -34,29 +37,31 @@ def twist_angle(r: Rotation, axis: np.ndarray) -> float:
 
 
 def spin(
-    pose_r: Rotation, pose_p: np.ndarray, point: np.ndarray, axis: np.ndarray, theta: np.ndarray | float
-) -> tuple[Rotation, np.ndarray]:
-    """Rotate the pose (R, p) about the world line (point, axis) by theta (scalar or (n,) array)."""
-    theta = np.atleast_1d(np.asarray(theta, float))
-    rot = Rotation.from_rotvec(np.outer(theta, axis))
-    r = rot * pose_r
-    p = point + rot.apply(np.asarray(pose_p) - point)
-    return r, p
+    pose_r: Rotation, pose_p: FloatArray, point: FloatArray, axis: FloatArray, theta: FloatArray | float
+) -> tuple[Rotation, FloatArray]:
+    """Rotate the pose (R, p) about the world line (point, axis) by theta (scalar or (n,) array):
+    (Rotation of length n, (n, 3) positions)."""
+    theta = np.atleast_1d(np.asarray(theta, dtype=np.float64))
+    s = quat.about(floats(axis), theta)  # (n, 4)
+    r = Rotation.from_quat(quat.mul(s, floats(pose_r.as_quat())))
+    p = point + quat.rotate(s, floats(pose_p) - point)
+    return r, floats(p)
 
 
 def compose(a: Pose, b: Pose) -> Pose:
     """a * b: b expressed in a's frame, mapped to the frame a is expressed in."""
-    return Pose(a.position + a.rotation.apply(np.array(b.position)), (a.rotation * b.rotation).as_quat())
+    qa = floats(a.orientation)
+    return Pose(a.position + quat.rotate(qa, floats(b.position)), quat.mul(qa, floats(b.orientation)))
 
 
 def inverse(a: Pose) -> Pose:
-    inv = a.rotation.inv()
-    return Pose(-inv.apply(np.array(a.position)), inv.as_quat())
+    qi = quat.conj(floats(a.orientation))
+    return Pose(-quat.rotate(qi, floats(a.position)), qi)
 
 
-def angle_between(r1: Rotation, r2: Rotation) -> np.ndarray:
+def angle_between(r1: Rotation, r2: Rotation) -> FloatArray:
     """Geodesic angle of r1 * r2^-1 (rad); broadcasts over Rotation arrays."""
-    return (r1 * r2.inv()).magnitude()
+    return floats(quat.angle(quat.mul(floats(r1.as_quat()), quat.conj(floats(r2.as_quat())))))
 
 
 def in_plane_basis(normal: np.ndarray) -> np.ndarray:

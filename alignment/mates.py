@@ -10,17 +10,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Literal
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .parts import AxisFeature, PartGeometry
+from .types import FloatArray, Line, MateKind, floats
 
 ANGLE_TOL = 1e-4  # rad: normals / axes parallel
+_COS_ANGLE_TOL = float(np.cos(ANGLE_TOL))
 PLANE_TOL = 1e-5  # m: planes coincident
 AXIAL_TOL = 1e-4  # m: segments overlap / holes meet
 FLUSH_GAP = 5e-3  # m: flush faces must be this close in their plane
 MIN_OVERLAP_SAMPLES = 2  # region samples of the smaller face that must lie on the other
+SECTION_TOL = float(np.deg2rad(2.0))  # rad: polygon sections this close to lined up mate
 
 
 @dataclass(frozen=True)
@@ -34,31 +38,41 @@ class Placed:
     position: np.ndarray
     spin_axis: tuple[np.ndarray, np.ndarray] | None = None
 
-    def to_world(self, x: np.ndarray) -> np.ndarray:
-        return self.rotation.apply(x) + self.position
-
-    def to_local(self, x: np.ndarray) -> np.ndarray:
-        return self.rotation.inv().apply(np.asarray(x) - self.position)
+    @cached_property
+    def quat(self) -> FloatArray:
+        """(4,): the rotation as a unit quaternion (x, y, z, w)."""
+        return floats(self.rotation.as_quat())
 
     @cached_property
-    def world_normals(self) -> np.ndarray:
-        return self.rotation.apply(self.geom.normals) if len(self.geom.normals) else np.zeros((0, 3))
+    def matrix(self) -> FloatArray:
+        """(3, 3): the rotation as a matrix (x_world = matrix @ x + position)."""
+        return floats(self.rotation.as_matrix())
+
+    def to_world(self, x: FloatArray) -> FloatArray:
+        return floats(np.asarray(x) @ self.matrix.T + self.position)
+
+    def to_local(self, x: FloatArray) -> FloatArray:
+        return floats((np.asarray(x) - self.position) @ self.matrix)
 
     @cached_property
-    def world_offsets(self) -> np.ndarray:
+    def world_normals(self) -> FloatArray:
+        return floats(self.geom.normals @ self.matrix.T) if len(self.geom.normals) else np.zeros((0, 3))
+
+    @cached_property
+    def world_offsets(self) -> FloatArray:
         if not len(self.geom.normals):
             return np.zeros(0)
-        return np.einsum("ij,ij->i", self.world_normals, self.to_world(self.geom.points))
+        return floats(np.einsum("ij,ij->i", self.world_normals, self.to_world(self.geom.points)))
 
     @cached_property
-    def world_axes(self) -> tuple[np.ndarray, np.ndarray]:
+    def world_axes(self) -> tuple[FloatArray, FloatArray]:
         """(k, 3) points and (k, 3) directions of the axis features in the world."""
         ax = self.geom.axes
         if not ax:
             return np.zeros((0, 3)), np.zeros((0, 3))
         return (
-            self.to_world(np.array([a.point for a in ax])),
-            self.rotation.apply(np.array([a.direction for a in ax])),
+            self.to_world(self.geom.axis_points),
+            floats(self.geom.axis_directions @ self.matrix.T),
         )
 
 
@@ -68,7 +82,7 @@ class AxisPair:
     "polygon" (orientation fixed modulo `step`), the radial `clearance` (m), and for polygons the angle
     `offset` between the two x_dirs that makes the sections line up (0, or pi/2 for swapped sides)."""
 
-    kind: str
+    kind: Literal["hole", "polygon"]
     clearance: float
     step: float = 0.0
     offsets: tuple[float, ...] = (0.0,)
@@ -80,7 +94,7 @@ def axis_pair(f: AxisFeature, g: AxisFeature, max_clearance: float) -> AxisPair 
         return None
     if f.role == "hole" and g.role == "hole":
         if f.shape == g.shape == "round" and abs(f.radius - g.radius) <= max_clearance:
-            return AxisPair("hole", abs(f.radius - g.radius) + AXIAL_TOL)
+            return AxisPair("hole", float(abs(f.radius - g.radius) + AXIAL_TOL))
         if f.shape == g.shape == "polygon":
             return _polygon_pair(f, g, max_clearance, either=True)
         return None
@@ -88,18 +102,19 @@ def axis_pair(f: AxisFeature, g: AxisFeature, max_clearance: float) -> AxisPair 
     if peg.shape == hole.shape == "polygon":
         return _polygon_pair(peg, hole, max_clearance)
     if hole.shape == "round":
-        c = hole.radius - peg.circumscribed
+        c = float(hole.radius - peg.circumscribed)
     else:
-        c = hole.inscribed - peg.radius if peg.shape == "round" else -1.0
+        c = float(hole.inscribed - peg.radius) if peg.shape == "round" else -1.0
     return AxisPair("hole", c) if 0.0 <= c <= max_clearance else None
 
 
-def _polygon_pair(peg: AxisFeature, hole: AxisFeature, max_clearance: float, either: bool = False):
+def _polygon_pair(peg: AxisFeature, hole: AxisFeature, max_clearance: float, either: bool = False) -> AxisPair | None:
     if peg.sides != hole.sides or peg.sides < 3:
         return None
     square = abs(peg.width - peg.height) < 1e-6 and abs(hole.width - hole.height) < 1e-6
     step = (2 * np.pi / peg.sides) if (square or peg.sides != 4) else np.pi
-    offsets, clear = [], []
+    offsets: list[float] = []
+    clear: list[float] = []
     for off, (w, h) in ((0.0, (peg.width, peg.height)), (np.pi / 2, (peg.height, peg.width))):
         dw, dh = hole.width - w, hole.height - h
         if either:
@@ -111,7 +126,7 @@ def _polygon_pair(peg: AxisFeature, hole: AxisFeature, max_clearance: float, eit
             break
     if not offsets:
         return None
-    return AxisPair("polygon", min(clear) + AXIAL_TOL * either, step, tuple(offsets))
+    return AxisPair("polygon", float(min(clear) + AXIAL_TOL * either), float(step), tuple(offsets))
 
 
 @dataclass(frozen=True)
@@ -119,18 +134,19 @@ class Mate:
     """One mate found at a pose. For axis mates, `line` is the world (point, direction) of the target
     feature's axis and `clearance` the radial clearance; for plane contacts, `overlap` (m^2)."""
 
-    kind: str
+    kind: MateKind
     feature: str
     target: str
     target_feature: str
-    line: tuple[np.ndarray, np.ndarray] | None = None
+    line: Line | None = None
     clearance: float = 0.0
     overlap: float = 0.0
-    normal: np.ndarray | None = None
+    normal: FloatArray | None = None
 
 
-def plane_mates(part: Placed, targets: list[Placed]) -> list[Mate]:
-    """Contacts and flush pairs between the part's planes and the targets' planes."""
+def plane_mates(part: Placed, targets: list[Placed], least: bool = False) -> list[Mate]:
+    """Contacts and flush pairs between the part's planes and the targets' planes. With `least`, a
+    contact's `overlap` is only a lower bound (enough samples to know the faces overlap)."""
     g = part.geom
     if not len(g.normals):
         return []
@@ -142,10 +158,10 @@ def plane_mates(part: Placed, targets: list[Placed]) -> list[Mate]:
             continue
         m, toff = t.world_normals, t.world_offsets
         dot = n @ m.T
-        contact = (dot < -np.cos(ANGLE_TOL)) & (np.abs(off[:, None] + toff[None]) < PLANE_TOL)
-        flush = (dot > np.cos(ANGLE_TOL)) & (np.abs(off[:, None] - toff[None]) < PLANE_TOL)
+        contact = (dot < -_COS_ANGLE_TOL) & (np.abs(off[:, None] + toff[None]) < PLANE_TOL)
+        flush = (dot > _COS_ANGLE_TOL) & (np.abs(off[:, None] - toff[None]) < PLANE_TOL)
         for a, b in zip(*np.nonzero(contact), strict=True):
-            ov = contact_overlap(part, a, t, b)
+            ov = contact_overlap(part, a, t, b, least)
             if ov > 0:
                 out.append(Mate("plane", g.plane_ids[a], t.name, tg.plane_ids[b], overlap=ov, normal=m[b]))
         for a, b in zip(*np.nonzero(flush), strict=True):
@@ -154,8 +170,13 @@ def plane_mates(part: Placed, targets: list[Placed]) -> list[Mate]:
     return out
 
 
-def contact_overlap(part: Placed, a: int, target: Placed, b: int) -> float:
-    """Area (m^2) where part plane a lies on target plane b, from the region samples of the smaller."""
+OVERLAP_CHUNK = 32  # region samples tested at a time when only whether faces overlap matters
+
+
+def contact_overlap(part: Placed, a: int, target: Placed, b: int, least: bool = False) -> float:
+    """Area (m^2) where part plane a lies on target plane b, from the region samples of the smaller;
+    with `least`, from the samples tested until MIN_OVERLAP_SAMPLES of them are on the other face (a
+    lower bound, positive exactly when the full count is)."""
     pa, pb = part.geom.areas[a], target.geom.areas[b]
     if pa <= pb:
         src, i, dst, j = part, a, target, b
@@ -166,7 +187,13 @@ def contact_overlap(part: Placed, a: int, target: Placed, b: int) -> float:
         return 0.0
     local = dst.to_local(src.to_world(reg_s.samples))
     xy = (local - dst.geom.points[j]) @ reg_d.basis.T
-    hits = int(reg_d.contains(xy).sum())
+    if least:
+        hits, start, step = 0, 0, OVERLAP_CHUNK
+        while start < len(xy) and hits < MIN_OVERLAP_SAMPLES:
+            hits += int(reg_d.contains(xy[start : start + step]).sum())
+            start, step = start + step, step * 4
+    else:
+        hits = int(reg_d.contains(xy).sum())
     if hits < MIN_OVERLAP_SAMPLES:
         return 0.0
     return float(min(pa, pb) * hits / len(reg_s.samples))
@@ -182,10 +209,10 @@ def _region_gap(part: Placed, a: int, target: Placed, b: int) -> float:
     return float(np.linalg.norm(gap))
 
 
-_PAIRS: dict[tuple, list] = {}
+_PAIRS: dict[tuple[str, str, float], list[list[AxisPair | None]]] = {}
 
 
-def _pair_table(pg: PartGeometry, tg: PartGeometry, max_clearance: float) -> list:
+def _pair_table(pg: PartGeometry, tg: PartGeometry, max_clearance: float) -> list[list[AxisPair | None]]:
     """axis_pair for every (part feature, target feature), cached by part ids."""
     key = (pg.id, tg.id, max_clearance)
     table = _PAIRS.get(key)
@@ -197,7 +224,7 @@ def _pair_table(pg: PartGeometry, tg: PartGeometry, max_clearance: float) -> lis
 def axis_mates(part: Placed, targets: list[Placed], max_clearance: float, slack: float = 0.0) -> list[Mate]:
     """Axis mates (peg in hole, hole over peg, hole over hole) coaxial at the part's pose, within each
     pair's clearance (plus `slack`, m)."""
-    out = []
+    out: list[Mate] = []
     fp, fd = part.world_axes
     if not len(fp):
         return out
@@ -207,10 +234,13 @@ def axis_mates(part: Placed, targets: list[Placed], max_clearance: float, slack:
         table = _pair_table(part.geom, t.geom, max_clearance)
         gp, gd = t.world_axes
         dot = fd @ gd.T
+        parallel = np.abs(dot) > _COS_ANGLE_TOL
+        if not parallel.any():
+            continue
         off = fp[:, None] - gp[None]
         along = np.einsum("ijk,jk->ij", off, gd)
         dist = np.linalg.norm(off - along[..., None] * gd[None], axis=2)
-        close = (np.abs(dot) > np.cos(ANGLE_TOL)) & (dist < max_clearance + slack + 1e-6)
+        close = parallel & (dist < max_clearance + slack + 1e-6)
         for i, j in zip(*np.nonzero(close), strict=True):
             pair = table[i][j]
             if pair is None or dist[i, j] > pair.clearance + slack + 1e-6:
@@ -233,13 +263,13 @@ def axis_mates(part: Placed, targets: list[Placed], max_clearance: float, slack:
     return out
 
 
-def _spins_about(t: Placed, q: np.ndarray, u: np.ndarray) -> bool:
+def _spins_about(t: Placed, q: FloatArray, u: FloatArray) -> bool:
     """Whether the target's pose is free to spin about the line (q, u): it then turns with the part."""
     if t.spin_axis is None:
         return False
     q2, u2 = t.spin_axis
     d = q - q2
-    return abs(u @ u2) > np.cos(ANGLE_TOL) and np.linalg.norm(d - (d @ u2) * u2) < 1e-6
+    return bool(abs(u @ u2) > np.cos(ANGLE_TOL) and np.linalg.norm(d - (d @ u2) * u2) < 1e-6)
 
 
 def _sections_aligned(
@@ -247,13 +277,15 @@ def _sections_aligned(
     f: AxisFeature,
     t: Placed,
     g: AxisFeature,
-    gd: np.ndarray,
+    gd: FloatArray,
     pair: AxisPair,
-    tol: float = np.deg2rad(2.0),
+    tol: float = SECTION_TOL,
 ) -> bool:
-    fx = part.rotation.apply(f.x_dir)
-    gx = t.rotation.apply(g.x_dir)
-    ang = np.arctan2(gd @ np.cross(fx, gx), fx @ gx)
+    assert f.x_dir is not None and g.x_dir is not None
+    fx = part.matrix @ f.x_dir
+    gx = t.matrix @ g.x_dir
+    c = (fx[1] * gx[2] - fx[2] * gx[1], fx[2] * gx[0] - fx[0] * gx[2], fx[0] * gx[1] - fx[1] * gx[0])
+    ang = float(np.arctan2(gd[0] * c[0] + gd[1] * c[1] + gd[2] * c[2], fx @ gx))
     for off in pair.offsets:
         r = (ang - off) % pair.step
         if min(r, pair.step - r) < tol:
@@ -261,20 +293,21 @@ def _sections_aligned(
     return False
 
 
-def free_dofs(mates: list[Mate], coupled: set[str] = frozenset()) -> tuple[tuple[str, ...], tuple | None]:
+def free_dofs(
+    mates: list[Mate], coupled: set[str] | frozenset[str] = frozenset()
+) -> tuple[tuple[str, ...], Line | None]:
     """The degrees of freedom the mates leave free and, for a free spin, its world line.
 
     `coupled` names target instances whose own spin is free about the mated line: a polygon mate with
     one of them turns that target with the part instead of fixing the part's spin."""
-    axes = [m for m in mates if m.line is not None]
-    if not axes:
+    lines = [(m, m.line) for m in mates if m.line is not None]
+    if not lines:
         return ("in_plane_x", "in_plane_y", "in_plane_rotation"), None
-    fixing = [m for m in axes if m.kind == "polygon" and m.target not in coupled]
-    if fixing:
+    if any(m.kind == "polygon" and m.target not in coupled for m, _ in lines):
         return (), None
-    q, u = axes[0].line
-    for m in axes[1:]:
-        d = m.line[0] - q
+    q, u = lines[0][1]
+    for _, (q2, _u2) in lines[1:]:
+        d = q2 - q
         if np.linalg.norm(d - (d @ u) * u) > 1e-6:
             return (), None
     return ("spin",), (q, u)

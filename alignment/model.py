@@ -13,6 +13,7 @@ import numpy as np
 from cadloc.cad.model import Pose
 
 from .errors import InvalidAssembly, InvalidPose, UnknownInstance
+from .types import MateKind, Status
 
 QUAT_NORM_TOLERANCE = 1e-3  # |q| within 1 +- this is normalised; further off is rejected
 
@@ -103,7 +104,7 @@ class Assembly:
         designed = {k: parse_pose(v, f"designed pose of '{k}'") for k, v in (d.get("designed") or {}).items()}
         return cls(str(d.get("name", "assembly")), dict(parts), base, tuple(seq), base_pose, g, designed)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         d = {
             "name": self.name,
             "parts": dict(self.parts),
@@ -158,12 +159,12 @@ class Constraint:
     """One mate: `kind` plane (contact), flush, hole (round, coaxial), polygon; the part's feature and
     the target instance's feature."""
 
-    kind: str
+    kind: MateKind
     feature: str
     target_instance: str
     target_feature: str
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "kind": self.kind,
             "feature": self.feature,
@@ -177,20 +178,20 @@ class PartCorrection:
     """The correction of one instance (see the contract). `spin_axis`: the world axis (point, direction)
     about which the pose is free, when `free` has "spin"; `log_likelihood` of the chosen hypothesis."""
 
-    status: str
+    status: Status
     pose: Pose | None
     relative_pose: Pose | None
-    residual: dict | None
+    residual: dict[str, float] | None
     constraints: tuple[Constraint, ...]
     confidence: float
     free: tuple[str, ...]
-    alternative: dict | None
+    alternative: dict[str, object] | None
     spin_axis: tuple[np.ndarray, np.ndarray] | None = None
     hypotheses: int = 0
     reason: str | None = None
 
-    def to_dict(self) -> dict:
-        d = {
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
             "status": self.status,
             "pose": self.pose.to_dict() if self.pose else None,
             "relative_pose": self.relative_pose.to_dict() if self.relative_pose else None,
@@ -214,5 +215,5 @@ class Correction:
 
     parts: dict[str, PartCorrection]
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {"parts": {k: v.to_dict() for k, v in self.parts.items()}}

@@ -16,13 +16,20 @@ from scipy.spatial.transform import Rotation
 from .frames import rotation_between, spin
 from .hypotheses import _thetas
 from .mates import Placed, axis_pair
+from .parts import PartGeometry
+from .types import FloatArray
 
 LEVEL_COS = np.cos(np.deg2rad(1.0))  # the gravity step rests parts on level target faces only
 
 
 def nearest_pose(
-    geom, r_obs: Rotation, p_obs: np.ndarray, targets: list[Placed], gravity: np.ndarray, max_clearance: float
-) -> tuple[Rotation, np.ndarray]:
+    geom: PartGeometry,
+    r_obs: Rotation,
+    p_obs: FloatArray,
+    targets: list[Placed],
+    gravity: FloatArray,
+    max_clearance: float,
+) -> tuple[Rotation, FloatArray]:
     """The nearest-snapped world pose (rotation, position); the observation where no step applies."""
     up = -np.asarray(gravity, float)
     tn = np.vstack([t.rotation.apply(t.geom.normals) for t in targets])
@@ -42,8 +49,8 @@ def nearest_pose(
     xa = r.apply(geom.points[part_same]) + p  # (k, 3)
     same = np.nonzero(tn @ m > np.cos(1e-3))[0]
     gaps = (tx[same] @ m)[None, :] - (xa @ m)[:, None]  # (k, J)
-    i, k = np.unravel_index(np.argmin(np.abs(gaps)), gaps.shape)
-    p = p + gaps[i, k] * m
+    i, k2 = np.unravel_index(np.argmin(np.abs(gaps)), gaps.shape)
+    p = p + gaps[i, k2] * m
     # 3. the nearest compatible axis pair along m
     best = None
     for f in geom.axes:

@@ -13,16 +13,19 @@ with E a world-frame rotation error and n a position error (metres). Two familie
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import InvalidNoise
+from .types import FloatArray, IntArray, floats
 
-_PERMS = np.array(list(itertools.permutations(range(3))))
-_WRAPS = np.array(list(itertools.product((-1, 0, 1), repeat=3)), dtype=float) * 2 * np.pi
-_LOG_2PI = np.log(2 * np.pi)
+_PERMS: IntArray = np.array(list(itertools.permutations(range(3))), dtype=np.int64)
+_WRAPS: FloatArray = np.array(list(itertools.product((-1, 0, 1), repeat=3)), dtype=np.float64) * 2 * np.pi
+_TWO_PI = 2 * np.pi
+_LOG_2PI = float(np.log(2 * np.pi))
 
 
 @dataclass(frozen=True)
@@ -31,15 +34,15 @@ class NoiseModel:
     rad, assigned to the x, y, z Euler angles by a uniformly random permutation (`permute`) or in order."""
 
     name: str
-    position_mean: np.ndarray
-    position_std: np.ndarray
-    angle_pairs: np.ndarray
+    position_mean: FloatArray
+    position_std: FloatArray
+    angle_pairs: FloatArray
     permute: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position_mean", np.asarray(self.position_mean, float).reshape(3))
-        object.__setattr__(self, "position_std", np.asarray(self.position_std, float).reshape(3))
-        object.__setattr__(self, "angle_pairs", np.asarray(self.angle_pairs, float).reshape(3, 2))
+        object.__setattr__(self, "position_mean", floats(self.position_mean).reshape(3))
+        object.__setattr__(self, "position_std", floats(self.position_std).reshape(3))
+        object.__setattr__(self, "angle_pairs", floats(self.angle_pairs).reshape(3, 2))
         if (self.position_std <= 0).any() or (self.angle_pairs[:, 1] <= 0).any():
             raise InvalidNoise(f"Noise model '{self.name}': every standard deviation must be positive.")
 
@@ -49,7 +52,7 @@ class NoiseModel:
         pairs = np.column_stack([np.zeros(3), np.hypot(self.angle_pairs[:, 0], self.angle_pairs[:, 1])])
         return NoiseModel(f"{self.name}-zero-mean", np.zeros(3), ps, pairs, self.permute)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, object]:
         return {
             "name": self.name,
             "position_mean": self.position_mean.tolist(),
@@ -59,12 +62,12 @@ class NoiseModel:
         }
 
     # ------------------------------------------------------------------------------------ sampling
-    def sample(self, rng: np.random.Generator, n: int) -> tuple[Rotation, np.ndarray]:
+    def sample(self, rng: np.random.Generator, n: int) -> tuple[Rotation, FloatArray]:
         """n world-frame errors: rotations E (Rotation of length n) and position offsets (n, 3)."""
         angles, dp = self.sample_angles(rng, n)
         return Rotation.from_euler("xyz", angles), dp
 
-    def sample_angles(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    def sample_angles(self, rng: np.random.Generator, n: int) -> tuple[FloatArray, FloatArray]:
         """The drawn x, y, z Euler angles (n, 3) in rad and position offsets (n, 3) in m."""
         perms = _PERMS[rng.integers(0, 6, n)] if self.permute else np.tile(np.arange(3), (n, 1))
         pairs = self.angle_pairs[perms]  # (n, 3, 2): the pair assigned to x, y, z
@@ -73,21 +76,65 @@ class NoiseModel:
         return angles, dp
 
     # ---------------------------------------------------------------------------------- likelihood
-    def log_density(self, r_obs: Rotation, p_obs: np.ndarray, r_hyp: Rotation, p_hyp: np.ndarray) -> np.ndarray:
+    def position_log_density(self, p_obs: FloatArray, p_hyp: FloatArray) -> FloatArray:
+        """The position factor of `log_density`: (n,) for n hypothesised positions (n, 3)."""
+        dp = floats(p_obs) - floats(p_hyp).reshape(-1, 3)
+        z = (dp - self.position_mean) / self.position_std
+        return floats(-0.5 * (z**2).sum(-1) - np.log(self.position_std).sum() - 1.5 * _LOG_2PI)
+
+    def log_density(self, r_obs: Rotation, p_obs: FloatArray, r_hyp: Rotation, p_hyp: FloatArray) -> FloatArray:
         """Log density of the observation given each hypothesised true pose; (n,) for n hypotheses.
 
         The rotation density is with respect to the Haar measure on SO(3): every Euler triple that gives
-        E (both xyz solutions, and 2 pi wraps) contributes p(angles) / |cos(middle angle)|."""
-        p_hyp = np.asarray(p_hyp, float).reshape(-1, 3)
-        dp = np.asarray(p_obs, float) - p_hyp
-        z = (dp - self.position_mean) / self.position_std
-        lp = -0.5 * (z**2).sum(-1) - np.log(self.position_std).sum() - 1.5 * _LOG_2PI
+        E (both xyz solutions, and 2 pi wraps) contributes p(angles) / |cos(middle angle)|. The sum over
+        the 27 wraps and the 6 assignments of the (mean, std) pairs is factorised per axis (a 3 x 3
+        permanent of wrapped normals): the same value as `log_density_direct`, 18 times fewer terms."""
         err = r_obs * r_hyp.inv()
-        return lp + _euler_log_density(err, self.angle_pairs, self.permute)
+        return self.position_log_density(p_obs, p_hyp) + _euler_log_density(err, self.angle_pairs, self.permute)
+
+    def log_density_errors(self, errors: FloatArray, p_obs: FloatArray, p_hyp: FloatArray) -> FloatArray:
+        """`log_density` given the rotation errors E = R_obs R^-1 as quaternions (n, 4)."""
+        return self.position_log_density(p_obs, p_hyp) + self.rotation_log_density(errors)
+
+    def rotation_log_density(self, errors: FloatArray) -> FloatArray:
+        """The rotation factor of `log_density`, given the errors E as quaternions (n, 4)."""
+        return _euler_log_density(Rotation.from_quat(errors), self.angle_pairs, self.permute)
+
+    def log_density_direct(self, r_obs: Rotation, p_obs: FloatArray, r_hyp: Rotation, p_hyp: FloatArray) -> FloatArray:
+        """`log_density` summed term by term over the 54 Euler solutions and the 6 assignments (the
+        reference the factorised form is tested against)."""
+        err = r_obs * r_hyp.inv()
+        return self.position_log_density(p_obs, p_hyp) + _euler_log_density_direct(err, self.angle_pairs, self.permute)
 
 
-def _euler_log_density(err: Rotation, pairs: np.ndarray, permute: bool) -> np.ndarray:
-    e = np.atleast_2d(err.as_euler("xyz"))  # (n, 3)
+def _euler_log_density(err: Rotation, pairs: FloatArray, permute: bool) -> FloatArray:
+    """log p(E) w.r.t. the Haar measure, factorised: for each Euler solution, axis i and pair j, the
+    wrapped normal W[i, j] = log sum over 3 wraps of N(angle_i + 2 pi w; mean_j, std_j); the assignments
+    of the pairs to the axes then sum to the permanent of exp(W) (6 terms)."""
+    e = floats(np.atleast_2d(err.as_euler("xyz")))  # (n, 3)
+    n = len(e)
+    alt = [(e[:, 0] + _TWO_PI) % _TWO_PI - np.pi, (_TWO_PI - e[:, 1]) % _TWO_PI - np.pi]
+    alt.append((e[:, 2] + _TWO_PI) % _TWO_PI - np.pi)
+    sols = [np.stack([e[:, i], alt[i]], 1) for i in range(3)]  # per axis: (n, 2), both solutions
+    w = np.empty((3, 3, n, 2))
+    for j in range(3):
+        mean, std = pairs[j]
+        inv = 1.0 / std
+        for i in range(3):
+            d = sols[i] - mean
+            q0, qm, qp = -0.5 * (d * inv) ** 2, -0.5 * ((d - _TWO_PI) * inv) ** 2, -0.5 * ((d + _TWO_PI) * inv) ** 2
+            top = np.maximum(np.maximum(q0, qm), qp)
+            w[i, j] = top + np.log(np.exp(q0 - top) + np.exp(qm - top) + np.exp(qp - top)) - np.log(std)
+    perms = _PERMS if permute else _PERMS[:1]
+    terms = np.stack([w[0, a] + w[1, b] + w[2, c] for a, b, c in perms], -1).reshape(n, -1)  # (n, 2 k)
+    top = terms.max(1)
+    total = top + np.log(np.exp(terms - top[:, None]).sum(1)) - np.log(len(perms)) - 1.5 * _LOG_2PI
+    jac = np.maximum(np.abs(np.cos(e[:, 1])), 1e-9)
+    return floats(total - np.log(jac))
+
+
+def _euler_log_density_direct(err: Rotation, pairs: FloatArray, permute: bool) -> FloatArray:
+    e = floats(np.atleast_2d(err.as_euler("xyz")))  # (n, 3)
     alt = np.column_stack([e[:, 0] + np.pi, np.pi - e[:, 1], e[:, 2] + np.pi])
     alt = (alt + np.pi) % (2 * np.pi) - np.pi
     sols = np.stack([e, alt], 1)[:, :, None, :] + _WRAPS[None, None]  # (n, 2, 27, 3)
@@ -101,34 +148,44 @@ def _euler_log_density(err: Rotation, pairs: np.ndarray, permute: bool) -> np.nd
     m = lp.max(1, keepdims=True)
     total = m[:, 0] + np.log(np.exp(lp - m).sum(1)) - np.log(len(perms))
     jac = np.maximum(np.abs(np.cos(e[:, 1])), 1e-9)
-    return total - np.log(jac)
+    return floats(total - np.log(jac))
 
 
 @dataclass(frozen=True)
 class GaussianNoise:
     """Zero-mean Gaussian noise on (position, rotation vector of E) with covariance `cov` (6, 6)."""
 
-    cov: np.ndarray
+    cov: FloatArray
     name: str = "gaussian"
 
-    def log_density(self, r_obs: Rotation, p_obs: np.ndarray, r_hyp: Rotation, p_hyp: np.ndarray) -> np.ndarray:
-        p_hyp = np.asarray(p_hyp, float).reshape(-1, 3)
-        x = np.column_stack([np.asarray(p_obs, float) - p_hyp, np.atleast_2d((r_obs * r_hyp.inv()).as_rotvec())])
+    def log_density(self, r_obs: Rotation, p_obs: FloatArray, r_hyp: Rotation, p_hyp: FloatArray) -> FloatArray:
+        p_hyp = floats(p_hyp).reshape(-1, 3)
+        x = np.column_stack([floats(p_obs) - p_hyp, np.atleast_2d((r_obs * r_hyp.inv()).as_rotvec())])
         inv = np.linalg.inv(self.cov)
         _, logdet = np.linalg.slogdet(self.cov)
-        return -0.5 * np.einsum("ni,ij,nj->n", x, inv, x) - 0.5 * logdet - 3 * _LOG_2PI
+        return floats(-0.5 * np.einsum("ni,ij,nj->n", x, inv, x) - 0.5 * logdet - 3 * _LOG_2PI)
 
-    def to_dict(self) -> dict:
+    log_density_direct = log_density
+
+    def log_density_errors(self, errors: FloatArray, p_obs: FloatArray, p_hyp: FloatArray) -> FloatArray:
+        """`log_density` given the rotation errors E = R_obs R^-1 as quaternions (n, 4)."""
+        p_hyp = floats(p_hyp).reshape(-1, 3)
+        x = np.column_stack([floats(p_obs) - p_hyp, np.atleast_2d(Rotation.from_quat(errors).as_rotvec())])
+        inv = np.linalg.inv(self.cov)
+        _, logdet = np.linalg.slogdet(self.cov)
+        return floats(-0.5 * np.einsum("ni,ij,nj->n", x, inv, x) - 0.5 * logdet - 3 * _LOG_2PI)
+
+    def to_dict(self) -> dict[str, object]:
         return {"name": self.name, "covariance": self.cov.tolist()}
 
 
 def _table1(scale: float = 1.0, name: str = "table1") -> NoiseModel:
     deg = np.deg2rad
     pairs = np.array([[deg(30), deg(30)], [deg(20), deg(20)], [deg(10), deg(10)]]) * scale
-    return NoiseModel(name, [-0.01] * 3, [0.01] * 3, pairs)
+    return NoiseModel(name, np.full(3, -0.01), np.full(3, 0.01), pairs)
 
 
-LEVELS = {
+LEVELS: dict[str, Callable[[], NoiseModel]] = {
     "table1": lambda: _table1(),
     "stress": lambda: _table1(2.0, "stress"),
     "mild": lambda: _table1(0.5, "mild"),

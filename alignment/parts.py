@@ -14,10 +14,11 @@ from functools import cached_property
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from cadloc.cad.model import PartFeatures
+from cadloc.cad.model import PartFeatures, Plane
 
 from .frames import in_plane_basis, unit
 from .polygon import contains
+from .types import FloatArray, Role, Shape, floats
 
 REGION_SAMPLES = 400  # target number of samples over one plane's region
 SURFACE_SAMPLES = 1500  # mesh surface samples for penetration tests
@@ -32,10 +33,10 @@ class AxisFeature:
     t = -depth; a peg is centred on t = 0."""
 
     id: str
-    role: str
-    shape: str
-    point: np.ndarray
-    direction: np.ndarray
+    role: Role
+    shape: Shape
+    point: FloatArray
+    direction: FloatArray
     lo: float
     hi: float
     radius: float = 0.0
@@ -43,7 +44,7 @@ class AxisFeature:
     height: float = 0.0
     sides: int = 0
     corner_radius: float = 0.0
-    x_dir: np.ndarray | None = None
+    x_dir: FloatArray | None = None
 
     @property
     def inscribed(self) -> float:
@@ -56,7 +57,7 @@ class AxisFeature:
         if self.shape == "round":
             return self.radius
         r = self.corner_radius
-        return 0.5 * np.hypot(self.width, self.height) - r * (np.sqrt(2) - 1)
+        return float(0.5 * np.hypot(self.width, self.height) - r * (np.sqrt(2) - 1))
 
 
 @dataclass(frozen=True)
@@ -64,12 +65,27 @@ class PlaneRegion:
     """One plane's faces in its 2D basis: a list of (outer loop, [inner loops]) as (k, 2) arrays, and region
     samples."""
 
-    basis: np.ndarray  # (2, 3)
-    faces: tuple
-    samples: np.ndarray  # (m, 3) part-frame points inside the region
+    basis: FloatArray  # (2, 3)
+    faces: tuple[tuple[FloatArray, list[FloatArray]], ...]
+    samples: FloatArray  # (m, 3) part-frame points inside the region
+
+    @cached_property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (2,) corners of the region's box in its basis."""
+        if not self.faces:
+            return np.full(2, np.inf), np.full(2, -np.inf)
+        pts = np.vstack([outer for outer, _ in self.faces])
+        return pts.min(0), pts.max(0)
 
     def contains(self, xy: np.ndarray) -> np.ndarray:
         """Which of the (n, 2) in-plane points lie inside the region."""
+        lo, hi = self.bounds
+        box = ((xy >= lo) & (xy <= hi)).all(1)
+        if not box.all():  # only the points in the region's box can be in it
+            out = np.zeros(len(xy), bool)
+            if box.any():
+                out[box] = self.contains(xy[box])
+            return out
         inside = np.zeros(len(xy), bool)
         for outer, inners in self.faces:
             hit = contains(outer, xy)
@@ -92,6 +108,8 @@ class PartGeometry:
         self.areas = np.array([p.area for p in f.planes])
         self.com = np.array(f.mass.center_of_mass, float)
         self.axes = _axis_features(f)
+        self.axis_points = np.array([a.point for a in self.axes], dtype=np.float64).reshape(-1, 3)
+        self.axis_directions = np.array([a.direction for a in self.axes], dtype=np.float64).reshape(-1, 3)
         sym = f.symmetry
         self.sym_center = np.array(sym.center, float)
         self.sym_rotations = Rotation.from_quat(sym.rotations) if len(sym.rotations) else Rotation.identity(1)
@@ -121,10 +139,26 @@ class PartGeometry:
         return np.vstack([v, s])
 
     @cached_property
+    def symmetry_maps(self) -> list[dict[str, str] | None]:
+        """For each discrete symmetry rotation, the feature each plane and axis feature maps onto
+        (by id; None if some feature has no image, when the symmetry is only approximate)."""
+        return [_feature_map(self, self.sym_rotations[j]) for j in range(len(self.sym_rotations))]
+
+    @cached_property
     def radius(self) -> float:
         """Radius of a sphere about the centre of mass holding the whole part (m)."""
         pts = self.features.mesh.vertices if self.features.mesh is not None else self.points
         return float(np.linalg.norm(pts - self.com, axis=1).max()) if len(pts) else 0.0
+
+
+def _across(x_dir: FloatArray | None, direction: FloatArray) -> FloatArray | None:
+    """A polygon's x_dir made exactly perpendicular to its axis (it is measured on sampled edges, to
+    about 1e-8): the turn that lines two sections up is then the same whatever pose it starts from."""
+    if x_dir is None:
+        return None
+    d = np.asarray(direction, float)
+    x = np.asarray(x_dir, float) - (np.asarray(x_dir, float) @ d) * d
+    return floats(x / np.linalg.norm(x))
 
 
 def _axis_features(f: PartFeatures) -> list[AxisFeature]:
@@ -142,36 +176,30 @@ def _axis_features(f: PartFeatures) -> list[AxisFeature]:
                 radius=h.radius,
             )
         )
-    for h in f.polygonal_holes:
+    for p in f.polygonal_holes:
         out.append(
             AxisFeature(
-                h.id,
+                p.id,
                 "hole",
                 "polygon",
-                np.array(h.axis.point),
-                np.array(h.axis.direction),
-                -h.depth,
+                np.array(p.axis.point),
+                np.array(p.axis.direction),
+                -p.depth,
                 0.0,
-                width=h.width,
-                height=h.height,
-                sides=h.sides,
-                corner_radius=h.corner_radius,
-                x_dir=np.array(h.x_dir),
+                width=p.width,
+                height=p.height,
+                sides=p.sides,
+                corner_radius=p.corner_radius,
+                x_dir=_across(p.x_dir, p.axis.direction),
             )
         )
     for g in f.pegs:
         half = 0.5 * g.length
         if g.shape == "round":
+            radius = float(g.radius or 0.0)
             out.append(
                 AxisFeature(
-                    g.id,
-                    "peg",
-                    "round",
-                    np.array(g.axis.point),
-                    np.array(g.axis.direction),
-                    -half,
-                    half,
-                    radius=g.radius,
+                    g.id, "peg", "round", np.array(g.axis.point), np.array(g.axis.direction), -half, half, radius=radius
                 )
             )
         else:
@@ -184,17 +212,17 @@ def _axis_features(f: PartFeatures) -> list[AxisFeature]:
                     np.array(g.axis.direction),
                     -half,
                     half,
-                    width=g.width,
-                    height=g.height,
+                    width=float(g.width or 0.0),
+                    height=float(g.height or 0.0),
                     sides=g.sides or 4,
                     corner_radius=g.corner_radius or 0.0,
-                    x_dir=None if g.x_dir is None else np.array(g.x_dir),
+                    x_dir=_across(g.x_dir, g.axis.direction),
                 )
             )
     return out
 
 
-def _region(plane) -> PlaneRegion:
+def _region(plane: Plane) -> PlaneRegion:
     basis = in_plane_basis(plane.normal)
     faces = []
     i = 0
@@ -216,3 +244,52 @@ def _region(plane) -> PlaneRegion:
     grid = grid[region.contains(grid)] if len(grid) else grid
     samples = plane.point + grid @ basis
     return PlaneRegion(basis, tuple(faces), samples.reshape(-1, 3))
+
+
+MAP_TOLERANCE = 1e-6  # m (and rad): a feature's image under a symmetry lies on another feature
+
+
+def _feature_map(g: PartGeometry, s: Rotation) -> dict[str, str] | None:
+    c = g.sym_center
+    out: dict[str, str] = {}
+    if len(g.normals):
+        n = s.apply(g.normals).reshape(-1, 3)
+        x = s.apply(g.points - c).reshape(-1, 3) + c
+        off = np.einsum("ij,ij->i", n, x)
+        own = np.einsum("ij,ij->i", g.normals, g.points)
+        for i, pid in enumerate(g.plane_ids):
+            match = np.nonzero(
+                (np.linalg.norm(g.normals - n[i], axis=1) < 1e-4) & (np.abs(own - off[i]) < MAP_TOLERANCE)
+            )[0]
+            if not len(match):
+                return None
+            out[pid] = g.plane_ids[int(match[0])]
+    for f in g.axes:
+        p = s.apply(f.point - c) + c
+        d = s.apply(f.direction)
+        image = _axis_image(g, f, p, d)
+        if image is None:
+            return None
+        out[f.id] = image
+    return out
+
+
+def _axis_image(g: PartGeometry, f: AxisFeature, p: np.ndarray, d: np.ndarray) -> str | None:
+    a = np.sort([p @ d + f.lo, p @ d + f.hi])  # the image segment, measured along d
+    for k in g.axes:
+        if k.role != f.role or k.shape != f.shape:
+            continue
+        if abs(k.radius - f.radius) > MAP_TOLERANCE or abs(k.width - f.width) > MAP_TOLERANCE:
+            continue
+        if abs(k.height - f.height) > MAP_TOLERANCE or k.sides != f.sides:
+            continue
+        if abs(abs(k.direction @ d) - 1) > MAP_TOLERANCE:
+            continue
+        off = p - k.point
+        if np.linalg.norm(off - (off @ k.direction) * k.direction) > MAP_TOLERANCE:
+            continue
+        sign = float(np.sign(k.direction @ d))
+        b = np.sort([(k.point @ d) + sign * k.lo, (k.point @ d) + sign * k.hi])
+        if np.abs(a - b).max() < MAP_TOLERANCE:
+            return k.id
+    return None

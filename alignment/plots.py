@@ -7,11 +7,12 @@ relative roll, pitch and yaw errors likewise. Millimetres and degrees, labelled.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 
-def write_plots(result: dict, out_dir: str | Path) -> list[Path]:
+def write_plots(result: dict[str, Any], out_dir: str | Path) -> list[Path]:
     """One PNG per part from `run_experiment`'s result (its "runs_data"); returns the paths."""
     import matplotlib
 
@@ -53,3 +54,32 @@ def write_plots(result: dict, out_dir: str | Path) -> list[Path]:
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def write_scale_plot(sizes: list[int], seconds: list[list[float]], path: str | Path, title: str = "") -> Path:
+    """Correction time (ms: median and spread of each size's runs) against the instance count, with the
+    line through the smallest size's time per instance (linear cost); log-log axes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = np.asarray(sizes, float)
+    med = np.array([np.median(s) for s in seconds]) * 1e3
+    lo = np.array([np.min(s) for s in seconds]) * 1e3
+    hi = np.array([np.max(s) for s in seconds]) * 1e3
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.errorbar(n, med, yerr=[med - lo, hi - med], fmt="o-", capsize=3, label="compiled correction (median, range)")
+    ax.plot(n, med[0] / n[0] * n, "k--", lw=0.8, label="linear in the instance count")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("instances")
+    ax.set_ylabel("time per correction (ms)")
+    ax.set_title(title or "Correction time against assembly size")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    out = Path(path)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out

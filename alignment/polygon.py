@@ -18,4 +18,4 @@ def contains(polygon: np.ndarray, xy: np.ndarray) -> np.ndarray:
     dy = np.where(b[:, 1] == a[:, 1], 1.0, b[:, 1] - a[:, 1])
     x_cross = a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / dy
     crossings = np.count_nonzero(straddles & (x < x_cross), axis=1)
-    return crossings % 2 == 1
+    return np.asarray(crossings % 2 == 1, dtype=bool)

@@ -27,7 +27,7 @@ def assembly_from_parts(
     parts: list[PartFeatures],
     base: str | None = None,
     sequence: list[tuple[str, tuple[str, ...]]] | None = None,
-    gravity=(0.0, 0.0, -1.0),
+    gravity: tuple[float, float, float] = (0.0, 0.0, -1.0),
     max_clearance: float = 2e-3,
     name: str = "assembly",
 ) -> Assembly:
@@ -62,7 +62,9 @@ def _unique_names(parts: list[PartFeatures]) -> list[str]:
     return out
 
 
-def _infer_sequence(placed: dict[str, Placed], base: str, up: np.ndarray, max_clearance: float):
+def _infer_sequence(
+    placed: dict[str, Placed], base: str, up: np.ndarray, max_clearance: float
+) -> list[tuple[str, tuple[str, ...]]]:
     before: dict[str, dict[str, float]] = defaultdict(dict)  # part -> {target: weight}
     names = list(placed)
     for i, a in enumerate(names):

@@ -7,7 +7,19 @@ the mates ourselves and solve in closed form. Both are judged as the experiment 
 part's target, modulo symmetry, outside the free spins. Feature extraction and CAD building are left
 out of both timings (done once per product).
 
-    .venv/bin/python benchmarks/alignment.py [--runs 5] [--seed 1] [--noise table1]
+Also measured in the same run:
+- the first correction of a new assembly, its compilation included (open3d already loaded, as in the
+  service), and the size of the compiled plan as bytes;
+- the reference path (`alignment.reference`, every hypothesis regenerated per correction) on the
+  same observations;
+- in-process throughput: corrections per second with one compiled plan, one process (the figure
+  benchmarks/service.py puts the service's beside).
+
+Warm timings are medians over `--runs` observations (CPU time of this process, so that other work on
+the machine counts less; wall time is printed too), after `--warm` corrections that compile the
+configurations the draws meet.
+
+    .venv/bin/python benchmarks/alignment.py [--runs 30] [--warm 30] [--seed 1] [--noise table1]
 """
 
 from __future__ import annotations
@@ -19,14 +31,17 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from cadloc.alignment.correction import CorrectionOptions, GeometryCache, correct
+from cadloc.alignment import reference
+from cadloc.alignment.correction import PlanCache
 from cadloc.alignment.experiment import cranfield_assembly_doc, draw_observations, relative_error
 from cadloc.alignment.frames import compose, inverse
 from cadloc.alignment.noise import noise_model
+from cadloc.alignment.options import CorrectionOptions
+from cadloc.alignment.plan import compile_plan, correct_planned
 from cadloc.cad.cranfield import cranfield_assembly, cranfield_features, cranfield_layout
 from cadloc.cad.model import Pose
 
-TARGET = 50.0
+TARGET = 20.0  # the issue's target (warm correction / cadquery's solve); 50 is the aim
 # the free spin of each part (an axis through its origin, part frame), as the design leaves it
 FREE = {
     "round_peg_left": (0, 0, 1),
@@ -111,44 +126,97 @@ def judge(poses: dict[str, Pose], spin_axes: dict, asm, features, instances, cac
     return errs
 
 
+def _median_spread(values: list[float]) -> tuple[float, float, float]:
+    v = np.asarray(values)
+    return float(np.median(v)), float(v.min()), float(v.max())
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--runs", type=int, default=30)
+    ap.add_argument("--warm", type=int, default=30)
+    ap.add_argument("--reference-runs", type=int, default=3)
+    ap.add_argument("--cadquery-runs", type=int, default=5)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--noise", default="table1")
     args = ap.parse_args()
+    import open3d  # noqa: F401  - loaded by the service already; its import alone takes about 2 s
+
     features = cranfield_features()
     products = cranfield_assembly().products
     instances, sequence = cranfield_layout()
     asm = cranfield_assembly_doc(instances, sequence)
-    cache = GeometryCache()
     options = CorrectionOptions(noise=noise_model(args.noise))
-    observations = draw_observations(instances, asm.base, args.noise, args.seed, args.runs + 1)
-    correct(asm, features, observations[-1], options, cache)  # warm the caches (meshes, scenes)
-    t_ours, t_cq, e_ours, e_cq = [], [], [], []
-    for obs in observations[:-1]:
-        t0 = time.perf_counter()
-        c = correct(asm, features, obs, options, cache)
-        t_ours.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        solved = cadquery_solve(products, instances, obs)
-        t_cq.append(time.perf_counter() - t0)
+    draws = draw_observations(instances, asm.base, args.noise, args.seed, args.warm + args.runs + 1)
+    first, warm, measured = draws[0], draws[1 : args.warm + 1], draws[args.warm + 1 :]
+
+    t0 = time.perf_counter()
+    plan = compile_plan(asm, features, options)
+    t_compile = time.perf_counter() - t0
+    correct_planned(plan, first)
+    t_first = time.perf_counter() - t0
+    size = len(plan.to_bytes())
+    for obs in warm:
+        correct_planned(plan, obs)
+    cpu, wall, results = [], [], []
+    for obs in measured:
+        w0, c0 = time.perf_counter(), time.process_time()
+        results.append(correct_planned(plan, obs))
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    t0, n = time.perf_counter(), 0
+    while n < len(measured) or time.perf_counter() - t0 < 3.0:  # in-process throughput
+        correct_planned(plan, measured[n % len(measured)])
+        n += 1
+    rate = n / (time.perf_counter() - t0)
+
+    cache = reference.ReferenceCache()
+    reference.correct(asm, features, first, options, cache)  # its meshes and scenes
+    t_ref = []
+    for obs in measured[: args.reference_runs]:
+        c0 = time.process_time()
+        reference.correct(asm, features, obs, options, cache)
+        t_ref.append(time.process_time() - c0)
+
+    geoms = PlanCache()
+    t_cq, e_ours, e_cq = [], [], []
+    for c in results:
         e_ours += judge(
-            {n: pc.pose for n, pc in c.parts.items()},
-            {n: pc.spin_axis for n, pc in c.parts.items() if pc.spin_axis is not None},
+            {nm: pc.pose for nm, pc in c.parts.items()},
+            {nm: pc.spin_axis for nm, pc in c.parts.items() if pc.spin_axis is not None},
             asm,
             features,
             instances,
-            cache,
+            geoms,
         )
-        axes = {n: (solved[n].position, solved[n].rotation.apply(d)) for n, d in FREE.items()}
-        e_cq += judge(solved, axes, asm, features, instances, cache)
-    ours, base = float(np.median(t_ours)), float(np.median(t_cq))
-    print(f"Cranfield assembly, {args.runs} observations ({args.noise} noise, seed {args.seed}), median per assembly")
-    print(f"  ours (cadloc.alignment.correct)      {ours * 1e3:10.1f} ms")
-    print(f"  cadquery Assembly.constrain + solve   {base * 1e3:10.1f} ms   (mates given by hand)")
-    print(f"  ratio cadquery / ours                 {base / ours:10.2f}   (target {TARGET:g})")
-    for label, errs in (("ours", e_ours), ("cadquery", e_cq)):
+    for obs in measured[: args.cadquery_runs]:
+        c0 = time.process_time()
+        solved = cadquery_solve(products, instances, obs)
+        t_cq.append(time.process_time() - c0)
+        axes = {nm: (solved[nm].position, solved[nm].rotation.apply(d)) for nm, d in FREE.items()}
+        e_cq += judge(solved, axes, asm, features, instances, geoms)
+
+    ours, lo, hi = _median_spread(cpu)
+    wall_med = float(np.median(wall))
+    base, blo, bhi = _median_spread(t_cq)
+    ref, rlo, rhi = _median_spread(t_ref)
+    print(f"Cranfield assembly, {args.noise} noise, seed {args.seed}: CPU time per whole-assembly correction")
+    print(
+        f"  compiled (correct_planned), warm   {ours * 1e3:9.2f} ms  [{lo * 1e3:.2f}, {hi * 1e3:.2f}], {len(cpu)} runs"
+    )
+    print(f"                              wall     {wall_med * 1e3:9.2f} ms (median)")
+    print(f"  first correction, compilation incl.  {t_first * 1e3:9.1f} ms  (compile_plan {t_compile * 1e3:.1f} ms)")
+    print(f"  compiled plan as bytes               {size / 1024:9.1f} KiB")
+    print(f"  in-process throughput, one plan      {rate:9.1f} corrections/s")
+    print(
+        f"  reference (alignment.reference)  {ref * 1e3:9.1f} ms  [{rlo * 1e3:.1f}, {rhi * 1e3:.1f}], {len(t_ref)} runs"
+    )
+    print(
+        f"  cadquery Assembly.constrain+solve  {base * 1e3:9.1f} ms  [{blo * 1e3:.1f}, {bhi * 1e3:.1f}], mates by hand"
+    )
+    print(f"  ratio cadquery / compiled            {base / ours:9.2f}   (target {TARGET:g}, aim 50)")
+    print(f"  ratio reference / compiled           {ref / ours:9.2f}")
+    for label, errs in (("compiled", e_ours), ("cadquery", e_cq)):
         pos = np.array([e[1] for e in errs])
         ang = np.array([e[2] for e in errs])
         print(

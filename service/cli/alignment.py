@@ -52,7 +52,7 @@ def _experiment(args: argparse.Namespace) -> int:
 
 
 def _correct(args: argparse.Namespace) -> int:
-    from cadloc.alignment.correction import correct
+    from cadloc.alignment.correction import correct_many
     from cadloc.alignment.model import Assembly, parse_poses
 
     if args.assembly.lower().endswith((".step", ".stp")):
@@ -71,7 +71,7 @@ def _correct(args: argparse.Namespace) -> int:
     doc = read_json(args.poses, "poses")
     many = isinstance(doc, list)
     observations = [parse_poses(d, assembly) for d in (doc if many else [doc])]
-    results = [correct(assembly, parts, obs).to_dict() for obs in observations]
+    results = [c.to_dict() for c in correct_many(assembly, parts, observations)]  # one compiled plan for all
     if args.json:
         json.dump(results if many else results[0], sys.stdout)
         sys.stdout.write("\n")
@@ -94,7 +94,10 @@ def _assembly(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction, experiments: argparse._SubParsersAction) -> None:
+def register(
+    sub: argparse._SubParsersAction[argparse.ArgumentParser],
+    experiments: argparse._SubParsersAction[argparse.ArgumentParser],
+) -> None:
     ec = experiments.add_parser("cranfield", help="pose correction on the Cranfield assembly under vision noise")
     ec.add_argument("--runs", type=int, default=100, help="observations of the whole assembly (default 100)")
     ec.add_argument("--seed", type=int, default=0)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from scipy.spatial.transform import Rotation
 
 from cadloc.alignment.correction import CorrectionOptions, correct
@@ -12,44 +11,9 @@ from cadloc.alignment.model import Assembly, Observation
 from cadloc.alignment.parts import PartGeometry
 from cadloc.cad.model import Pose
 
-from .builders import base_plate, bracket, collared_pin, features, observe, plain_pin, pose, square_peg
+from .builders import observe, pose
 
 R = Rotation.from_euler
-
-
-@pytest.fixture(scope="module")
-def parts(tmp_path_factory):
-    from build123d import Align, Box, BuildPart, Cylinder, Locations
-
-    tmp = tmp_path_factory.mktemp("alignment_parts")
-    with BuildPart() as keyed:  # a block on two pegs of different sizes: fits one way only
-        Box(60, 15, 5, align=(Align.CENTER, Align.CENTER, Align.MIN))
-        with Locations((-20, 0, -10)):
-            Cylinder(2.9, 10, align=(Align.CENTER, Align.CENTER, Align.MIN))
-        with Locations((20, 0, -10)):
-            Cylinder(4.9, 10, align=(Align.CENTER, Align.CENTER, Align.MIN))
-    shapes = {
-        "plate2": base_plate(round_holes=[(-30, 0), (30, 0)]),
-        "plate_sq": base_plate(square_holes=[(20, 0)]),
-        "plate_pair": base_plate(round_holes=[(-15, 0), (15, 0)]),
-        "plate_near": base_plate(round_holes=[(0, 0), (30, 0)]),
-        "plate_blind": base_plate(blind=[((0, 0), 8.0)], thickness=20.0),
-        "plate_keyed": base_plate(),
-        "pin": collared_pin(),
-        "plain_pin": plain_pin(),
-        "bracket": bracket(),
-        "square_peg": square_peg(),
-        "keyed": keyed.part,
-    }
-    from build123d import Mode
-
-    with BuildPart() as pk:  # the keyed block's plate: holes D6 and D10
-        Box(100, 60, 10, align=(Align.CENTER, Align.CENTER, Align.MIN))
-        for x, r in ((-20, 3.0), (20, 5.0)):
-            with Locations((x, 0, 0)):
-                Cylinder(r, 10, align=(Align.CENTER, Align.CENTER, Align.MIN), mode=Mode.SUBTRACT)
-    shapes["plate_keyed"] = pk.part
-    return {name: features(shape, name, tmp) for name, shape in shapes.items()}
 
 
 def _assembly(parts, instances: dict[str, str], base: str, sequence) -> tuple[Assembly, dict]:

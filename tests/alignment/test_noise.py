@@ -78,3 +78,16 @@ def test_wilson_interval():
     assert lo < 1e-12 and 0.003 < hi < 0.004
     lo, hi = wilson(500, 1000)
     assert lo < 0.5 < hi and hi - lo < 0.07
+
+
+@pytest.mark.parametrize("level", ["table1", "stress", "mild", "table1-zero-mean", "stress-zero-mean"])
+def test_the_factorised_density_is_the_direct_sum(level):
+    """The per-axis wrapped normals and the permanent over the assignments give the sum over the 54
+    Euler solutions and the 6 assignments term by term."""
+    m = noise_model(level)
+    r = Rotation.random(2000, random_state=3)
+    p = np.random.default_rng(4).normal(0, 0.02, (2000, 3))
+    obs = Rotation.from_euler("xyz", [25, 15, 5], degrees=True)
+    fast = m.log_density(obs, np.zeros(3), r, p)
+    direct = m.log_density_direct(obs, np.zeros(3), r, p)
+    assert np.abs(fast - direct).max() < 1e-10

@@ -1,0 +1,60 @@
+"""Unit quaternions (x, y, z, w), vectorised in numpy: products, inverses and rotations of many poses
+at once, where scipy's Rotation objects would cost more to build than to use. Shapes: (..., 4)
+quaternions, (..., 3) vectors; the same convention as scipy (q1 * q2 applies q2 first)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .types import FloatArray, floats
+
+
+def mul(a: FloatArray, b: FloatArray) -> FloatArray:
+    """The Hamilton product a * b (broadcasting)."""
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 1] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
+    out[..., 3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
+
+
+def cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """The cross product of (..., 3) vectors (broadcasting), without numpy.cross's overhead."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+def conj(q: FloatArray) -> FloatArray:
+    """The inverse of a unit quaternion."""
+    return floats(q * np.array([-1.0, -1.0, -1.0, 1.0]))
+
+
+def rotate(q: FloatArray, v: FloatArray) -> FloatArray:
+    """v rotated by q (broadcasting)."""
+    u, w = q[..., :3], q[..., 3:]
+    t = 2 * cross(u, v)
+    return floats(v + w * t + cross(u, t))
+
+
+def about(axis: FloatArray, angle: FloatArray | float) -> FloatArray:
+    """Rotations by `angle` (rad) about unit `axis` (broadcasting)."""
+    half = 0.5 * np.asarray(angle, dtype=np.float64)[..., None]
+    v = np.sin(half) * axis
+    return floats(np.concatenate([v, np.broadcast_to(np.cos(half), (*v.shape[:-1], 1))], -1))
+
+
+def twist(q: FloatArray, axis: FloatArray) -> FloatArray:
+    """The twist angle of q about unit `axis` (swing-twist decomposition), in (-pi, pi]."""
+    ang = 2 * np.arctan2(np.einsum("...i,...i->...", q[..., :3], axis), q[..., 3])
+    return floats((ang + np.pi) % (2 * np.pi) - np.pi)
+
+
+def angle(q: FloatArray) -> FloatArray:
+    """The rotation angle (rad) of each quaternion, in [0, pi]."""
+    return floats(2 * np.arctan2(np.linalg.norm(q[..., :3], axis=-1), np.abs(q[..., 3])))

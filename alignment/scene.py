@@ -1,0 +1,130 @@
+"""The parts placed so far in one correction, and the groups of parts that spin together.
+
+A part whose spin stays free (a shaft in a round hole) starts a spin group about its free line. A later
+part joins the group when it grips the group by a polygon (a pendulum's square hole on the shaft's
+square) or sits on a feature of it off the line (a weight on the pendulum's pin); its observation then
+turns the whole group. World frame, metres, radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterable, Mapping
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from cadloc.cad.model import Pose
+
+from .frames import spin, twist_angle
+from .hypotheses import Hypothesis, turned
+from .mates import Mate, Placed
+from .model import Observation, PartCorrection
+from .results import relative, residual
+from .types import floats
+
+TargetsOf = Callable[[str], tuple[str, ...]]
+
+
+class Scene:
+    """The placed parts (world poses and free spin lines), their corrections, and the spin groups."""
+
+    def __init__(self, observations: Mapping[str, Observation]) -> None:
+        self.placed: dict[str, Placed] = {}
+        self.out: dict[str, PartCorrection] = {}
+        self.groups: dict[str, list[str]] = {}
+        self.obs: dict[str, Observation] = dict(observations)
+        self.on_move: Callable[[str], None] | None = None  # told when a placed part turns
+        self.children: dict[str, list[str]] = {}  # the parts placed with each part as first target
+
+    def view(self, names: Iterable[str], turns: Mapping[str, float]) -> list[Placed]:
+        """The named parts, with every member of a turned part's group turned by the same angle."""
+        angle = {}
+        for t, a in turns.items():
+            for m in self.groups.get(t, [t]):
+                angle[m] = a
+        return [turned(self.placed[n], angle[n]) if n in angle else self.placed[n] for n in names]
+
+    def turn_group(self, name: str, angle: float, targets_of: TargetsOf) -> None:
+        """Turn `name`'s spin group by `angle` (rad) about its line, updating poses and corrections."""
+        for m in self.groups.get(name, [name]):
+            t = turned(self.placed[m], angle)
+            self.placed[m] = t
+            if self.on_move is not None:
+                self.on_move(m)
+            old = self.out[m]
+            pose = Pose(t.position, t.rotation.as_quat())
+            spin_axis = old.spin_axis
+            if spin_axis is not None:
+                assert t.spin_axis is not None
+                r, p = spin(Rotation.identity(), spin_axis[0], *t.spin_axis, angle)
+                spin_axis = (floats(p[0]), floats(r[0].apply(spin_axis[1])))
+            self.out[m] = dataclasses.replace(
+                old, pose=pose, residual=residual(self.obs.get(m), pose), spin_axis=spin_axis
+            )
+        members = self.groups.get(name, [name])
+        moved = dict.fromkeys([*members, *(c for m in members for c in self.children.get(m, ()))])
+        for m in moved:  # relative poses of the turned parts and of everything placed on them
+            pc = self.out.get(m)
+            tg = targets_of(m)
+            if pc is not None and tg and pc.pose is not None and tg[0] in self.placed:
+                self.out[m] = dataclasses.replace(pc, relative_pose=relative(self.placed[tg[0]], pc.pose))
+
+    def record(self, name: str, pc: PartCorrection, targets_of: TargetsOf) -> None:
+        """Keep a part's correction (and which part it hangs from, for `turn_group`)."""
+        self.out[name] = pc
+        tg = targets_of(name)
+        if tg:
+            self.children.setdefault(tg[0], []).append(name)
+
+    def join(self, name: str, group_of: str) -> None:
+        g = self.groups.setdefault(group_of, [group_of])
+        if name not in g:
+            g.append(name)
+        self.groups[name] = g
+        line = self.placed[group_of].spin_axis
+        p = self.placed[name]
+        self.placed[name] = Placed(p.name, p.geom, p.rotation, p.position, line)
+
+    def commit_spins(self, inst: str, h: Hypothesis, pc: PartCorrection, targets_of: TargetsOf) -> None:
+        """Apply what the chosen hypothesis says about free spins: turn the group it sat on, turn a group
+        it grips by a polygon, join that group, or start a group of its own about its free spin line."""
+        if h.turn is not None:
+            target, angle = h.turn
+            self.turn_group(target, angle, targets_of)
+            self.join(inst, target)
+            return
+        gripped = turn_coupled(self.placed[inst], h.mates, self.placed)
+        for name, t in gripped.items():
+            line = self.placed[name].spin_axis
+            assert line is not None
+            angle = twist_angle(t.rotation * self.placed[name].rotation.inv(), line[1])
+            self.turn_group(name, angle, targets_of)
+            self.join(inst, name)
+        if not gripped and pc.spin_axis is not None:
+            p = self.placed[inst]
+            self.placed[inst] = Placed(inst, p.geom, p.rotation, p.position, pc.spin_axis)
+            self.groups[inst] = [inst]
+        first = next(t for t in targets_of(inst) if t in self.placed)
+        old = self.out[inst]
+        assert old.pose is not None
+        self.out[inst] = dataclasses.replace(old, relative_pose=relative(self.placed[first], old.pose))
+
+
+def turn_coupled(part: Placed, mates: list[Mate], placed: Mapping[str, Placed]) -> dict[str, Placed]:
+    """Targets whose spin is free and which the part grips by a polygon mate, turned (about their free
+    axis, by the smallest angle) so that the polygon sections line up with the part's."""
+    out: dict[str, Placed] = {}
+    for m in mates:
+        t = placed.get(m.target)
+        if m.kind != "polygon" or t is None or t.spin_axis is None or m.target in out:
+            continue
+        f = next(a for a in part.geom.axes if a.id == m.feature)
+        g = next(a for a in t.geom.axes if a.id == m.target_feature)
+        q, u = t.spin_axis
+        fx, gx = part.rotation.apply(f.x_dir), t.rotation.apply(g.x_dir)
+        ang = float(np.arctan2(u @ np.cross(gx, fx), gx @ fx))
+        step = 2 * np.pi / max(g.sides, 1) if abs(g.width - g.height) < 1e-9 else np.pi
+        ang = (ang + step / 2) % step - step / 2
+        out[m.target] = turned(t, ang)
+    return out

@@ -1,0 +1,92 @@
+"""The compiled plan: a content key, bytes and pickle that carry it to another process, corrections
+that do not depend on how the plan travelled, and the list form for many observations."""
+
+from __future__ import annotations
+
+import dataclasses
+import pickle
+
+import numpy as np
+import pytest
+
+from cadloc.alignment.correction import PlanCache, correct, correct_many
+from cadloc.alignment.errors import InvalidAssembly, UnknownPart
+from cadloc.alignment.experiment import cranfield_assembly_doc, draw_observations
+from cadloc.alignment.options import CorrectionOptions
+from cadloc.alignment.plan import AssemblyPlan, compile_plan, correct_planned, correct_planned_many
+from cadloc.cad.cranfield import cranfield_layout
+
+
+@pytest.fixture(scope="module")
+def cranfield(cranfield_features):
+    instances, sequence = cranfield_layout()
+    asm = cranfield_assembly_doc(instances, sequence)
+    return asm, cranfield_features, draw_observations(instances, asm.base, "table1", 21, 3)
+
+
+def _same(a, b) -> None:
+    assert a.to_dict() == b.to_dict()
+
+
+def test_the_key_names_the_content(cranfield):
+    asm, feats, _ = cranfield
+    plan = compile_plan(asm, feats, CorrectionOptions())
+    assert plan.key == compile_plan(asm, feats, CorrectionOptions()).key
+    moved = dataclasses.replace(asm, name="other")
+    assert compile_plan(moved, feats).key != plan.key
+    assert compile_plan(asm, feats, CorrectionOptions(min_confidence=0.8)).key != plan.key
+    mesh = feats["pendulum"].mesh
+    assert mesh is not None
+    other = dict(feats)
+    v = np.array(mesh.vertices)
+    v[0, 0] += 1e-6  # one vertex a micrometre off
+    other["pendulum"] = dataclasses.replace(feats["pendulum"], mesh=dataclasses.replace(mesh, vertices=v))
+    assert compile_plan(asm, other).key != plan.key
+
+
+def test_bytes_and_pickle_carry_the_plan(cranfield):
+    asm, feats, draws = cranfield
+    plan = compile_plan(asm, feats)
+    first = correct_planned(plan, draws[0])  # the plan learns this configuration's tables
+    data = plan.to_bytes()
+    assert len(data) < 2_000_000  # small enough to ship to a worker with every job
+    back = AssemblyPlan.from_bytes(data)
+    assert back.key == plan.key and len(back.tables) == len(plan.tables)
+    _same(correct_planned(back, draws[0]), first)
+    again = pickle.loads(pickle.dumps(plan))
+    for obs in draws:
+        _same(correct_planned(again, obs), correct_planned(plan, obs))
+    with pytest.raises(InvalidAssembly, match="not a compiled plan"):
+        AssemblyPlan.from_bytes(b"garbage")
+
+
+def test_the_list_form_and_the_one_call_form_agree(cranfield):
+    asm, feats, draws = cranfield
+    plan = compile_plan(asm, feats)
+    many = correct_planned_many(plan, draws)
+    assert len(many) == len(draws)
+    cache = PlanCache()
+    for obs, c in zip(draws, many, strict=True):
+        _same(correct(asm, feats, obs, cache=cache), c)
+    for a, b in zip(correct_many(asm, feats, draws, cache=cache), many, strict=True):
+        _same(a, b)
+    assert cache.plan(asm, feats, CorrectionOptions()) is cache.plan(asm, feats, CorrectionOptions())
+
+
+def test_an_assembly_with_designed_poses_compiles_its_tables(parts):
+    from cadloc.alignment.model import Assembly
+
+    from .builders import pose
+
+    asm = Assembly(
+        "designed",
+        {"plate": parts["plate2"].id, "pin": parts["pin"].id},
+        "plate",
+        (("pin", ("plate",)),),
+        designed={"pin": pose(-30, 0, 0)},
+    )
+    feats = {parts["plate2"].id: parts["plate2"], parts["pin"].id: parts["pin"]}
+    plan = compile_plan(asm, feats)
+    assert plan.tables  # compiled by correcting the designed poses
+    with pytest.raises(UnknownPart, match="whose features are not available"):
+        compile_plan(asm, {parts["pin"].id: parts["pin"]})

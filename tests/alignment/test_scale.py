@@ -1,0 +1,61 @@
+"""Generated assemblies (`scale.py`): every part placed right, the same as the reference path, and the
+work per instance that does not grow with the assembly (the times are in benchmarks/scale.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from cadloc.alignment import correction, reference
+from cadloc.alignment.experiment import draw_observations
+from cadloc.alignment.plan import compile_plan, correct_planned
+
+from .scale import relative_errors, scale_assembly, scale_features, scale_layout
+from .test_equivalence import assert_equivalent
+
+pytest.importorskip("OCP")  # the generated parts are built and read by the kernel
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("scale")
+    return {n: scale_features(n, tmp) for n in (19, 37, 163)}
+
+
+def _work(n: int, feats, draws: int = 2) -> correction.Work:
+    instances, _ = scale_layout(n)
+    plan = compile_plan(scale_assembly(n), feats)
+    observations = draw_observations(instances, "base", "mild", 9, draws + 2)
+    for obs in observations[:2]:  # the tables of the configurations these draws meet
+        correct_planned(plan, obs)
+    start = dataclasses.replace(correction.WORK)
+    for obs in observations[2:]:
+        correct_planned(plan, obs)
+    end = correction.WORK
+    return correction.Work(*(getattr(end, f.name) - getattr(start, f.name) for f in dataclasses.fields(end)))
+
+
+def test_a_generated_assembly_is_corrected_right_and_as_the_reference(built):
+    n = 19  # the base and two stations, chains three levels deep
+    instances, _ = scale_layout(n)
+    asm = scale_assembly(n)
+    assert len(asm.parts) == n and len(asm.sequence) == n - 1
+    obs = draw_observations(instances, "base", "table1", 2, 2)
+    plan = compile_plan(asm, built[n])
+    for o in obs:
+        c = correct_planned(plan, o)
+        errors = relative_errors(asm, instances, c)
+        assert all(p < 1e-6 and a < 1e-6 for p, a in errors.values()), errors
+        assert_equivalent(c, reference.correct(asm, built[n], o))
+
+
+def test_the_work_per_instance_does_not_grow_with_the_assembly(built):
+    """Each part is tested only against the parts its box can reach and scores only the hypotheses near
+    its observation: from 37 to 163 instances (4 and 18 whole stations), the work per instance stays
+    (within 30%) the same."""
+    small, large = _work(37, built[37]), _work(163, built[163])
+    for field in ("hypotheses", "checks", "collision_pairs"):
+        per_small = getattr(small, field) / small.parts
+        per_large = getattr(large, field) / large.parts
+        assert per_large <= 1.3 * per_small, (field, per_small, per_large)
