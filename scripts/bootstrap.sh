@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Create or reuse .venv and install cadloc with its test dependencies; safe to run again.
 # Run as root, it also installs the system libraries the kernel's wheels need and Debian's chromium
-# (the real browser the docs and viewer tests drive through playwright; no browser download).
+# (the real browser the docs and viewer tests drive through playwright; no browser download), and curl
+# and jq, which docs/walkthrough.md uses (its test runs it verbatim).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-need_sys=(libgl1 libglu1-mesa libxrender1 libusb-1.0-0 chromium)
+need_sys=(libgl1 libglu1-mesa libxrender1 libusb-1.0-0 chromium curl jq)
 missing=()
 for p in "${need_sys[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

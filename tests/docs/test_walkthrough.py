@@ -1,0 +1,86 @@
+"""docs/walkthrough.md, run verbatim: its `sh` blocks in order, in one shell, in an empty directory."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "walkthrough.md"
+
+
+def blocks(text: str) -> list[str]:
+    """The page's `sh` code blocks, in order."""
+    return re.findall(r"^```sh\n(.*?)^```$", text, flags=re.S | re.M)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_the_page_has_the_steps_it_promises():
+    got = blocks(DOC.read_text())
+    assert len(got) == 6
+    script = "\n".join(got)
+    for command in ("cadloc cranfield", "cadloc features", "cadloc assembly", "cadloc correct", "cadloc serve"):
+        assert command in script
+    assert "/v1/assemblies/$ASSEMBLY/corrections" in script
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (shutil.which("curl") and shutil.which("jq")), reason="the page needs curl and jq")
+def test_walkthrough_runs_verbatim(tmp_path):
+    script = "set -euo pipefail\n" + "\n".join(blocks(DOC.read_text()))
+    env = dict(
+        os.environ, PORT=str(_free_port()), PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"
+    )
+    env.pop("CADLOC_DATABASE_URL", None)
+    proc = subprocess.Popen(
+        ["bash", "-c", script],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        out, err = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        try:  # the server the page started in the background, if the page failed before `kill %1`
+            os.killpg(proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    assert proc.returncode == 0, err[-3000:]
+
+    assembly = json.loads((tmp_path / "assembly.json").read_text())
+    cli = json.loads((tmp_path / "correction.json").read_text())
+    http = json.loads((tmp_path / "http-correction.json").read_text())
+    names = set(assembly["parts"])
+    assert set(cli["parts"]) == names == set(http["parts"])
+    # The table and the jq listings the page prints name every instance.
+    for name in names:
+        assert re.search(rf"^{name}\s+(corrected|low_confidence|infeasible|unobserved)", out, flags=re.M), name
+    # The CLI and the service give the same correction.
+    for name in names:
+        a, b = cli["parts"][name], http["parts"][name]
+        assert a["status"] == b["status"], name
+        assert np.allclose(a["pose"]["position"], b["pose"]["position"], atol=1e-9), name
+        assert np.allclose(a["pose"]["orientation"], b["pose"]["orientation"], atol=1e-9), name
+        assert abs(a["confidence"] - b["confidence"]) < 1e-9, name
+    # The base stays where its fixture holds it; every other part was moved onto its targets.
+    assert np.allclose(cli["parts"][assembly["base"]]["pose"]["position"], [0.0, 0.0, 0.0], atol=1e-12)
+    assert sum(p["status"] == "corrected" for p in cli["parts"].values()) >= len(names) - 2
