@@ -58,7 +58,7 @@ from OCP.gp import (
 from OCP.IntCurvesFace import IntCurvesFace_Intersector
 from OCP.TColStd import TColStd_Array1OfReal
 from OCP.TopAbs import TopAbs_FACE, TopAbs_FORWARD, TopAbs_REVERSED, TopAbs_WIRE
-from OCP.TopExp import TopExp_Explorer
+from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face, TopoDS_Shape, TopoDS_Wire
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
@@ -187,6 +187,8 @@ class _EdgeSampler:
         # ends, a circle's (centre, x, y, axis, radius, t0, t1).
         self.lines: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.circles: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float, float]] = {}
+        # Degenerate edges (a cone's apex, a sphere's pole): their one point, in kernel units.
+        self.poles: dict[int, np.ndarray] = {}
 
     def record(self, edge: TopoDS_Edge) -> EdgeRec:
         idx = self.map.FindIndex(edge)
@@ -198,6 +200,7 @@ class _EdgeSampler:
         if BRep_Tool.Degenerated_s(edge):
             rec = EdgeRec(idx, "degenerate", np.zeros((0, 3)))
             self.records[idx] = rec
+            self.poles[idx] = np.array(BRep_Tool.Pnt_s(TopExp.FirstVertex_s(edge)).Coord())
             return rec
         curve = BRepAdaptor_Curve(edge)
         t0, t1 = curve.FirstParameter(), curve.LastParameter()
@@ -254,12 +257,17 @@ class _UVBoundary:
 
     #: nodes on a straight pcurve: F is a polynomial of degree 4 at most along one on a plane,
     #: cylinder or cone; trigonometric on spheres and tori (per quarter turn); free-form elsewhere
-    _LINE_NODES = {"plane": 3, "cylinder": 3, "cone": 3, "sphere": 10, "torus": 10, "bspline": 10, "kernel": 10}
+    #: (smooth between the surface's knots, where the pcurves are cut: 6 nodes there keep the face
+    #: integrals within 1e-8 relative of a rule with 3 times as many nodes on the NIST files)
+    _LINE_NODES = {"plane": 3, "cylinder": 3, "cone": 3, "sphere": 10, "torus": 10, "bspline": 6, "kernel": 6}
+    #: nodes per smooth piece of a free-form pcurve: 8 make F dv exact on planes, cylinders and cones
+    #: (polynomials of degree 15 at most along a cubic pcurve); 6 on free-form surfaces, as above
+    _SPAN_NODES = {"bspline": 6, "kernel": 6}
 
     def __init__(self, kind: str, breaks_u: np.ndarray, breaks_v: np.ndarray) -> None:
         self.line_nodes = gauss(self._LINE_NODES[kind])
         self.straight_kinds = _STRAIGHT_ON.get(kind, ())
-        self.span_nodes = 8  # per smooth piece of a free-form pcurve
+        self.span_nodes = self._SPAN_NODES.get(kind, 8)  # per smooth piece of a free-form pcurve
         self.breaks = (breaks_u, breaks_v)  # the surface's knots: pcurves are cut where they cross one
         self.lines: list[tuple[float, float, float, float]] = []  # u0, v0, u1, v1 in travel order
         self.nodes: list[np.ndarray] = []  # (k, 4): u, v, du, dv (weights included)
@@ -528,9 +536,12 @@ def _in_travel_order(
 
 
 def _ends(index: int, sampler: _EdgeSampler) -> tuple[np.ndarray, np.ndarray]:
-    """The first and last point of a line or circle edge (kernel units)."""
+    """The first and last point of a line, circle or degenerate edge (kernel units)."""
     if index in sampler.lines:
         return sampler.lines[index]
+    if index in sampler.poles:
+        pole = sampler.poles[index]
+        return pole, pole
     c, xd, yd, _axis, r, t0, t1 = sampler.circles[index]
     return c + r * (np.cos(t0) * xd + np.sin(t0) * yd), c + r * (np.cos(t1) * xd + np.sin(t1) * yd)
 
@@ -546,37 +557,64 @@ def _walk_loop(
     turn: float,
 ) -> list[tuple[float, float, float, float]] | None:
     """One loop of a cylinder or cone face in (u, v), from its first vertex; None when an edge is
-    neither a generator nor a parallel, or when the loop does not close (it winds about the axis)."""
+    neither a generator nor a parallel, or when the loop does not close (it winds about the axis).
+
+    A cone's apex (a degenerate edge) is a parallel of radius zero whose sweep the 3-D geometry
+    does not give: u takes the next edge's value there. A generator's u is taken at its end away
+    from the axis (at the apex every u is the same point)."""
 
     def at(p: np.ndarray) -> tuple[float, float]:
         r = p - loc
         return float(np.arctan2(r @ ey, r @ ex)), float(r @ ez) / axial
 
+    def radial(p: np.ndarray) -> float:
+        r = p - loc
+        return float(np.hypot(r @ ex, r @ ey))
+
+    degenerate = [index in sampler.poles for index, _, _ in loop]
+    if all(degenerate):
+        return None
+    first = degenerate.index(False)
+    loop = loop[first:] + loop[:first]  # start on an edge that fixes u
     out: list[tuple[float, float, float, float]] = []
     u = v = u0 = v0 = 0.0
+    at_pole = False
     for k, (index, reverse, _) in enumerate(loop):
+        if index in sampler.poles:
+            at_pole = True
+            continue
         if index in sampler.lines:
             a, b = sampler.lines[index]
             start, end = (b, a) if reverse else (a, b)
-        else:
-            c, xd, yd, axis, r, t0, t1 = sampler.circles[index]
-            if abs(abs(axis @ ez) - 1.0) > 1e-9:
-                return None  # not a parallel
-            t_first = t1 if reverse else t0
-            start = end = c + r * (np.cos(t_first) * xd + np.sin(t_first) * yd)
-        su, sv = at(start)
-        if k == 0:
-            u, v = u0, v0 = su, sv
-        elif abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
-            return None
-        if index in sampler.lines:
+            su = at(start if radial(start) >= radial(end) else end)[0]
+            sv = at(start)[1]
+            if k == 0:
+                u, v = u0, v0 = su, sv
+            elif at_pole and abs(sv - v) <= 1e-7:
+                out.append((u, v, su, v))  # along the apex: no measure in v, it only moves u
+                u = su
+            elif abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
+                return None
+            at_pole = False
             v_end = at(end)[1]
             out.append((u, v, u, v_end))
             v = v_end
-        else:
-            sweep = (t1 - t0) * float(np.sign(axis @ ez)) * turn * (-1.0 if reverse else 1.0)
-            out.append((u, v, u + sweep, v))
-            u += sweep
+            continue
+        c, xd, yd, axis, r, t0, t1 = sampler.circles[index]
+        if abs(abs(axis @ ez) - 1.0) > 1e-9:
+            return None  # not a parallel
+        t_first = t1 if reverse else t0
+        su, sv = at(c + r * (np.cos(t_first) * xd + np.sin(t_first) * yd))
+        if k == 0:
+            u, v = u0, v0 = su, sv
+        elif at_pole or abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
+            return None  # a circle through the apex: not a cone's parallel
+        sweep = (t1 - t0) * float(np.sign(axis @ ez)) * turn * (-1.0 if reverse else 1.0)
+        out.append((u, v, u + sweep, v))
+        u += sweep
+    if at_pole and abs(v - v0) <= 1e-7 and u != u0:
+        out.append((u, v, u0, v))  # the loop ends at the apex
+        u = u0
     if abs(u - u0) > 1e-9 or abs(v - v0) > 1e-7:
         return None  # a loop that winds around the axis: the domain needs its seam
     return out
@@ -600,7 +638,7 @@ def _walk_boundary(
     Only for loops of lines and circles; False (nothing added) when the face needs its pcurves."""
     if kind not in ("plane", "cylinder", "cone") or not isinstance(frame, Frame):
         return False
-    if not all(i in sampler.lines or i in sampler.circles for loop in uses for i, _, _ in loop):
+    if not all(i in sampler.lines or i in sampler.circles or i in sampler.poles for loop in uses for i, _, _ in loop):
         return False
     lines: list[tuple[float, float, float, float]] = []
     arcs: list[tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float, bool]] = []
