@@ -257,15 +257,16 @@ class _UVBoundary:
 
     #: nodes on a straight pcurve: F is a polynomial of degree 4 at most along one on a plane,
     #: cylinder or cone; trigonometric on spheres and tori (per quarter turn); free-form elsewhere
-    #: (smooth between the surface's knots, where the pcurves are cut: 6 nodes there keep the face
-    #: integrals within 1e-8 relative of a rule with 3 times as many nodes on the NIST files)
-    _LINE_NODES = {"plane": 3, "cylinder": 3, "cone": 3, "sphere": 10, "torus": 10, "bspline": 6, "kernel": 6}
+    #: (smooth between the surface's knots, where the pcurves are cut: on polynomial B-spline surfaces
+    #: 6 nodes there keep the face integrals within 1e-8 relative of a rule with 3 times as many nodes
+    #: on the NIST files; rational ones and other surfaces keep 10)
+    _LINE_NODES = {"plane": 3, "cylinder": 3, "cone": 3, "sphere": 10, "torus": 10, "bspline": 6, "rational": 10}
     #: nodes per smooth piece of a free-form pcurve: 8 make F dv exact on planes, cylinders and cones
-    #: (polynomials of degree 15 at most along a cubic pcurve); 6 on free-form surfaces, as above
-    _SPAN_NODES = {"bspline": 6, "kernel": 6}
+    #: (polynomials of degree 15 at most along a cubic pcurve); 6 on polynomial B-splines, as above
+    _SPAN_NODES = {"bspline": 6}
 
     def __init__(self, kind: str, breaks_u: np.ndarray, breaks_v: np.ndarray) -> None:
-        self.line_nodes = gauss(self._LINE_NODES[kind])
+        self.line_nodes = gauss(self._LINE_NODES.get(kind, 10))
         self.straight_kinds = _STRAIGHT_ON.get(kind, ())
         self.span_nodes = self._SPAN_NODES.get(kind, 8)  # per smooth piece of a free-form pcurve
         self.breaks = (breaks_u, breaks_v)  # the surface's knots: pcurves are cut where they cross one
@@ -707,6 +708,13 @@ def _frame(position: gp_Ax3, **extra: float) -> Frame:
     )
 
 
+def _node_rule(kind: SurfaceKind, geometry: Frame | BSplineSurface | SurfaceEvaluator) -> str:
+    """Which boundary rule a face takes: its kind, "rational" for a rational B-spline surface."""
+    if isinstance(geometry, BSplineSurface) and geometry.rational:
+        return "rational"
+    return kind
+
+
 def _integration_surface(
     adaptor: BRepAdaptor_Surface, stype: GeomAbs_SurfaceType
 ) -> tuple[SurfaceKind, Frame | BSplineSurface | SurfaceEvaluator, np.ndarray, np.ndarray]:
@@ -805,7 +813,7 @@ def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[
         if reversed_face:
             normal = -normal
     surface = _integration_surface(adaptor, stype)
-    uv = _UVBoundary(surface[0], surface[2], surface[3]) if surface is not None else None
+    uv = _UVBoundary(_node_rule(surface[0], surface[1]), surface[2], surface[3]) if surface is not None else None
     outer_wire = BRepTools.OuterWire_s(face)
     loops: list[LoopRec] = []
     uses: list[list[tuple[int, bool, TopoDS_Edge]]] = []

@@ -40,9 +40,10 @@ _PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 SurfaceKind = Literal["plane", "cylinder", "cone", "sphere", "torus", "bspline", "kernel"]
 
 _XI16, _W16 = np.polynomial.legendre.leggauss(16)
-#: B-spline and other free-form surfaces: smooth rational pieces between their knots, where the rule
-#: restarts (8 nodes agree with 24 to 1e-14 relative on the NIST files' B-spline faces)
-_XI_FREE, _W_FREE = np.polynomial.legendre.leggauss(8)
+#: polynomial B-spline surfaces: smooth pieces between their knots, where the rule restarts (8 nodes
+#: agree with 24 to 1e-14 relative on the NIST files' B-spline faces); rational and other surfaces: 12
+_XI_POLY, _W_POLY = np.polynomial.legendre.leggauss(8)
+_XI_FREE, _W_FREE = np.polynomial.legendre.leggauss(12)
 
 
 @functools.cache
@@ -78,6 +79,10 @@ class BSplineSurface:
     ku: int
     kv: int
     poles: np.ndarray
+
+    @property
+    def rational(self) -> bool:
+        return bool(np.any(self.poles[..., 3] != 1.0))
 
 
 class SurfaceEvaluator(Protocol):
@@ -283,7 +288,13 @@ def _curved_terms(
     cuts = np.concatenate([[-np.inf], breaks, [np.inf]])
     a = np.maximum(cuts[piece], lo[node])
     h = np.minimum(cuts[piece + 1], hi[node]) - a
-    xi, wi = (_XI_FREE, _W_FREE) if group[0].kind in ("bspline", "kernel") else (_XI16, _W16)
+    frame = group[0].frame
+    if isinstance(frame, BSplineSurface) and not frame.rational:
+        xi, wi = _XI_POLY, _W_POLY
+    elif group[0].kind in ("bspline", "kernel"):
+        xi, wi = _XI_FREE, _W_FREE
+    else:
+        xi, wi = _XI16, _W16
     s = a[:, None] + 0.5 * h[:, None] * (1.0 + xi[None, :])  # (pieces, n)
     weights = 0.5 * h[:, None] * wi[None, :] * np.sign(t - t0)[node, None]
     other = (u if along_v else v)[node]
