@@ -7,6 +7,7 @@ B-spline faces that are in fact planes, cylinders or cones are recognised as suc
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -159,6 +160,8 @@ class BrepRecords:
 
 
 T = TypeVar("T")
+#: a 3-vector as plain floats (scalar arithmetic on these beats numpy's dispatch on tiny arrays)
+Vec3: TypeAlias = tuple[float, float, float]
 
 
 def need(value: T | None, what: str) -> T:
@@ -183,46 +186,45 @@ class _EdgeSampler:
         self.map = TopTools_IndexedMapOfShape()
         self.records: dict[int, EdgeRec] = {}
         self.deflection = deflection_mm
-        # Edges whose curve is a line or a circle (not merely close to one), in kernel units: a line's
+        # Edges whose curve is a line or a circle (not merely close to one), in kernel units and as
+        # plain floats (the walk along a face's boundary does scalar arithmetic on them): a line's
         # ends, a circle's (centre, x, y, axis, radius, t0, t1).
-        self.lines: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self.circles: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float, float]] = {}
+        self.lines: dict[int, tuple[Vec3, Vec3]] = {}
+        self.circles: dict[int, tuple[Vec3, Vec3, Vec3, Vec3, float, float, float]] = {}
         # Degenerate edges (a cone's apex, a sphere's pole): their one point, in kernel units.
-        self.poles: dict[int, np.ndarray] = {}
+        self.poles: dict[int, Vec3] = {}
 
     def record(self, edge: TopoDS_Edge) -> EdgeRec:
-        idx = self.map.FindIndex(edge)
-        if idx == 0:
-            idx = self.map.Add(edge)
+        idx = self.map.Add(edge)  # the edge's index, new or not
         rec = self.records.get(idx)
         if rec is not None:
             return rec
         if BRep_Tool.Degenerated_s(edge):
             rec = EdgeRec(idx, "degenerate", np.zeros((0, 3)))
             self.records[idx] = rec
-            self.poles[idx] = np.array(BRep_Tool.Pnt_s(TopExp.FirstVertex_s(edge)).Coord())
+            self.poles[idx] = BRep_Tool.Pnt_s(TopExp.FirstVertex_s(edge)).Coord()
             return rec
         curve = BRepAdaptor_Curve(edge)
         t0, t1 = curve.FirstParameter(), curve.LastParameter()
         ctype = curve.GetType()
         if ctype == GeomAbs_Line:
-            ends = np.array([curve.Value(t0).Coord(), curve.Value(t1).Coord()])
-            pts = ends * MM
-            d = pts[1] - pts[0]
-            n = np.linalg.norm(d)
-            rec = EdgeRec(idx, "line", pts, direction=d / n if n > 0 else None)
-            self.lines[idx] = (ends[0], ends[1])
+            a, b = curve.Value(t0).Coord(), curve.Value(t1).Coord()
+            pts = np.array([a, b]) * MM
+            d = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+            n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            rec = EdgeRec(idx, "line", pts, direction=np.array(d) / n if n > 0 else None)
+            self.lines[idx] = (a, b)
         elif ctype == GeomAbs_Circle:
             circ = curve.Circle()
-            k = max(2, int(np.ceil((t1 - t0) / _CIRCLE_STEP)) + 1)
-            ts = np.linspace(t0, t1, k)
+            k = max(2, math.ceil((t1 - t0) / _CIRCLE_STEP) + 1)
             pos = circ.Position()
-            c = _pnt(pos.Location())
-            xd, yd = _dir(pos.XDirection()), _dir(pos.YDirection())
+            c, xd, yd = pos.Location().Coord(), pos.XDirection().Coord(), pos.YDirection().Coord()
+            axis = pos.Direction().Coord()
             r = circ.Radius()
-            pts = (c + r * (np.cos(ts)[:, None] * xd + np.sin(ts)[:, None] * yd)) * MM
-            axis = _dir(pos.Direction())
-            rec = EdgeRec(idx, "circle", pts, center=c * MM, axis=axis, radius=r * MM)
+            ts = np.linspace(t0, t1, k)[:, None]
+            frame = np.array([c, xd, yd])
+            pts = (frame[0] + (r * np.cos(ts)) * frame[1] + (r * np.sin(ts)) * frame[2]) * MM
+            rec = EdgeRec(idx, "circle", pts, center=frame[0] * MM, axis=np.array(axis), radius=r * MM)
             self.circles[idx] = (c, xd, yd, axis, r, t0, t1)
         else:
             sampler = GCPnts_QuasiUniformDeflection(curve, self.deflection, t0, t1)
@@ -340,6 +342,30 @@ class _UVBoundary:
         cos, sin = np.cos(t)[:, None], np.sin(t)[:, None]
         uvd = np.column_stack([c + r * (cos * xd + sin * yd), r * (-sin * xd + cos * yd)])
         uvd[:, 2:] *= (-w if reverse else w)[:, None]
+        self.nodes.append(uvd)
+
+    def add_arcs(self, arcs: np.ndarray, reverse: np.ndarray) -> None:
+        """Circular arcs in (u, v), as `add_arc` for each, in one pass: rows (cu, cv, xu, xv, yu, yv,
+        r, t0, t1) of c + r (cos t x + sin t y), with `reverse` (bool) per row."""
+        t0, t1 = arcs[:, 7], arcs[:, 8]
+        pieces = np.maximum(1, np.ceil((t1 - t0) / self._QUARTER)).astype(int)
+        x, w = gauss(10)
+        owner = np.repeat(np.arange(len(arcs)), pieces)
+        first = np.repeat(np.cumsum(pieces) - pieces, pieces)
+        k = np.arange(len(owner)) - first  # the piece's number within its arc
+        h = ((t1 - t0) / pieces)[owner]
+        a = t0[owner] + k * h
+        t = (a[:, None] + h[:, None] * x[None, :]).ravel()
+        wt = (h[:, None] * w[None, :]).ravel()
+        row = arcs[np.repeat(owner, len(x))]
+        wt = np.where(reverse[np.repeat(owner, len(x))], -wt, wt)
+        r = row[:, 6]
+        cos, sin = r * np.cos(t), r * np.sin(t)
+        uvd = np.empty((len(t), 4))
+        uvd[:, 0] = row[:, 0] + cos * row[:, 2] + sin * row[:, 4]
+        uvd[:, 1] = row[:, 1] + cos * row[:, 3] + sin * row[:, 5]
+        uvd[:, 2] = (-sin * row[:, 2] + cos * row[:, 4]) * wt
+        uvd[:, 3] = (-sin * row[:, 3] + cos * row[:, 5]) * wt
         self.nodes.append(uvd)
 
     def arrays(
@@ -526,34 +552,49 @@ def _in_travel_order(
     its reverse when every edge runs against it."""
     out = []
     for loop in uses:
-        ends = []
-        for index, backwards, _ in loop:
-            a, b = _ends(index, sampler)
-            ends.append((b, a) if backwards else (a, b))
-        if len(loop) > 1 and np.linalg.norm(ends[0][1] - ends[1][0]) > np.linalg.norm(ends[1][1] - ends[0][0]):
-            loop = loop[::-1]
+        if len(loop) > 1:
+            (a0, b0), (a1, b1) = (_ends(index, sampler, backwards) for index, backwards, _ in loop[:2])
+            if math.dist(b0, a1) > math.dist(b1, a0):
+                loop = loop[::-1]
         out.append(loop)
     return out
 
 
-def _ends(index: int, sampler: _EdgeSampler) -> tuple[np.ndarray, np.ndarray]:
-    """The first and last point of a line, circle or degenerate edge (kernel units)."""
+def _on_circle(c: Vec3, xd: Vec3, yd: Vec3, r: float, t: float) -> Vec3:
+    """The point at angle t of the circle c + r (cos t xd + sin t yd)."""
+    ct, st = r * math.cos(t), r * math.sin(t)
+    return (c[0] + ct * xd[0] + st * yd[0], c[1] + ct * xd[1] + st * yd[1], c[2] + ct * xd[2] + st * yd[2])
+
+
+def _ends(index: int, sampler: _EdgeSampler, backwards: bool = False) -> tuple[Vec3, Vec3]:
+    """The first and last point of a line, circle or degenerate edge (kernel units), swapped when
+    `backwards`."""
     if index in sampler.lines:
-        return sampler.lines[index]
-    if index in sampler.poles:
-        pole = sampler.poles[index]
-        return pole, pole
-    c, xd, yd, _axis, r, t0, t1 = sampler.circles[index]
-    return c + r * (np.cos(t0) * xd + np.sin(t0) * yd), c + r * (np.cos(t1) * xd + np.sin(t1) * yd)
+        a, b = sampler.lines[index]
+    elif index in sampler.poles:
+        a = b = sampler.poles[index]
+    else:
+        c, xd, yd, _axis, r, t0, t1 = sampler.circles[index]
+        a, b = _on_circle(c, xd, yd, r, t0), _on_circle(c, xd, yd, r, t1)
+    return (b, a) if backwards else (a, b)
+
+
+def _sub_dot(p: Vec3, o: Vec3, e: Vec3) -> float:
+    """(p - o) . e for 3-vectors as float tuples."""
+    return (p[0] - o[0]) * e[0] + (p[1] - o[1]) * e[1] + (p[2] - o[2]) * e[2]
+
+
+def _dot(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def _walk_loop(
     loop: list[tuple[int, bool, TopoDS_Edge]],
     sampler: _EdgeSampler,
-    loc: np.ndarray,
-    ex: np.ndarray,
-    ey: np.ndarray,
-    ez: np.ndarray,
+    loc: Vec3,
+    ex: Vec3,
+    ey: Vec3,
+    ez: Vec3,
     axial: float,
     turn: float,
 ) -> list[tuple[float, float, float, float]] | None:
@@ -564,13 +605,11 @@ def _walk_loop(
     does not give: u takes the next edge's value there. A generator's u is taken at its end away
     from the axis (at the apex every u is the same point)."""
 
-    def at(p: np.ndarray) -> tuple[float, float]:
-        r = p - loc
-        return float(np.arctan2(r @ ey, r @ ex)), float(r @ ez) / axial
+    def at(p: Vec3) -> tuple[float, float]:
+        return math.atan2(_sub_dot(p, loc, ey), _sub_dot(p, loc, ex)), _sub_dot(p, loc, ez) / axial
 
-    def radial(p: np.ndarray) -> float:
-        r = p - loc
-        return float(np.hypot(r @ ex, r @ ey))
+    def radial(p: Vec3) -> float:
+        return math.hypot(_sub_dot(p, loc, ex), _sub_dot(p, loc, ey))
 
     degenerate = [index in sampler.poles for index, _, _ in loop]
     if all(degenerate):
@@ -602,15 +641,15 @@ def _walk_loop(
             v = v_end
             continue
         c, xd, yd, axis, r, t0, t1 = sampler.circles[index]
-        if abs(abs(axis @ ez) - 1.0) > 1e-9:
+        along = _dot(axis, ez)
+        if abs(abs(along) - 1.0) > 1e-9:
             return None  # not a parallel
-        t_first = t1 if reverse else t0
-        su, sv = at(c + r * (np.cos(t_first) * xd + np.sin(t_first) * yd))
+        su, sv = at(_on_circle(c, xd, yd, r, t1 if reverse else t0))
         if k == 0:
             u, v = u0, v0 = su, sv
         elif at_pole or abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
             return None  # a circle through the apex: not a cone's parallel
-        sweep = (t1 - t0) * float(np.sign(axis @ ez)) * turn * (-1.0 if reverse else 1.0)
+        sweep = (t1 - t0) * math.copysign(1.0, along) * turn * (-1.0 if reverse else 1.0)
         out.append((u, v, u + sweep, v))
         u += sweep
     if at_pole and abs(v - v0) <= 1e-7 and u != u0:
@@ -623,7 +662,7 @@ def _walk_loop(
 
 def _wrap(a: float) -> float:
     """An angle difference brought into [-pi, pi)."""
-    return (a + np.pi) % (2 * np.pi) - np.pi
+    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def _walk_boundary(
@@ -642,8 +681,8 @@ def _walk_boundary(
     if not all(i in sampler.lines or i in sampler.circles or i in sampler.poles for loop in uses for i, _, _ in loop):
         return False
     lines: list[tuple[float, float, float, float]] = []
-    arcs: list[tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float, bool]] = []
-    loc, ex, ey, ez = frame.loc, frame.x, frame.y, frame.z
+    arcs: list[tuple[float, float, float, float, float, float, float, float, float, bool]] = []
+    loc, ex, ey, ez = (tuple(x.tolist()) for x in (frame.loc, frame.x, frame.y, frame.z))
     if kind == "plane":
         for loop in uses:
             for index, reverse, _ in loop:
@@ -651,16 +690,30 @@ def _walk_boundary(
                     a, b = sampler.lines[index]
                     if reverse:
                         a, b = b, a
-                    lines.append(((a - loc) @ ex, (a - loc) @ ey, (b - loc) @ ex, (b - loc) @ ey))
+                    lines.append(
+                        (_sub_dot(a, loc, ex), _sub_dot(a, loc, ey), _sub_dot(b, loc, ex), _sub_dot(b, loc, ey))
+                    )
                 elif index in sampler.circles:
                     c, xd, yd, _axis, r, t0, t1 = sampler.circles[index]
-                    cuv = np.array([(c - loc) @ ex, (c - loc) @ ey])
-                    arcs.append((cuv, np.array([xd @ ex, xd @ ey]), np.array([yd @ ex, yd @ ey]), r, t0, t1, reverse))
+                    arcs.append(
+                        (
+                            _sub_dot(c, loc, ex),
+                            _sub_dot(c, loc, ey),
+                            _dot(xd, ex),
+                            _dot(xd, ey),
+                            _dot(yd, ex),
+                            _dot(yd, ey),
+                            r,
+                            t0,
+                            t1,
+                            reverse,
+                        )
+                    )
                 else:
                     return False
     else:
-        axial = 1.0 if kind == "cylinder" else float(np.cos(frame.angle))  # v per unit of height
-        turn = float(np.sign(cross(ex, ey) @ ez))  # u turns about +z (right-handed) or -z
+        axial = 1.0 if kind == "cylinder" else math.cos(frame.angle)  # v per unit of height
+        turn = math.copysign(1.0, float(cross(frame.x, frame.y) @ frame.z))  # u turns about +z or -z
 
         for loop in _in_travel_order(uses, sampler):
             walked = _walk_loop(loop, sampler, loc, ex, ey, ez, axial, turn)
@@ -669,8 +722,8 @@ def _walk_boundary(
             lines.extend(walked)
     uv.lines.extend(lines)
     uv.ends.extend(lines)
-    for c, xd, yd, r, t0, t1, reverse in arcs:
-        uv.add_arc(c, xd, yd, r, t0, t1, reverse)
+    if arcs:
+        uv.add_arcs(np.array([a[:9] for a in arcs]), np.array([a[9] for a in arcs]))
     return True
 
 
