@@ -300,12 +300,13 @@ class _UVBoundary:
             return
         else:
             bspline = curve.BSpline() if ctype == GeomAbs_BSplineCurve else None
-            if bspline is not None and _straight(bspline):
+            poles = _poles(bspline) if bspline is not None else None
+            if poles is not None and _straight(poles):
                 self.lines.append(self.ends[-1])  # a line written as a B-spline: only its ends matter
                 return
             self.free_form = True
-            if bspline is not None and not bspline.IsPeriodic():
-                t, w, uvd = _bspline_nodes(bspline, t0, t1, self.breaks, self.span_nodes)
+            if bspline is not None and poles is not None and not bspline.IsPeriodic():
+                t, w, uvd = _bspline_nodes(bspline, poles, t0, t1, self.breaks, self.span_nodes)
             else:
                 n_int = curve.NbIntervals(GeomAbs_CN)
                 knots = TColStd_Array1OfReal(1, n_int + 1)
@@ -424,11 +425,14 @@ class _UVBoundary:
         return [(*ends[i, 2:], *ends[j, :2]) for i, j in enumerate(nearest) if gap[i, j] > 0]
 
 
-def _straight(curve: Geom2d_BSplineCurve, tol: float = 1e-12) -> bool:
-    """Whether a 2-D B-spline's poles lie on one line (to `tol` relative to its extent): then so does
-    the curve, and a loop integral along it needs only its ends."""
-    n = curve.NbPoles()
-    poles = np.array([curve.Pole(i).Coord() for i in range(1, n + 1)])
+def _poles(curve: Geom2d_BSplineCurve) -> np.ndarray:
+    """A 2-D B-spline's poles, (n, 2)."""
+    return np.array([curve.Pole(i).Coord() for i in range(1, curve.NbPoles() + 1)])
+
+
+def _straight(poles: np.ndarray, tol: float = 1e-12) -> bool:
+    """Whether a 2-D B-spline's poles (n, 2) lie on one line (to `tol` relative to its extent): then
+    so does the curve, and a loop integral along it needs only its ends."""
     d = poles[-1] - poles[0]
     length = float(np.hypot(*d))
     extent = float(np.ptp(poles, axis=0).max())
@@ -446,17 +450,22 @@ def _span_nodes(bounds: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _bspline_nodes(
-    curve: Geom2d_BSplineCurve, t0: float, t1: float, breaks: tuple[np.ndarray, np.ndarray], nodes: int
+    curve: Geom2d_BSplineCurve,
+    poles: np.ndarray,
+    t0: float,
+    t1: float,
+    breaks: tuple[np.ndarray, np.ndarray],
+    nodes: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nodes on a 2-D B-spline curve between t0 and t1, evaluated in numpy (`cad.bspline`): the
     points and first derivatives there (k, 4: u, v, du/dt, dv/dt) with the quadrature weights.
 
     The rule restarts at the curve's own knots and where the curve crosses one of the surface's
-    knots in u or v (`breaks`): the integrand is smooth only between those."""
-    n = curve.NbPoles()
+    knots in u or v (`breaks`): the integrand is smooth only between those. `poles` (n, 2) are the
+    curve's."""
+    n = len(poles)
     seq = curve.KnotSequence()
     knots = np.array([seq.Value(i) for i in range(seq.Lower(), seq.Upper() + 1)])
-    poles = np.array([curve.Pole(i).Coord() for i in range(1, n + 1)])
     degree = curve.Degree()
     weights = np.array([curve.Weight(i) for i in range(1, n + 1)]) if curve.IsRational() else None
 

@@ -13,38 +13,37 @@ import numpy as np
 
 def basis(knots: np.ndarray, degree: int, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For parameters t (n,): the first non-zero basis index (n,), the p + 1 non-zero basis values
-    (n, p + 1) and their first derivatives (n, p + 1)."""
+    (n, p + 1) and their first derivatives (n, p + 1).
+
+    The triangle of A2.2 vectorised over its rows as well as over t: the differences t - u[span + 1 - j]
+    and u[span + j] - t are gathered once, and the derivatives (A2.3, first order) reuse the last
+    row's quotients, whose denominators are the same."""
     u = np.asarray(knots, dtype=float)
     t = np.asarray(t, dtype=float)
     p = degree
     n_basis = len(u) - p - 1
     span = np.clip(np.searchsorted(u, t, side="right") - 1, p, n_basis - 1)
     n = len(t)
-    table = [np.ones((1, n))]  # table[j]: the j + 1 non-zero functions of degree j, (j + 1, n)
-    for j in range(1, p + 1):
-        rows = np.arange(j)
-        left = t[None, :] - u[span[None, :] + 1 - (j - rows)[:, None]]  # left[j - r] for r = 0..j-1
-        right = u[span[None, :] + rows[:, None] + 1] - t[None, :]  # right[r + 1]
-        denom = right + left
-        temp = np.divide(table[-1], denom, out=np.zeros((j, n)), where=denom != 0)
-        cur = np.zeros((j + 1, n))
-        cur[:j] += right * temp
-        cur[1:] += left * temp
-        table.append(cur)
-    values = table[p].T
     if p == 0:
-        return span - p, values, np.zeros_like(values)
-    lower = table[p - 1]  # degree p - 1: the functions N_{span-p+1 .. span}
-    deriv = np.zeros((p + 1, len(t)))
-    for r in range(p + 1):
-        k = span - p + r  # N_{k,p}' = p (N_{k,p-1} / (u[k+p] - u[k]) - N_{k+1,p-1} / (u[k+p+1] - u[k+1]))
-        if r > 0:
-            d = u[k + p] - u[k]
-            deriv[r] += p * np.divide(lower[r - 1], d, out=np.zeros(len(t)), where=d != 0)
-        if r < p:
-            d = u[k + p + 1] - u[k + 1]
-            deriv[r] -= p * np.divide(lower[r], d, out=np.zeros(len(t)), where=d != 0)
-    return span - p, values, deriv.T
+        return span, np.ones((n, 1)), np.zeros((n, 1))
+    j = np.arange(1, p + 1)[:, None]
+    left = t - u[span + 1 - j]  # left[j - 1] = t - u[span + 1 - j], (p, n)
+    right = u[span + j] - t  # right[j - 1] = u[span + j] - t
+    values = np.ones((1, n))
+    temp = values
+    for k in range(1, p + 1):
+        r, lft = right[:k], left[k - 1 :: -1]  # right[r + 1] and left[k - r] for r = 0..k-1
+        denom = r + lft
+        temp = np.divide(values, denom, out=np.zeros_like(denom), where=denom != 0)
+        values = np.empty((k + 1, n))
+        values[:k] = r * temp
+        values[k] = 0.0
+        values[1:] += lft * temp
+    deriv = np.empty((p + 1, n))
+    deriv[1:] = temp
+    deriv[0] = 0.0
+    deriv[:-1] -= temp
+    return span - p, values.T, p * deriv.T
 
 
 def curve(
