@@ -280,8 +280,9 @@ def _axes(
     labels = cluster_lines(np.array([x[0] for x in lines]), np.array([x[1] for x in lines]), tol)
     rank: dict[AxisKind, int] = {"hole": 0, "peg": 1, "revolution": 2}
     out: list[tuple[AxisKind, np.ndarray, np.ndarray, tuple[str, ...]]] = []
-    for lab in range(labels.max() + 1):
-        members = [lines[i] for i in range(len(lines)) if labels[i] == lab]
+    order = np.argsort(labels, kind="stable")
+    for group in np.split(order, np.flatnonzero(np.diff(labels[order])) + 1):
+        members = [lines[i] for i in group.tolist()]
         d = canonical(members[0][1])
         pts = np.array([m[0] for m in members])
         p = members[0][0]

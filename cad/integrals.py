@@ -129,22 +129,35 @@ def face_integrals(faces: list[FaceBoundary], reference: np.ndarray) -> np.ndarr
         owner = np.repeat(np.arange(len(group)), counts)
         u = np.concatenate([f.u for f in group])
         v = np.concatenate([f.v for f in group])
+        # the middle of each face's nodes in the inner parameter: where its inner rule starts
+        inner = v if along_v else u
+        starts = np.cumsum(counts) - counts
+        mid = 0.5 * (np.minimum.reduceat(inner, starts) + np.maximum.reduceat(inner, starts))
         measure = -np.concatenate([f.du for f in group]) if along_v else np.concatenate([f.dv for f in group])
         used = measure != 0  # nodes on a path along the inner parameter add nothing
         owner, u, v, measure = owner[used], u[used], v[used], measure[used]
         if kind == "plane":
             terms, area = _plane_terms(group, owner, u, v, reference)
         elif kind in _REVOLUTION:
-            terms, area = _revolution_terms(group, owner, u, v, reference)
+            terms, area = _revolution_terms(group, owner, u, v, reference, mid)
         else:
-            terms, area = _curved_terms(group, owner, u, v, reference, along_v)
-        sums = np.zeros((len(group), N_TERMS))
-        np.add.at(sums, owner, terms * measure[:, None])
+            terms, area = _curved_terms(group, owner, u, v, reference, along_v, mid)
+        sums = _group_sums(terms * measure[:, None], owner, len(group))
         uv_area = np.bincount(owner, weights=area * measure, minlength=len(group))
         orient = np.sign(uv_area)
         sums *= orient[:, None]
         sums[orient == 0] = np.nan
         out[idx] = sums
+    return out
+
+
+def _group_sums(values: np.ndarray, owner: np.ndarray, n: int) -> np.ndarray:
+    """Sums of the rows of `values` (k, c) by `owner` (k,), which is sorted: (n, c), zero where a
+    group has no rows (`np.add.at`, in one pass over contiguous runs)."""
+    out = np.zeros((n, *values.shape[1:]))
+    if len(owner):
+        starts = np.flatnonzero(np.concatenate([[True], owner[1:] != owner[:-1]]))
+        out[owner[starts]] = np.add.reduceat(values, starts, axis=0)
     return out
 
 
@@ -191,11 +204,17 @@ _REVOLUTION = ("cylinder", "cone", "sphere", "torus")
 
 
 def _revolution_terms(
-    group: list[FaceBoundary], owner: np.ndarray, u: np.ndarray, v: np.ndarray, reference: np.ndarray
+    group: list[FaceBoundary],
+    owner: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    reference: np.ndarray,
+    mid: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """F in closed form on the quadrics and tori: each is x = L + z(v) Z + rho(v) e(u), with e(u) =
     cos u X + sin u Y, so along u every integrand is a trigonometric polynomial of degree 3 at most
-    (written in the basis 1, cos u, sin u, cos 2u, sin 2u, cos 3u, sin 3u) and its integral is exact."""
+    (written in the basis 1, cos u, sin u, cos 2u, sin 2u, cos 3u, sin 3u) and its integral is exact.
+    F starts at u = `mid` (per face)."""
     kind = group[0].kind
     fr = _frames(group)
 
@@ -226,7 +245,7 @@ def _revolution_terms(
     polys = [_trig(density, zero, zero), *(p * density[:, None] for p in xs), flux]
     polys += [_tmul(p, flux) for p in xs]
     polys += [_tmul(_tmul(xs[i], xs[j]), flux) for i, j in _PAIRS]
-    u0 = np.array([0.5 * (f.u.min() + f.u.max()) for f in group])[owner]
+    u0 = mid[owner]
     basis = _antiderivative_basis(u) - _antiderivative_basis(u0)  # (k, 7)
     terms = np.stack([np.einsum("kc,kc->k", p, basis) for p in polys], axis=-1)
     return terms, u - u0
@@ -269,15 +288,15 @@ def _curved_terms(
     v: np.ndarray,
     reference: np.ndarray,
     along_v: bool,
+    mid: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """F at the boundary nodes, by a Gauss-Legendre rule from a reference value per face to the
     node's own, along u (or v), restarting at the face's `breaks`; also the node's offset from the
     reference (the integrand of the domain's area).
 
     Each node's path is cut into pieces at the breaks it crosses (a ragged list: a node crosses only
-    the knots between the reference and itself)."""
+    the knots between the reference and itself). The rule starts at `mid` (per face)."""
     t = v if along_v else u
-    mid = np.array([0.5 * (f.v.min() + f.v.max()) if along_v else 0.5 * (f.u.min() + f.u.max()) for f in group])
     t0 = mid[owner]
     lo, hi = np.minimum(t, t0), np.maximum(t, t0)
     breaks = np.sort(group[0].breaks) if len(group) == 1 else np.zeros(0)
@@ -304,9 +323,7 @@ def _curved_terms(
     xr = x - reference
     flux = np.einsum("kmi,kmi->km", xr, normal)
     per_piece = np.einsum("km,kmn->kn", weights, _pack(da, xr, flux))
-    terms = np.zeros((len(t), N_TERMS))
-    np.add.at(terms, node, per_piece)
-    return terms, t - t0
+    return _group_sums(per_piece, node, len(t)), t - t0
 
 
 def _evaluate(

@@ -60,8 +60,9 @@ def revolution_segments(rec: BrepRecords, tol: float) -> list[Segment]:
     feet = np.array([foot_point(need(f.axis_point, "axis point"), d) for f, d in zip(faces, dirs, strict=True)])
     labels = cluster_lines(feet, dirs, tol)
     segments: list[Segment] = []
-    for line in range(labels.max() + 1):
-        members = [i for i in range(len(faces)) if labels[i] == line]
+    order = np.argsort(labels, kind="stable")
+    for line, members_of_line in enumerate(np.split(order, np.flatnonzero(np.diff(labels[order])) + 1)):
+        members = members_of_line.tolist()
         d = dirs[members[0]]
         p0 = feet[members[0]]
         u, v = perpendicular_basis(d)
