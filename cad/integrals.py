@@ -242,42 +242,42 @@ def _revolution_terms(
     flux = _trig(k * (dz * rho - drho * az), k * dz * ax, k * dz * ay)
     xs = [_trig(a[:, i], rho * ex[:, i], rho * ey[:, i]) for i in range(3)]
     zero = np.zeros_like(u)
-    polys = [_trig(density, zero, zero), *(p * density[:, None] for p in xs), flux]
+    polys = [_trig(density, zero, zero), *(p * density for p in xs), flux]
     polys += [_tmul(p, flux) for p in xs]
     polys += [_tmul(_tmul(xs[i], xs[j]), flux) for i, j in _PAIRS]
     u0 = mid[owner]
-    basis = _antiderivative_basis(u) - _antiderivative_basis(u0)  # (k, 7)
-    terms = np.stack([np.einsum("kc,kc->k", p, basis) for p in polys], axis=-1)
+    basis = _antiderivative_basis(u) - _antiderivative_basis(u0)  # (7, k)
+    terms = np.einsum("nck,ck->kn", np.stack(polys), basis)
     return terms, u - u0
 
 
 def _trig(c0: np.ndarray, c1: np.ndarray, s1: np.ndarray) -> np.ndarray:
-    """A degree-1 trigonometric polynomial c0 + c1 cos u + s1 sin u as coefficients (k, 7)."""
-    out = np.zeros((len(c0), 7))
-    out[:, 0], out[:, 1], out[:, 2] = c0, c1, s1
+    """A degree-1 trigonometric polynomial c0 + c1 cos u + s1 sin u as coefficients (7, k) (one row per
+    basis function: each row contiguous, as the products below read them)."""
+    out = np.zeros((7, len(c0)))
+    out[0], out[1], out[2] = c0, c1, s1
     return out
 
 
 def _tmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """The product of a trigonometric polynomial p of degree 2 at most and q of degree 1, (k, 7)."""
-    p0, p1, p2, p3, p4 = (p[:, i] for i in range(5))
-    q0, q1, q2 = q[:, 0], q[:, 1], q[:, 2]
+    """The product of a trigonometric polynomial p of degree 2 at most and q of degree 1, (7, k)."""
+    p0, p1, p2, p3, p4 = p[0], p[1], p[2], p[3], p[4]
+    q0, q1, q2 = q[0], q[1], q[2]
     out = np.empty_like(p)
-    out[:, 0] = p0 * q0 + 0.5 * (p1 * q1 + p2 * q2)
-    out[:, 1] = p0 * q1 + p1 * q0 + 0.5 * (p3 * q1 + p4 * q2)
-    out[:, 2] = p0 * q2 + p2 * q0 + 0.5 * (p4 * q1 - p3 * q2)
-    out[:, 3] = p3 * q0 + 0.5 * (p1 * q1 - p2 * q2)
-    out[:, 4] = p4 * q0 + 0.5 * (p1 * q2 + p2 * q1)
-    out[:, 5] = 0.5 * (p3 * q1 - p4 * q2)
-    out[:, 6] = 0.5 * (p3 * q2 + p4 * q1)
+    out[0] = p0 * q0 + 0.5 * (p1 * q1 + p2 * q2)
+    out[1] = p0 * q1 + p1 * q0 + 0.5 * (p3 * q1 + p4 * q2)
+    out[2] = p0 * q2 + p2 * q0 + 0.5 * (p4 * q1 - p3 * q2)
+    out[3] = p3 * q0 + 0.5 * (p1 * q1 - p2 * q2)
+    out[4] = p4 * q0 + 0.5 * (p1 * q2 + p2 * q1)
+    out[5] = 0.5 * (p3 * q1 - p4 * q2)
+    out[6] = 0.5 * (p3 * q2 + p4 * q1)
     return out
 
 
 def _antiderivative_basis(u: np.ndarray) -> np.ndarray:
-    """The antiderivatives of 1, cos u, sin u, cos 2u, sin 2u, cos 3u, sin 3u at u, (k, 7)."""
+    """The antiderivatives of 1, cos u, sin u, cos 2u, sin 2u, cos 3u, sin 3u at u, (7, k)."""
     return np.stack(
-        [u, np.sin(u), -np.cos(u), np.sin(2 * u) / 2, -np.cos(2 * u) / 2, np.sin(3 * u) / 3, -np.cos(3 * u) / 3],
-        axis=-1,
+        [u, np.sin(u), -np.cos(u), np.sin(2 * u) / 2, -np.cos(2 * u) / 2, np.sin(3 * u) / 3, -np.cos(3 * u) / 3]
     )
 
 
