@@ -377,12 +377,26 @@ class _UVBoundary:
         parts = list(self.nodes)
         if self.free_form:
             self.lines.extend(self._gaps())
-        if self.lines:
-            seg = np.array(self.lines)
+        # A line along the inner parameter adds nothing (its measure, dv or du, is zero).
+        lines = [s for s in self.lines if (s[2] != s[0] if inner_v else s[3] != s[1])]
+        if lines and not (len(self.breaks[0]) or len(self.breaks[1])):
+            # no knots to cut at: lines that sweep at most a quarter turn take one rule each
+            reach = max(
+                max(abs(s[2] - s[0]) for s in lines) if angular_u else 0.0,
+                max(abs(s[3] - s[1]) for s in lines) if angular_v else 0.0,
+            )
+            if reach <= self._QUARTER * (1 + 1e-9):
+                seg = np.array(lines)
+                d = seg[:, 2:] - seg[:, :2]
+                x, w = self.line_nodes
+                uvd = np.empty((len(seg), len(x), 4))
+                uvd[:, :, :2] = seg[:, None, :2] + x[None, :, None] * d[:, None, :]
+                uvd[:, :, 2:] = w[None, :, None] * d[:, None, :]
+                parts.append(uvd.reshape(-1, 4))
+                lines = []
+        if lines:
+            seg = np.array(lines)
             d = seg[:, 2:] - seg[:, :2]
-            # A line along the inner parameter adds nothing (its measure, dv or du, is zero).
-            moving = d[:, 0] != 0 if inner_v else d[:, 1] != 0
-            seg, d = seg[moving], d[moving]
             span = np.zeros(len(seg))
             if angular_u:
                 span = np.maximum(span, np.abs(d[:, 0]))
@@ -413,8 +427,8 @@ class _UVBoundary:
                 parts.append(np.column_stack([pts, wt[:, None] * d[i]]))
         if not parts:
             return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
-        a = np.vstack(parts)
-        return a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+        a = np.vstack(parts).T if len(parts) > 1 else parts[0].T
+        return a[0], a[1], a[2], a[3]
 
     def _gaps(self) -> list[tuple[float, float, float, float]]:
         """Straight closures from each pcurve's end to the nearest start: free-form pcurves meet only
