@@ -193,6 +193,7 @@ class _EdgeSampler:
         self.circles: dict[int, tuple[Vec3, Vec3, Vec3, Vec3, float, float, float]] = {}
         # Degenerate edges (a cone's apex, a sphere's pole): their one point, in kernel units.
         self.poles: dict[int, Vec3] = {}
+        self.walkable: set[int] = set()  # the keys of lines, circles and poles
 
     def record(self, edge: TopoDS_Edge) -> EdgeRec:
         idx = self.map.Add(edge)  # the edge's index, new or not
@@ -203,6 +204,7 @@ class _EdgeSampler:
             rec = EdgeRec(idx, "degenerate", np.zeros((0, 3)))
             self.records[idx] = rec
             self.poles[idx] = BRep_Tool.Pnt_s(TopExp.FirstVertex_s(edge)).Coord()
+            self.walkable.add(idx)
             return rec
         curve = BRepAdaptor_Curve(edge)
         t0, t1 = curve.FirstParameter(), curve.LastParameter()
@@ -214,6 +216,7 @@ class _EdgeSampler:
             n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
             rec = EdgeRec(idx, "line", pts, direction=np.array(d) / n if n > 0 else None)
             self.lines[idx] = (a, b)
+            self.walkable.add(idx)
         elif ctype == GeomAbs_Circle:
             circ = curve.Circle()
             k = max(2, math.ceil((t1 - t0) / _CIRCLE_STEP) + 1)
@@ -226,6 +229,7 @@ class _EdgeSampler:
             pts = (frame[0] + (r * np.cos(ts)) * frame[1] + (r * np.sin(ts)) * frame[2]) * MM
             rec = EdgeRec(idx, "circle", pts, center=frame[0] * MM, axis=np.array(axis), radius=r * MM)
             self.circles[idx] = (c, xd, yd, axis, r, t0, t1)
+            self.walkable.add(idx)
         else:
             sampler = GCPnts_QuasiUniformDeflection(curve, self.deflection, t0, t1)
             if sampler.IsDone() and sampler.NbPoints() >= 2:
@@ -701,7 +705,8 @@ def _walk_boundary(
     Only for loops of lines and circles; False (nothing added) when the face needs its pcurves."""
     if kind not in ("plane", "cylinder", "cone") or not isinstance(frame, Frame):
         return False
-    if not all(i in sampler.lines or i in sampler.circles or i in sampler.poles for loop in uses for i, _, _ in loop):
+    walkable = sampler.walkable
+    if not all(i in walkable for loop in uses for i, _, _ in loop):
         return False
     lines: list[tuple[float, float, float, float]] = []
     arcs: list[tuple[float, float, float, float, float, float, float, float, float, bool]] = []
