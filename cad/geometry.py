@@ -91,27 +91,16 @@ def cluster_lines(points: np.ndarray, directions: np.ndarray, tol: float) -> np.
     if n == 0:
         return labels
     p = np.asarray(points, dtype=float)
-    d = np.asarray(directions, dtype=float)
-    d = d / np.linalg.norm(d, axis=1)[:, None]
-    free = np.ones(n, dtype=bool)
+    d = np.array([canonical(x) for x in directions])
     next_label = 0
-    block = max(1, _PAIR_BLOCK // n)  # rows of the pair tables at a time (their memory is n per row)
-    for lo in range(0, n, block):
-        rows = np.arange(lo, min(n, lo + block))
-        # is line j parallel to line i, and is its point within tol of line i? (i in rows, all j)
-        par = np.linalg.norm(np.cross(d[None, :, :], d[rows, None, :]), axis=2) < ANGLE_TOL
-        r = p[None, :, :] - p[rows, None, :]  # r[i, j] = p_j - p_i
-        along = np.einsum("ijk,ik->ij", r, d[rows])
-        coincide = par & (np.linalg.norm(r - along[:, :, None] * d[rows, None, :], axis=2) < tol)
-        for k, i in enumerate(rows.tolist()):
-            if not free[i]:
-                continue
-            same = coincide[k] & free
-            labels[same] = next_label
-            free &= ~same
-            next_label += 1
+    for i in range(n):
+        if labels[i] >= 0:
+            continue
+        rest = np.flatnonzero(labels < 0)
+        par = np.linalg.norm(np.cross(d[rest], d[i]), axis=1) < ANGLE_TOL
+        r = p[rest] - p[i]
+        off = r - np.outer(r @ d[i], d[i])
+        same = par & (np.linalg.norm(off, axis=1) < tol)
+        labels[rest[same]] = next_label
+        next_label += 1
     return labels
-
-
-#: pairs of lines compared at once by `cluster_lines` (bounds its temporary memory to some 10 MB)
-_PAIR_BLOCK = 1 << 18
