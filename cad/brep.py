@@ -505,7 +505,8 @@ def _crossings(
 ) -> np.ndarray:
     """Parameters where a curve (`points(t)` -> (k, 2)) crosses u = b or v = b for the b in `breaks`,
     bracketed on a grid of 8 samples per interval of `bounds` and found by bisection."""
-    grid = np.unique(np.concatenate([np.linspace(a, b, 9) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]))
+    steps = np.linspace(0.0, 1.0, 9)
+    grid = np.unique((bounds[:-1, None] + np.diff(bounds)[:, None] * steps[None, :]).ravel())
     values = points(grid)
     lo_t: list[float] = []
     hi_t: list[float] = []
