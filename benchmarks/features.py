@@ -1,10 +1,19 @@
 """Feature extraction time against the bare kernel read of the same STEP file.
 
-For every NIST file (tests/data/nist): the bare read (the same XDE reader and settings our import uses:
-ReadFile and Transfer, nothing else), our full feature extraction (read included; the mesh excluded, as
-no figure comes from it: areas, volume and inertia are integrated from the faces' boundaries), and the
-mesh alone, each the best of --repeat runs in this process. The target: extraction adds at most 25% to the
-bare read on the largest files, i.e. bare / ours >= 0.8.
+For every NIST file (tests/data/nist), in this one process and run, each the best of --repeat runs
+(wall-clock, `time.perf_counter`; the bare read and ours run in turn, so that a changing load on a
+shared machine falls on both):
+
+- bare: the kernel's XDE read of the file with the same reader, settings and document our import uses
+  (length unit, modes, auto-naming off): `ReadFile` and `Transfer`, nothing else;
+- ours: `extract_step_bytes` on the file's bytes, i.e. everything a caller gets: the checks of the
+  bytes, the same read and transfer, the assembly walk and names, and the feature extraction of every
+  part (mesh excluded: no figure comes from it; areas, volume and inertia are integrated from the
+  faces' boundaries, see cad/integrals.py);
+- mesh: the tessellation alone, for reference.
+
+The target (issue 10, item 5): extraction at most 1.25x the bare read on the two largest files, i.e.
+bare / ours >= 0.8 in the last JSON line.
 
     .venv/bin/python benchmarks/features.py [--repeat 3] [--dir tests/data/nist]
 """
@@ -18,7 +27,7 @@ from pathlib import Path
 
 from cadloc.cad.features import ExtractOptions, extract_step_bytes
 from cadloc.cad.mesh import tessellate
-from cadloc.cad.step_import import _init_kernel_units, quiet_stdout, read_step_bytes
+from cadloc.cad.step_import import _init_kernel_units, _transfer_without_auto_names, quiet_stdout, read_step_bytes
 
 TARGET = 1 / 1.25
 
@@ -27,9 +36,12 @@ def bare_read(path: Path) -> None:
     from OCP.STEPCAFControl import STEPCAFControl_Reader
     from OCP.TCollection import TCollection_ExtendedString
     from OCP.TDocStd import TDocStd_Document
+    from OCP.UnitsMethods import UnitsMethods_LengthUnit
+    from OCP.XCAFDoc import XCAFDoc_DocumentTool
 
     _init_kernel_units()
     doc = TDocStd_Document(TCollection_ExtendedString("XmlOcaf"))
+    XCAFDoc_DocumentTool.SetLengthUnit_s(doc, 1.0, UnitsMethods_LengthUnit.UnitsMethods_LengthUnit_Millimeter)
     reader = STEPCAFControl_Reader()
     reader.SetNameMode(True)
     for off in (
@@ -42,16 +54,27 @@ def bare_read(path: Path) -> None:
     ):
         off(False)
     reader.ReadFile(str(path))
-    reader.Transfer(doc)
+    _transfer_without_auto_names(reader, doc)
+
+
+def timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
 
 
 def best(fn, repeat: int) -> float:
-    times = []
+    return min(timed(fn) for _ in range(repeat))
+
+
+def best_interleaved(a, b, repeat: int) -> tuple[float, float]:
+    """The best of `repeat` runs of a and of b, run in turn (a, b, a, b, ...): a load that changes on a
+    shared machine falls on both alike."""
+    ta, tb = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+        ta.append(timed(a))
+        tb.append(timed(b))
+    return min(ta), min(tb)
 
 
 def main() -> None:
@@ -64,9 +87,10 @@ def main() -> None:
     with quiet_stdout():
         for f in files:
             data = f.read_bytes()
-            bare = best(lambda f=f: bare_read(f), args.repeat)
-            ours = best(
-                lambda f=f, data=data: extract_step_bytes(data, f.name, ExtractOptions(mesh=False)), args.repeat
+            bare, ours = best_interleaved(
+                lambda f=f: bare_read(f),
+                lambda f=f, data=data: extract_step_bytes(data, f.name, ExtractOptions(mesh=False)),
+                args.repeat,
             )
             shape = read_step_bytes(data, f.name).instances[0].shape
             mesh = best(lambda shape=shape: tessellate(shape), 1)
