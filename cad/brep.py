@@ -630,8 +630,9 @@ def _walk_loop(
     neither a generator nor a parallel, or when the loop does not close (it winds about the axis).
 
     A cone's apex (a degenerate edge) is a parallel of radius zero whose sweep the 3-D geometry
-    does not give: u takes the next edge's value there. A generator's u is taken at its end away
-    from the axis (at the apex every u is the same point)."""
+    does not give: it is the one that closes the loop (the edges after it are shifted in u by what
+    the loop lacks). A generator's u is taken at its end away from the axis (at the apex every u is
+    the same point)."""
 
     def at(p: Vec3) -> tuple[float, float]:
         return math.atan2(_sub_dot(p, loc, ey), _sub_dot(p, loc, ex)), _sub_dot(p, loc, ez) / axial
@@ -640,16 +641,16 @@ def _walk_loop(
         return math.hypot(_sub_dot(p, loc, ex), _sub_dot(p, loc, ey))
 
     degenerate = [index in sampler.poles for index, _, _ in loop]
-    if all(degenerate):
+    if all(degenerate) or sum(degenerate) > 1:
         return None
     first = degenerate.index(False)
     loop = loop[first:] + loop[:first]  # start on an edge that fixes u
     out: list[tuple[float, float, float, float]] = []
     u = v = u0 = v0 = 0.0
-    at_pole = False
+    pole_at: int | None = None  # where the apex comes in `out`
     for k, (index, reverse, _) in enumerate(loop):
         if index in sampler.poles:
-            at_pole = True
+            pole_at = len(out)
             continue
         if index in sampler.lines:
             a, b = sampler.lines[index]
@@ -658,12 +659,8 @@ def _walk_loop(
             sv = at(start)[1]
             if k == 0:
                 u, v = u0, v0 = su, sv
-            elif at_pole and abs(sv - v) <= 1e-7:
-                out.append((u, v, su, v))  # along the apex: no measure in v, it only moves u
-                u = su
             elif abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
                 return None
-            at_pole = False
             v_end = at(end)[1]
             out.append((u, v, u, v_end))
             v = v_end
@@ -675,13 +672,18 @@ def _walk_loop(
         su, sv = at(_on_circle(c, xd, yd, r, t1 if reverse else t0))
         if k == 0:
             u, v = u0, v0 = su, sv
-        elif at_pole or abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
-            return None  # a circle through the apex: not a cone's parallel
+        elif abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
+            return None
         sweep = (t1 - t0) * math.copysign(1.0, along) * turn * (-1.0 if reverse else 1.0)
         out.append((u, v, u + sweep, v))
         u += sweep
-    if at_pole and abs(v - v0) <= 1e-7 and u != u0:
-        out.append((u, v, u0, v))  # the loop ends at the apex
+    if pole_at is not None and u != u0:
+        # the apex sweeps what closes the loop: the edges after it move by that much in u
+        shift = u0 - u
+        apex_v = out[pole_at - 1][3] if pole_at > 0 else v0
+        after = [(a0 + shift, b0, a1 + shift, b1) for a0, b0, a1, b1 in out[pole_at:]]
+        start_u = out[pole_at - 1][2] if pole_at > 0 else u0
+        out = [*out[:pole_at], (start_u, apex_v, start_u + shift, apex_v), *after]
         u = u0
     if abs(u - u0) > 1e-9 or abs(v - v0) > 1e-7:
         return None  # a loop that winds around the axis: the domain needs its seam

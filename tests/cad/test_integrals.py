@@ -163,3 +163,74 @@ def test_torus_record_carries_its_axis_of_revolution():
     assert face.kind == "torus" and face.radius == pytest.approx(10.0 * MM)
     assert abs(face.axis_dir @ axis) == pytest.approx(1.0, abs=1e-12)
     assert face.axis_point == pytest.approx(np.array([3.0, 4.0, 5.0]) * MM, abs=1e-12)
+
+
+def _walked(monkeypatch):
+    """Record, per face, whether its boundary was walked from its 3-D edges (no pcurves)."""
+    from cadloc.cad import brep
+
+    seen = []
+    walk = brep._walk_boundary
+
+    def spy(uv, kind, frame, uses, sampler):
+        done = walk(uv, kind, frame, uses, sampler)
+        seen.append((kind, done))
+        return done
+
+    monkeypatch.setattr(brep, "_walk_boundary", spy)
+    return seen
+
+
+def test_cone_closed_by_its_apex_is_walked_and_exact(monkeypatch):
+    """A full cone (its apex a degenerate edge) integrates from its 3-D edges, to rounding."""
+    from build123d import Cone, Location
+
+    r, h = 6.0, 15.0
+    m = np.pi * r**2 * h / 3
+    zc = -h / 2 + h / 4  # build123d centres the cone's height on the origin: the base at z = -h/2
+    ixx = m * (3 * r**2 / 20 + 3 * h**2 / 80)  # about a transverse axis through the centre of mass
+    loc = Location((2.0, -3.0, 4.0), (25.0, -40.0, 10.0))
+    seen = _walked(monkeypatch)
+    _check(
+        Cone(r, 0.0, h).moved(loc),
+        m * MM**3,
+        _moved_point(loc, [0, 0, zc]) * MM,
+        _rotated(loc, np.diag([ixx, ixx, 0.3 * m * r**2])) * MM**5,
+    )
+    assert ("cone", True) in seen and ("cone", False) not in seen
+
+
+def test_blind_hole_with_a_drill_point_is_walked_and_exact(monkeypatch):
+    """A box with a blind drilled hole ending in a 118-degree point: volume, centre of mass and the
+    moment about the hole's axis in closed form; the point's cone is walked from its edges."""
+    from build123d import Box, BuildPart, Cone, Cylinder, Locations, Mode
+
+    a, b, c, r, depth = 30.0, 20.0, 16.0, 3.0, 9.0  # the hole along -z from the top face, at (x0, 0)
+    x0 = 5.0
+    tip = r / np.tan(np.radians(59.0))
+    with BuildPart() as p:
+        Box(a, b, c)
+        with Locations((x0, 0, c / 2 - depth / 2)):
+            Cylinder(r, depth, mode=Mode.SUBTRACT)
+        with Locations((x0, 0, c / 2 - depth - tip / 2)):
+            Cone(0.0, r, tip, mode=Mode.SUBTRACT)  # apex down
+    m_box, m_cyl, m_cone = a * b * c, np.pi * r**2 * depth, np.pi * r**2 * tip / 3
+    volume = m_box - m_cyl - m_cone
+    z_cyl = c / 2 - depth / 2
+    z_cone = c / 2 - depth - tip / 4  # a cone's centre of mass: a quarter of its height from its base
+    com = np.array([-(m_cyl + m_cone) * x0, 0.0, -(m_cyl * z_cyl + m_cone * z_cone)]) / volume
+    # moment about the vertical line through the centre of mass, by parallel axes
+    i_box = m_box * (a**2 + b**2) / 12 + m_box * com[0] ** 2
+    i_hole = (m_cyl * r**2 / 2 + 0.3 * m_cone * r**2) + (m_cyl + m_cone) * (x0 - com[0]) ** 2
+    seen = _walked(monkeypatch)
+    mp = mass_properties(_rec(p.part))
+    assert mp.volume == pytest.approx(volume * MM**3, rel=REL)
+    assert mp.center_of_mass == pytest.approx(com * MM, abs=1e-12)
+    assert _inertia(mp)[2, 2] == pytest.approx((i_box - i_hole) * MM**5, rel=REL)
+    assert ("cone", True) in seen and ("cone", False) not in seen
+
+
+def _moved_point(loc, p):
+    trsf = loc.wrapped.Transformation()
+    m = np.array([[trsf.Value(i, j) for j in (1, 2, 3, 4)] for i in (1, 2, 3)])
+    return m[:, :3] @ np.asarray(p, dtype=float) + m[:, 3]
