@@ -160,6 +160,9 @@ class BrepRecords:
 
 
 T = TypeVar("T")
+#: the points of a loop or circle not yet sampled (filled in by `_EdgeSampler.fill_loops`)
+_NO_POINTS = np.zeros((0, 3))
+_NO_POINTS.flags.writeable = False
 #: a 3-vector as plain floats (scalar arithmetic on these beats numpy's dispatch on tiny arrays)
 Vec3: TypeAlias = tuple[float, float, float]
 
@@ -194,6 +197,60 @@ class _EdgeSampler:
         # Degenerate edges (a cone's apex, a sphere's pole): their one point, in kernel units.
         self.poles: dict[int, Vec3] = {}
         self.walkable: set[int] = set()  # the keys of lines, circles and poles
+        self._arcs: list[tuple[EdgeRec, int]] = []  # circles whose points are still to sample, and how many
+        self.loops: list[tuple[LoopRec, list[bool]]] = []  # loops whose points are to fill, edge senses
+
+    def fill_loops(self) -> None:
+        """Sample the circles and fill every loop's points (edge points in travel order, each edge's
+        last point left out as the next one's first), in one pass over all of them."""
+        self._sample_arcs()
+        if not self.loops:
+            return
+        counts = {i: len(r.points) for i, r in self.records.items()}
+        keys = list(counts)
+        offsets = dict(zip(keys, np.cumsum([0] + [counts[i] for i in keys[:-1]]).tolist(), strict=True))
+        table = np.concatenate([self.records[i].points for i in keys] + [np.zeros((0, 3))])
+        first: list[int] = []
+        step: list[int] = []
+        size: list[int] = []
+        per_loop: list[int] = []
+        for loop, travel in self.loops:
+            total = 0
+            for index, backwards in zip(loop.edges, travel, strict=True):
+                n = counts[index]
+                if n == 0:
+                    continue
+                take = n - 1 if n > 1 else 1
+                o = offsets[index]
+                first.append(o + n - 1 if backwards else o)
+                step.append(-1 if backwards else 1)
+                size.append(take)
+                total += take
+            per_loop.append(total)
+        sizes = np.array(size, dtype=np.int64)
+        owner = np.repeat(np.arange(len(sizes)), sizes)
+        k = np.arange(int(sizes.sum())) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+        points = table[np.array(first, dtype=np.int64)[owner] + np.array(step, dtype=np.int64)[owner] * k]
+        for (loop, _), pts in zip(self.loops, np.split(points, np.cumsum(per_loop)[:-1]), strict=True):
+            loop.points = pts
+        self.loops = []
+
+    def _sample_arcs(self) -> None:
+        """Points on all the circles recorded so far, every _CIRCLE_STEP at most, ends included (m)."""
+        if not self._arcs:
+            return
+        rows = np.array([self.circles[rec.index][:3] for rec, _ in self._arcs]).reshape(-1, 9)
+        params = np.array([self.circles[rec.index][4:] for rec, _ in self._arcs])  # r, t0, t1
+        ks = np.array([k for _, k in self._arcs])
+        owner = np.repeat(np.arange(len(ks)), ks)
+        j = np.arange(int(ks.sum())) - np.repeat(np.cumsum(ks) - ks, ks)
+        r, t0, t1 = params[owner, 0], params[owner, 1], params[owner, 2]
+        t = np.where(j == ks[owner] - 1, t1, t0 + j * ((t1 - t0) / (ks[owner] - 1)))
+        c, xd, yd = rows[owner, 0:3], rows[owner, 3:6], rows[owner, 6:9]
+        pts = (c + (r * np.cos(t))[:, None] * xd + (r * np.sin(t))[:, None] * yd) * MM
+        for (rec, _), p in zip(self._arcs, np.split(pts, np.cumsum(ks)[:-1]), strict=True):
+            rec.points = p
+        self._arcs = []
 
     def record(self, edge: TopoDS_Edge) -> EdgeRec:
         idx = self.map.Add(edge)  # the edge's index, new or not
@@ -224,10 +281,8 @@ class _EdgeSampler:
             c, xd, yd = pos.Location().Coord(), pos.XDirection().Coord(), pos.YDirection().Coord()
             axis = pos.Direction().Coord()
             r = circ.Radius()
-            ts = np.linspace(t0, t1, k)[:, None]
-            frame = np.array([c, xd, yd])
-            pts = (frame[0] + (r * np.cos(ts)) * frame[1] + (r * np.sin(ts)) * frame[2]) * MM
-            rec = EdgeRec(idx, "circle", pts, center=frame[0] * MM, axis=np.array(axis), radius=r * MM)
+            rec = EdgeRec(idx, "circle", _NO_POINTS, center=np.array(c) * MM, axis=np.array(axis), radius=r * MM)
+            self._arcs.append((rec, k))  # sampled with the others (`_sample_arcs`)
             self.circles[idx] = (c, xd, yd, axis, r, t0, t1)
             self.walkable.add(idx)
         else:
@@ -552,25 +607,22 @@ def _wire_loop(
 ) -> LoopRec:
     """One boundary loop of `face` in order. Each edge's use is appended to `uses`: its index,
     whether the forward face runs it backwards (its own orientation, turned once more when the face
-    is reversed: the side the material is on), and the edge itself."""
+    is reversed: the side the material is on), and the edge itself. The loop's points are filled in
+    later, for all loops at once (`_EdgeSampler.fill_loops`)."""
     edges: list[int] = []
-    chunks: list[np.ndarray] = []
+    travel: list[bool] = []
     face_reversed = face.Orientation() == TopAbs_REVERSED
     exp = BRepTools_WireExplorer(wire, face)
     while exp.More():
         edge = exp.Current()
-        reverse = exp.Orientation() == TopAbs_REVERSED
         rec = sampler.record(edge)
         edges.append(rec.index)
+        travel.append(exp.Orientation() == TopAbs_REVERSED)
         uses.append((rec.index, (edge.Orientation() == TopAbs_REVERSED) != face_reversed, edge))
-        pts = rec.points
-        if len(pts):
-            if reverse:
-                pts = pts[::-1]
-            chunks.append(pts[:-1] if len(pts) > 1 else pts)
         exp.Next()
-    points = np.vstack(chunks) if chunks else np.zeros((0, 3))
-    return LoopRec(outer, edges, points)
+    loop = LoopRec(outer, edges, _NO_POINTS)
+    sampler.loops.append((loop, travel))
+    return loop
 
 
 def _in_travel_order(
@@ -1015,6 +1067,7 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
         shapes.append(face)
         boundaries.append(boundary)
         exp.Next()
+    sampler.fill_loops()
     todo = [i for i, b in enumerate(boundaries) if b is not None]
     integrals = np.full((len(faces), N_TERMS), np.nan)
     if todo:
