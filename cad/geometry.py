@@ -91,16 +91,35 @@ def cluster_lines(points: np.ndarray, directions: np.ndarray, tol: float) -> np.
     if n == 0:
         return labels
     p = np.asarray(points, dtype=float)
-    d = np.array([canonical(x) for x in directions])
+    d = np.asarray(directions, dtype=float)
+    d = d / np.linalg.norm(d, axis=1)[:, None]
+    # Pairs from Gram products, a block of rows at a time: |d_i x d_j| < ANGLE_TOL is
+    # |d_i . d_j| > cos(asin ANGLE_TOL), and the squared distance of p_j from line i is
+    # |p_j - p_i|^2 - ((p_j - p_i) . d_i)^2.
+    cos_tol = np.sqrt(1.0 - ANGLE_TOL**2)
+    sq = np.einsum("ij,ij->i", p, p)
+    free = np.ones(n, dtype=bool)
     next_label = 0
-    for i in range(n):
-        if labels[i] >= 0:
-            continue
-        rest = np.flatnonzero(labels < 0)
-        par = np.linalg.norm(np.cross(d[rest], d[i]), axis=1) < ANGLE_TOL
-        r = p[rest] - p[i]
-        off = r - np.outer(r @ d[i], d[i])
-        same = par & (np.linalg.norm(off, axis=1) < tol)
-        labels[rest[same]] = next_label
-        next_label += 1
+    for lo in range(0, n, _ROWS):
+        rows = slice(lo, min(n, lo + _ROWS))
+        pi, di = p[rows], d[rows]
+        along = _gram(di, p) - np.einsum("ij,ij->i", pi, di)[:, None]  # [i, j] = (p_j - p_i) . d_i
+        dist2 = sq[rows, None] + sq[None, :] - 2.0 * _gram(pi, p) - along**2
+        coincide = (np.abs(_gram(di, d)) > cos_tol) & (dist2 < tol * tol)
+        for k in range(coincide.shape[0]):
+            if not free[lo + k]:
+                continue
+            same = coincide[k] & free
+            labels[same] = next_label
+            free &= ~same
+            next_label += 1
     return labels
+
+
+#: rows of the pair tables of `cluster_lines` at a time (each row is as long as there are lines)
+_ROWS = 128
+
+
+def _gram(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b.T for (n, 3) arrays, written out (no BLAS call: its threads cost more than they save here)."""
+    return a[:, None, 0] * b[None, :, 0] + a[:, None, 1] * b[None, :, 1] + a[:, None, 2] * b[None, :, 2]
