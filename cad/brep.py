@@ -64,7 +64,7 @@ from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face, TopoDS_Shape, TopoDS_Wi
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from .bspline import curve as bspline_curve
-from .geometry import cross
+from .geometry import cross, norm
 from .integrals import (
     N_TERMS,
     BSplineSurface,
@@ -1075,9 +1075,13 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
     if np.isnan(integrals[:, 0]).any():
         bad = np.flatnonzero(np.isnan(integrals[:, 0]))
         raise ValueError(f"faces {bad.tolist()} have no boundary enclosing an area in their parameter space")
-    for f, q in zip(faces, integrals, strict=True):
-        f.area = float(q[0]) * MM * MM
-        f.centroid = (q[1:4] / q[0] + reference) * MM if q[0] > 0 else reference * MM
+    area = integrals[:, 0]
+    positive = area > 0
+    centroids = np.tile(reference * MM, (len(faces), 1))
+    centroids[positive] = (integrals[positive, 1:4] / area[positive, None] + reference) * MM
+    for f, a, c in zip(faces, (area * MM * MM).tolist(), centroids, strict=True):
+        f.area = a
+        f.centroid = c
     edges = [sampler.records[i] for i in sorted(sampler.records)]
     bb = bb * MM
     return BrepRecords(faces, edges, float(np.linalg.norm(bb[1] - bb[0])), bb, integrals, reference)
@@ -1168,10 +1172,10 @@ class SegmentProbe:
             if (
                 f.axis_dir is not None
                 and f.kind in ("cylinder", "cone", "torus", "revolution")
-                and np.linalg.norm(np.cross(f.axis_dir, seg_dir)) < 1e-6
+                and norm(cross(f.axis_dir, seg_dir)) < 1e-6
             ):
                 r = start - f.axis_point
-                if np.linalg.norm(r - (r @ f.axis_dir) * f.axis_dir) < 1e-6:
+                if norm(r - (r @ f.axis_dir) * f.axis_dir) < 1e-6:
                     if f.kind == "cone":
                         s_apex = float((f.apex - start) @ seg_dir)
                         if -1e-9 <= s_apex <= seg_len + 1e-9:
@@ -1179,5 +1183,5 @@ class SegmentProbe:
                     continue
             count += self._kernel_hits(int(i), start, seg_dir, seg_len)
         if apexes:
-            count += len(np.unique(np.round(np.array(apexes) / 1e-7).astype(np.int64), axis=0))
+            count += len({tuple(np.round(a / 1e-7).astype(np.int64).tolist()) for a in apexes})
         return count % 2 == 1
