@@ -122,4 +122,4 @@ _ROWS = 128
 
 def _gram(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a @ b.T for (n, 3) arrays, written out (no BLAS call: its threads cost more than they save here)."""
-    return a[:, None, 0] * b[None, :, 0] + a[:, None, 1] * b[None, :, 1] + a[:, None, 2] * b[None, :, 2]
+    return np.asarray(a[:, None, 0] * b[None, :, 0] + a[:, None, 1] * b[None, :, 1] + a[:, None, 2] * b[None, :, 2])
