@@ -7,6 +7,7 @@ B-spline faces that are in fact planes, cylinders or cones are recognised as suc
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -58,12 +59,12 @@ from OCP.gp import (
 from OCP.IntCurvesFace import IntCurvesFace_Intersector
 from OCP.TColStd import TColStd_Array1OfReal
 from OCP.TopAbs import TopAbs_FACE, TopAbs_FORWARD, TopAbs_REVERSED, TopAbs_WIRE
-from OCP.TopExp import TopExp_Explorer
+from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face, TopoDS_Shape, TopoDS_Wire
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
 from .bspline import curve as bspline_curve
-from .geometry import cross
+from .geometry import cross, norm
 from .integrals import (
     N_TERMS,
     BSplineSurface,
@@ -159,6 +160,11 @@ class BrepRecords:
 
 
 T = TypeVar("T")
+#: the points of a loop or circle not yet sampled (filled in by `_EdgeSampler.fill_loops`)
+_NO_POINTS = np.zeros((0, 3))
+_NO_POINTS.flags.writeable = False
+#: a 3-vector as plain floats (scalar arithmetic on these beats numpy's dispatch on tiny arrays)
+Vec3: TypeAlias = tuple[float, float, float]
 
 
 def need(value: T | None, what: str) -> T:
@@ -183,44 +189,102 @@ class _EdgeSampler:
         self.map = TopTools_IndexedMapOfShape()
         self.records: dict[int, EdgeRec] = {}
         self.deflection = deflection_mm
-        # Edges whose curve is a line or a circle (not merely close to one), in kernel units: a line's
+        # Edges whose curve is a line or a circle (not merely close to one), in kernel units and as
+        # plain floats (the walk along a face's boundary does scalar arithmetic on them): a line's
         # ends, a circle's (centre, x, y, axis, radius, t0, t1).
-        self.lines: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self.circles: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float, float]] = {}
+        self.lines: dict[int, tuple[Vec3, Vec3]] = {}
+        self.circles: dict[int, tuple[Vec3, Vec3, Vec3, Vec3, float, float, float]] = {}
+        # Degenerate edges (a cone's apex, a sphere's pole): their one point, in kernel units.
+        self.poles: dict[int, Vec3] = {}
+        self.walkable: set[int] = set()  # the keys of lines, circles and poles
+        self._arcs: list[tuple[EdgeRec, int]] = []  # circles whose points are still to sample, and how many
+        self.loops: list[tuple[LoopRec, list[bool]]] = []  # loops whose points are to fill, edge senses
+
+    def fill_loops(self) -> None:
+        """Sample the circles and fill every loop's points (edge points in travel order, each edge's
+        last point left out as the next one's first), in one pass over all of them."""
+        self._sample_arcs()
+        if not self.loops:
+            return
+        counts = {i: len(r.points) for i, r in self.records.items()}
+        keys = list(counts)
+        offsets = dict(zip(keys, np.cumsum([0] + [counts[i] for i in keys[:-1]]).tolist(), strict=True))
+        table = np.concatenate([self.records[i].points for i in keys] + [np.zeros((0, 3))])
+        first: list[int] = []
+        step: list[int] = []
+        size: list[int] = []
+        per_loop: list[int] = []
+        for loop, travel in self.loops:
+            total = 0
+            for index, backwards in zip(loop.edges, travel, strict=True):
+                n = counts[index]
+                if n == 0:
+                    continue
+                take = n - 1 if n > 1 else 1
+                o = offsets[index]
+                first.append(o + n - 1 if backwards else o)
+                step.append(-1 if backwards else 1)
+                size.append(take)
+                total += take
+            per_loop.append(total)
+        sizes = np.array(size, dtype=np.int64)
+        owner = np.repeat(np.arange(len(sizes)), sizes)
+        k = np.arange(int(sizes.sum())) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+        points = table[np.array(first, dtype=np.int64)[owner] + np.array(step, dtype=np.int64)[owner] * k]
+        for (loop, _), pts in zip(self.loops, np.split(points, np.cumsum(per_loop)[:-1]), strict=True):
+            loop.points = pts
+        self.loops = []
+
+    def _sample_arcs(self) -> None:
+        """Points on all the circles recorded so far, every _CIRCLE_STEP at most, ends included (m)."""
+        if not self._arcs:
+            return
+        rows = np.array([self.circles[rec.index][:3] for rec, _ in self._arcs]).reshape(-1, 9)
+        params = np.array([self.circles[rec.index][4:] for rec, _ in self._arcs])  # r, t0, t1
+        ks = np.array([k for _, k in self._arcs])
+        owner = np.repeat(np.arange(len(ks)), ks)
+        j = np.arange(int(ks.sum())) - np.repeat(np.cumsum(ks) - ks, ks)
+        r, t0, t1 = params[owner, 0], params[owner, 1], params[owner, 2]
+        t = np.where(j == ks[owner] - 1, t1, t0 + j * ((t1 - t0) / (ks[owner] - 1)))
+        c, xd, yd = rows[owner, 0:3], rows[owner, 3:6], rows[owner, 6:9]
+        pts = (c + (r * np.cos(t))[:, None] * xd + (r * np.sin(t))[:, None] * yd) * MM
+        for (rec, _), p in zip(self._arcs, np.split(pts, np.cumsum(ks)[:-1]), strict=True):
+            rec.points = p
+        self._arcs = []
 
     def record(self, edge: TopoDS_Edge) -> EdgeRec:
-        idx = self.map.FindIndex(edge)
-        if idx == 0:
-            idx = self.map.Add(edge)
+        idx = self.map.Add(edge)  # the edge's index, new or not
         rec = self.records.get(idx)
         if rec is not None:
             return rec
         if BRep_Tool.Degenerated_s(edge):
             rec = EdgeRec(idx, "degenerate", np.zeros((0, 3)))
             self.records[idx] = rec
+            self.poles[idx] = BRep_Tool.Pnt_s(TopExp.FirstVertex_s(edge)).Coord()
+            self.walkable.add(idx)
             return rec
         curve = BRepAdaptor_Curve(edge)
         t0, t1 = curve.FirstParameter(), curve.LastParameter()
         ctype = curve.GetType()
         if ctype == GeomAbs_Line:
-            ends = np.array([curve.Value(t0).Coord(), curve.Value(t1).Coord()])
-            pts = ends * MM
-            d = pts[1] - pts[0]
-            n = np.linalg.norm(d)
-            rec = EdgeRec(idx, "line", pts, direction=d / n if n > 0 else None)
-            self.lines[idx] = (ends[0], ends[1])
+            a, b = curve.Value(t0).Coord(), curve.Value(t1).Coord()
+            pts = np.array([a, b]) * MM
+            d = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+            n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            rec = EdgeRec(idx, "line", pts, direction=np.array(d) / n if n > 0 else None)
+            self.lines[idx] = (a, b)
+            self.walkable.add(idx)
         elif ctype == GeomAbs_Circle:
             circ = curve.Circle()
-            k = max(2, int(np.ceil((t1 - t0) / _CIRCLE_STEP)) + 1)
-            ts = np.linspace(t0, t1, k)
+            k = max(2, math.ceil((t1 - t0) / _CIRCLE_STEP) + 1)
             pos = circ.Position()
-            c = _pnt(pos.Location())
-            xd, yd = _dir(pos.XDirection()), _dir(pos.YDirection())
+            c, xd, yd = pos.Location().Coord(), pos.XDirection().Coord(), pos.YDirection().Coord()
+            axis = pos.Direction().Coord()
             r = circ.Radius()
-            pts = (c + r * (np.cos(ts)[:, None] * xd + np.sin(ts)[:, None] * yd)) * MM
-            axis = _dir(pos.Direction())
-            rec = EdgeRec(idx, "circle", pts, center=c * MM, axis=axis, radius=r * MM)
+            rec = EdgeRec(idx, "circle", _NO_POINTS, center=np.array(c) * MM, axis=np.array(axis), radius=r * MM)
+            self._arcs.append((rec, k))  # sampled with the others (`_sample_arcs`)
             self.circles[idx] = (c, xd, yd, axis, r, t0, t1)
+            self.walkable.add(idx)
         else:
             sampler = GCPnts_QuasiUniformDeflection(curve, self.deflection, t0, t1)
             if sampler.IsDone() and sampler.NbPoints() >= 2:
@@ -254,12 +318,18 @@ class _UVBoundary:
 
     #: nodes on a straight pcurve: F is a polynomial of degree 4 at most along one on a plane,
     #: cylinder or cone; trigonometric on spheres and tori (per quarter turn); free-form elsewhere
-    _LINE_NODES = {"plane": 3, "cylinder": 3, "cone": 3, "sphere": 10, "torus": 10, "bspline": 10, "kernel": 10}
+    #: (smooth between the surface's knots, where the pcurves are cut: on polynomial B-spline surfaces
+    #: 6 nodes there keep the face integrals within 1e-8 relative of a rule with 3 times as many nodes
+    #: on the NIST files; rational ones and other surfaces keep 10)
+    _LINE_NODES = {"plane": 3, "cylinder": 3, "cone": 3, "sphere": 10, "torus": 10, "bspline": 6, "rational": 10}
+    #: nodes per smooth piece of a free-form pcurve: 8 make F dv exact on planes, cylinders and cones
+    #: (polynomials of degree 15 at most along a cubic pcurve); 6 on polynomial B-splines, as above
+    _SPAN_NODES = {"bspline": 6}
 
     def __init__(self, kind: str, breaks_u: np.ndarray, breaks_v: np.ndarray) -> None:
-        self.line_nodes = gauss(self._LINE_NODES[kind])
+        self.line_nodes = gauss(self._LINE_NODES.get(kind, 10))
         self.straight_kinds = _STRAIGHT_ON.get(kind, ())
-        self.span_nodes = 8  # per smooth piece of a free-form pcurve
+        self.span_nodes = self._SPAN_NODES.get(kind, 8)  # per smooth piece of a free-form pcurve
         self.breaks = (breaks_u, breaks_v)  # the surface's knots: pcurves are cut where they cross one
         self.lines: list[tuple[float, float, float, float]] = []  # u0, v0, u1, v1 in travel order
         self.nodes: list[np.ndarray] = []  # (k, 4): u, v, du, dv (weights included)
@@ -289,12 +359,13 @@ class _UVBoundary:
             return
         else:
             bspline = curve.BSpline() if ctype == GeomAbs_BSplineCurve else None
-            if bspline is not None and _straight(bspline):
+            poles = _poles(bspline) if bspline is not None else None
+            if poles is not None and _straight(poles):
                 self.lines.append(self.ends[-1])  # a line written as a B-spline: only its ends matter
                 return
             self.free_form = True
-            if bspline is not None and not bspline.IsPeriodic():
-                t, w, uvd = _bspline_nodes(bspline, t0, t1, self.breaks, self.span_nodes)
+            if bspline is not None and poles is not None and not bspline.IsPeriodic():
+                t, w, uvd = _bspline_nodes(bspline, poles, t0, t1, self.breaks, self.span_nodes)
             else:
                 n_int = curve.NbIntervals(GeomAbs_CN)
                 knots = TColStd_Array1OfReal(1, n_int + 1)
@@ -333,6 +404,30 @@ class _UVBoundary:
         uvd[:, 2:] *= (-w if reverse else w)[:, None]
         self.nodes.append(uvd)
 
+    def add_arcs(self, arcs: np.ndarray, reverse: np.ndarray) -> None:
+        """Circular arcs in (u, v), as `add_arc` for each, in one pass: rows (cu, cv, xu, xv, yu, yv,
+        r, t0, t1) of c + r (cos t x + sin t y), with `reverse` (bool) per row."""
+        t0, t1 = arcs[:, 7], arcs[:, 8]
+        pieces = np.maximum(1, np.ceil((t1 - t0) / self._QUARTER)).astype(int)
+        x, w = gauss(10)
+        owner = np.repeat(np.arange(len(arcs)), pieces)
+        first = np.repeat(np.cumsum(pieces) - pieces, pieces)
+        k = np.arange(len(owner)) - first  # the piece's number within its arc
+        h = ((t1 - t0) / pieces)[owner]
+        a = t0[owner] + k * h
+        t = (a[:, None] + h[:, None] * x[None, :]).ravel()
+        wt = (h[:, None] * w[None, :]).ravel()
+        row = arcs[np.repeat(owner, len(x))]
+        wt = np.where(reverse[np.repeat(owner, len(x))], -wt, wt)
+        r = row[:, 6]
+        cos, sin = r * np.cos(t), r * np.sin(t)
+        uvd = np.empty((len(t), 4))
+        uvd[:, 0] = row[:, 0] + cos * row[:, 2] + sin * row[:, 4]
+        uvd[:, 1] = row[:, 1] + cos * row[:, 3] + sin * row[:, 5]
+        uvd[:, 2] = (-sin * row[:, 2] + cos * row[:, 4]) * wt
+        uvd[:, 3] = (-sin * row[:, 3] + cos * row[:, 5]) * wt
+        self.nodes.append(uvd)
+
     def arrays(
         self, angular_u: bool, angular_v: bool, inner_v: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -341,12 +436,26 @@ class _UVBoundary:
         parts = list(self.nodes)
         if self.free_form:
             self.lines.extend(self._gaps())
-        if self.lines:
-            seg = np.array(self.lines)
+        # A line along the inner parameter adds nothing (its measure, dv or du, is zero).
+        lines = [s for s in self.lines if (s[2] != s[0] if inner_v else s[3] != s[1])]
+        if lines and not (len(self.breaks[0]) or len(self.breaks[1])):
+            # no knots to cut at: lines that sweep at most a quarter turn take one rule each
+            reach = max(
+                max(abs(s[2] - s[0]) for s in lines) if angular_u else 0.0,
+                max(abs(s[3] - s[1]) for s in lines) if angular_v else 0.0,
+            )
+            if reach <= self._QUARTER * (1 + 1e-9):
+                seg = np.array(lines)
+                d = seg[:, 2:] - seg[:, :2]
+                x, w = self.line_nodes
+                uvd = np.empty((len(seg), len(x), 4))
+                uvd[:, :, :2] = seg[:, None, :2] + x[None, :, None] * d[:, None, :]
+                uvd[:, :, 2:] = w[None, :, None] * d[:, None, :]
+                parts.append(uvd.reshape(-1, 4))
+                lines = []
+        if lines:
+            seg = np.array(lines)
             d = seg[:, 2:] - seg[:, :2]
-            # A line along the inner parameter adds nothing (its measure, dv or du, is zero).
-            moving = d[:, 0] != 0 if inner_v else d[:, 1] != 0
-            seg, d = seg[moving], d[moving]
             span = np.zeros(len(seg))
             if angular_u:
                 span = np.maximum(span, np.abs(d[:, 0]))
@@ -377,8 +486,8 @@ class _UVBoundary:
                 parts.append(np.column_stack([pts, wt[:, None] * d[i]]))
         if not parts:
             return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
-        a = np.vstack(parts)
-        return a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+        a = np.vstack(parts).T if len(parts) > 1 else parts[0].T
+        return a[0], a[1], a[2], a[3]
 
     def _gaps(self) -> list[tuple[float, float, float, float]]:
         """Straight closures from each pcurve's end to the nearest start: free-form pcurves meet only
@@ -389,11 +498,14 @@ class _UVBoundary:
         return [(*ends[i, 2:], *ends[j, :2]) for i, j in enumerate(nearest) if gap[i, j] > 0]
 
 
-def _straight(curve: Geom2d_BSplineCurve, tol: float = 1e-12) -> bool:
-    """Whether a 2-D B-spline's poles lie on one line (to `tol` relative to its extent): then so does
-    the curve, and a loop integral along it needs only its ends."""
-    n = curve.NbPoles()
-    poles = np.array([curve.Pole(i).Coord() for i in range(1, n + 1)])
+def _poles(curve: Geom2d_BSplineCurve) -> np.ndarray:
+    """A 2-D B-spline's poles, (n, 2)."""
+    return np.array([curve.Pole(i).Coord() for i in range(1, curve.NbPoles() + 1)])
+
+
+def _straight(poles: np.ndarray, tol: float = 1e-12) -> bool:
+    """Whether a 2-D B-spline's poles (n, 2) lie on one line (to `tol` relative to its extent): then
+    so does the curve, and a loop integral along it needs only its ends."""
     d = poles[-1] - poles[0]
     length = float(np.hypot(*d))
     extent = float(np.ptp(poles, axis=0).max())
@@ -411,17 +523,22 @@ def _span_nodes(bounds: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _bspline_nodes(
-    curve: Geom2d_BSplineCurve, t0: float, t1: float, breaks: tuple[np.ndarray, np.ndarray], nodes: int
+    curve: Geom2d_BSplineCurve,
+    poles: np.ndarray,
+    t0: float,
+    t1: float,
+    breaks: tuple[np.ndarray, np.ndarray],
+    nodes: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nodes on a 2-D B-spline curve between t0 and t1, evaluated in numpy (`cad.bspline`): the
     points and first derivatives there (k, 4: u, v, du/dt, dv/dt) with the quadrature weights.
 
     The rule restarts at the curve's own knots and where the curve crosses one of the surface's
-    knots in u or v (`breaks`): the integrand is smooth only between those."""
-    n = curve.NbPoles()
+    knots in u or v (`breaks`): the integrand is smooth only between those. `poles` (n, 2) are the
+    curve's."""
+    n = len(poles)
     seq = curve.KnotSequence()
     knots = np.array([seq.Value(i) for i in range(seq.Lower(), seq.Upper() + 1)])
-    poles = np.array([curve.Pole(i).Coord() for i in range(1, n + 1)])
     degree = curve.Degree()
     weights = np.array([curve.Weight(i) for i in range(1, n + 1)]) if curve.IsRational() else None
 
@@ -443,7 +560,8 @@ def _crossings(
 ) -> np.ndarray:
     """Parameters where a curve (`points(t)` -> (k, 2)) crosses u = b or v = b for the b in `breaks`,
     bracketed on a grid of 8 samples per interval of `bounds` and found by bisection."""
-    grid = np.unique(np.concatenate([np.linspace(a, b, 9) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]))
+    steps = np.linspace(0.0, 1.0, 9)
+    grid = np.unique((bounds[:-1, None] + np.diff(bounds)[:, None] * steps[None, :]).ravel())
     values = points(grid)
     lo_t: list[float] = []
     hi_t: list[float] = []
@@ -489,25 +607,22 @@ def _wire_loop(
 ) -> LoopRec:
     """One boundary loop of `face` in order. Each edge's use is appended to `uses`: its index,
     whether the forward face runs it backwards (its own orientation, turned once more when the face
-    is reversed: the side the material is on), and the edge itself."""
+    is reversed: the side the material is on), and the edge itself. The loop's points are filled in
+    later, for all loops at once (`_EdgeSampler.fill_loops`)."""
     edges: list[int] = []
-    chunks: list[np.ndarray] = []
+    travel: list[bool] = []
     face_reversed = face.Orientation() == TopAbs_REVERSED
     exp = BRepTools_WireExplorer(wire, face)
     while exp.More():
         edge = exp.Current()
-        reverse = exp.Orientation() == TopAbs_REVERSED
         rec = sampler.record(edge)
         edges.append(rec.index)
+        travel.append(exp.Orientation() == TopAbs_REVERSED)
         uses.append((rec.index, (edge.Orientation() == TopAbs_REVERSED) != face_reversed, edge))
-        pts = rec.points
-        if len(pts):
-            if reverse:
-                pts = pts[::-1]
-            chunks.append(pts[:-1] if len(pts) > 1 else pts)
         exp.Next()
-    points = np.vstack(chunks) if chunks else np.zeros((0, 3))
-    return LoopRec(outer, edges, points)
+    loop = LoopRec(outer, edges, _NO_POINTS)
+    sampler.loops.append((loop, travel))
+    return loop
 
 
 def _in_travel_order(
@@ -517,66 +632,111 @@ def _in_travel_order(
     its reverse when every edge runs against it."""
     out = []
     for loop in uses:
-        ends = []
-        for index, backwards, _ in loop:
-            a, b = _ends(index, sampler)
-            ends.append((b, a) if backwards else (a, b))
-        if len(loop) > 1 and np.linalg.norm(ends[0][1] - ends[1][0]) > np.linalg.norm(ends[1][1] - ends[0][0]):
-            loop = loop[::-1]
+        if len(loop) > 1:
+            (a0, b0), (a1, b1) = (_ends(index, sampler, backwards) for index, backwards, _ in loop[:2])
+            if math.dist(b0, a1) > math.dist(b1, a0):
+                loop = loop[::-1]
         out.append(loop)
     return out
 
 
-def _ends(index: int, sampler: _EdgeSampler) -> tuple[np.ndarray, np.ndarray]:
-    """The first and last point of a line or circle edge (kernel units)."""
+def _on_circle(c: Vec3, xd: Vec3, yd: Vec3, r: float, t: float) -> Vec3:
+    """The point at angle t of the circle c + r (cos t xd + sin t yd)."""
+    ct, st = r * math.cos(t), r * math.sin(t)
+    return (c[0] + ct * xd[0] + st * yd[0], c[1] + ct * xd[1] + st * yd[1], c[2] + ct * xd[2] + st * yd[2])
+
+
+def _ends(index: int, sampler: _EdgeSampler, backwards: bool = False) -> tuple[Vec3, Vec3]:
+    """The first and last point of a line, circle or degenerate edge (kernel units), swapped when
+    `backwards`."""
     if index in sampler.lines:
-        return sampler.lines[index]
-    c, xd, yd, _axis, r, t0, t1 = sampler.circles[index]
-    return c + r * (np.cos(t0) * xd + np.sin(t0) * yd), c + r * (np.cos(t1) * xd + np.sin(t1) * yd)
+        a, b = sampler.lines[index]
+    elif index in sampler.poles:
+        a = b = sampler.poles[index]
+    else:
+        c, xd, yd, _axis, r, t0, t1 = sampler.circles[index]
+        a, b = _on_circle(c, xd, yd, r, t0), _on_circle(c, xd, yd, r, t1)
+    return (b, a) if backwards else (a, b)
+
+
+def _sub_dot(p: Vec3, o: Vec3, e: Vec3) -> float:
+    """(p - o) . e for 3-vectors as float tuples."""
+    return (p[0] - o[0]) * e[0] + (p[1] - o[1]) * e[1] + (p[2] - o[2]) * e[2]
+
+
+def _dot(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def _walk_loop(
     loop: list[tuple[int, bool, TopoDS_Edge]],
     sampler: _EdgeSampler,
-    loc: np.ndarray,
-    ex: np.ndarray,
-    ey: np.ndarray,
-    ez: np.ndarray,
+    loc: Vec3,
+    ex: Vec3,
+    ey: Vec3,
+    ez: Vec3,
     axial: float,
     turn: float,
 ) -> list[tuple[float, float, float, float]] | None:
     """One loop of a cylinder or cone face in (u, v), from its first vertex; None when an edge is
-    neither a generator nor a parallel, or when the loop does not close (it winds about the axis)."""
+    neither a generator nor a parallel, or when the loop does not close (it winds about the axis).
 
-    def at(p: np.ndarray) -> tuple[float, float]:
-        r = p - loc
-        return float(np.arctan2(r @ ey, r @ ex)), float(r @ ez) / axial
+    A cone's apex (a degenerate edge) is a parallel of radius zero whose sweep the 3-D geometry
+    does not give: it is the one that closes the loop (the edges after it are shifted in u by what
+    the loop lacks). A generator's u is taken at its end away from the axis (at the apex every u is
+    the same point)."""
 
+    def at(p: Vec3) -> tuple[float, float]:
+        return math.atan2(_sub_dot(p, loc, ey), _sub_dot(p, loc, ex)), _sub_dot(p, loc, ez) / axial
+
+    def radial(p: Vec3) -> float:
+        return math.hypot(_sub_dot(p, loc, ex), _sub_dot(p, loc, ey))
+
+    degenerate = [index in sampler.poles for index, _, _ in loop]
+    if all(degenerate) or sum(degenerate) > 1:
+        return None
+    first = degenerate.index(False)
+    loop = loop[first:] + loop[:first]  # start on an edge that fixes u
     out: list[tuple[float, float, float, float]] = []
     u = v = u0 = v0 = 0.0
+    pole_at: int | None = None  # where the apex comes in `out`
     for k, (index, reverse, _) in enumerate(loop):
+        if index in sampler.poles:
+            pole_at = len(out)
+            continue
         if index in sampler.lines:
             a, b = sampler.lines[index]
             start, end = (b, a) if reverse else (a, b)
-        else:
-            c, xd, yd, axis, r, t0, t1 = sampler.circles[index]
-            if abs(abs(axis @ ez) - 1.0) > 1e-9:
-                return None  # not a parallel
-            t_first = t1 if reverse else t0
-            start = end = c + r * (np.cos(t_first) * xd + np.sin(t_first) * yd)
-        su, sv = at(start)
+            su = at(start if radial(start) >= radial(end) else end)[0]
+            sv = at(start)[1]
+            if k == 0:
+                u, v = u0, v0 = su, sv
+            elif abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
+                return None
+            v_end = at(end)[1]
+            out.append((u, v, u, v_end))
+            v = v_end
+            continue
+        c, xd, yd, axis, r, t0, t1 = sampler.circles[index]
+        along = _dot(axis, ez)
+        if abs(abs(along) - 1.0) > 1e-9:
+            return None  # not a parallel
+        su, sv = at(_on_circle(c, xd, yd, r, t1 if reverse else t0))
         if k == 0:
             u, v = u0, v0 = su, sv
         elif abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
             return None
-        if index in sampler.lines:
-            v_end = at(end)[1]
-            out.append((u, v, u, v_end))
-            v = v_end
-        else:
-            sweep = (t1 - t0) * float(np.sign(axis @ ez)) * turn * (-1.0 if reverse else 1.0)
-            out.append((u, v, u + sweep, v))
-            u += sweep
+        sweep = (t1 - t0) * math.copysign(1.0, along) * turn * (-1.0 if reverse else 1.0)
+        out.append((u, v, u + sweep, v))
+        u += sweep
+    if pole_at is not None and u != u0:
+        # the apex sweeps what closes the loop: the edges after it move by that much in u
+        shift = u0 - u
+        apex_v = out[pole_at - 1][3] if pole_at > 0 else v0
+        after = [(a0 + shift, b0, a1 + shift, b1) for a0, b0, a1, b1 in out[pole_at:]]
+        start_u = out[pole_at - 1][2] if pole_at > 0 else u0
+        out = [*out[:pole_at], (start_u, apex_v, start_u + shift, apex_v), *after]
+        u = u0
     if abs(u - u0) > 1e-9 or abs(v - v0) > 1e-7:
         return None  # a loop that winds around the axis: the domain needs its seam
     return out
@@ -584,7 +744,7 @@ def _walk_loop(
 
 def _wrap(a: float) -> float:
     """An angle difference brought into [-pi, pi)."""
-    return (a + np.pi) % (2 * np.pi) - np.pi
+    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def _walk_boundary(
@@ -600,11 +760,12 @@ def _walk_boundary(
     Only for loops of lines and circles; False (nothing added) when the face needs its pcurves."""
     if kind not in ("plane", "cylinder", "cone") or not isinstance(frame, Frame):
         return False
-    if not all(i in sampler.lines or i in sampler.circles for loop in uses for i, _, _ in loop):
+    walkable = sampler.walkable
+    if not all(i in walkable for loop in uses for i, _, _ in loop):
         return False
     lines: list[tuple[float, float, float, float]] = []
-    arcs: list[tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float, bool]] = []
-    loc, ex, ey, ez = frame.loc, frame.x, frame.y, frame.z
+    arcs: list[tuple[float, float, float, float, float, float, float, float, float, bool]] = []
+    loc, ex, ey, ez = (tuple(x.tolist()) for x in (frame.loc, frame.x, frame.y, frame.z))
     if kind == "plane":
         for loop in uses:
             for index, reverse, _ in loop:
@@ -612,16 +773,30 @@ def _walk_boundary(
                     a, b = sampler.lines[index]
                     if reverse:
                         a, b = b, a
-                    lines.append(((a - loc) @ ex, (a - loc) @ ey, (b - loc) @ ex, (b - loc) @ ey))
+                    lines.append(
+                        (_sub_dot(a, loc, ex), _sub_dot(a, loc, ey), _sub_dot(b, loc, ex), _sub_dot(b, loc, ey))
+                    )
                 elif index in sampler.circles:
                     c, xd, yd, _axis, r, t0, t1 = sampler.circles[index]
-                    cuv = np.array([(c - loc) @ ex, (c - loc) @ ey])
-                    arcs.append((cuv, np.array([xd @ ex, xd @ ey]), np.array([yd @ ex, yd @ ey]), r, t0, t1, reverse))
+                    arcs.append(
+                        (
+                            _sub_dot(c, loc, ex),
+                            _sub_dot(c, loc, ey),
+                            _dot(xd, ex),
+                            _dot(xd, ey),
+                            _dot(yd, ex),
+                            _dot(yd, ey),
+                            r,
+                            t0,
+                            t1,
+                            reverse,
+                        )
+                    )
                 else:
                     return False
     else:
-        axial = 1.0 if kind == "cylinder" else float(np.cos(frame.angle))  # v per unit of height
-        turn = float(np.sign(cross(ex, ey) @ ez))  # u turns about +z (right-handed) or -z
+        axial = 1.0 if kind == "cylinder" else math.cos(frame.angle)  # v per unit of height
+        turn = math.copysign(1.0, float(cross(frame.x, frame.y) @ frame.z))  # u turns about +z or -z
 
         for loop in _in_travel_order(uses, sampler):
             walked = _walk_loop(loop, sampler, loc, ex, ey, ez, axial, turn)
@@ -630,8 +805,8 @@ def _walk_boundary(
             lines.extend(walked)
     uv.lines.extend(lines)
     uv.ends.extend(lines)
-    for c, xd, yd, r, t0, t1, reverse in arcs:
-        uv.add_arc(c, xd, yd, r, t0, t1, reverse)
+    if arcs:
+        uv.add_arcs(np.array([a[:9] for a in arcs]), np.array([a[9] for a in arcs]))
     return True
 
 
@@ -667,6 +842,13 @@ def _frame(position: gp_Ax3, **extra: float) -> Frame:
         _dir(position.Direction()),
         **extra,
     )
+
+
+def _node_rule(kind: SurfaceKind, geometry: Frame | BSplineSurface | SurfaceEvaluator) -> str:
+    """Which boundary rule a face takes: its kind, "rational" for a rational B-spline surface."""
+    if isinstance(geometry, BSplineSurface) and geometry.rational:
+        return "rational"
+    return kind
 
 
 def _integration_surface(
@@ -767,7 +949,7 @@ def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[
         if reversed_face:
             normal = -normal
     surface = _integration_surface(adaptor, stype)
-    uv = _UVBoundary(surface[0], surface[2], surface[3]) if surface is not None else None
+    uv = _UVBoundary(_node_rule(surface[0], surface[1]), surface[2], surface[3]) if surface is not None else None
     outer_wire = BRepTools.OuterWire_s(face)
     loops: list[LoopRec] = []
     uses: list[list[tuple[int, bool, TopoDS_Edge]]] = []
@@ -885,6 +1067,7 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
         shapes.append(face)
         boundaries.append(boundary)
         exp.Next()
+    sampler.fill_loops()
     todo = [i for i, b in enumerate(boundaries) if b is not None]
     integrals = np.full((len(faces), N_TERMS), np.nan)
     if todo:
@@ -892,9 +1075,13 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
     if np.isnan(integrals[:, 0]).any():
         bad = np.flatnonzero(np.isnan(integrals[:, 0]))
         raise ValueError(f"faces {bad.tolist()} have no boundary enclosing an area in their parameter space")
-    for f, q in zip(faces, integrals, strict=True):
-        f.area = float(q[0]) * MM * MM
-        f.centroid = (q[1:4] / q[0] + reference) * MM if q[0] > 0 else reference * MM
+    area = integrals[:, 0]
+    positive = area > 0
+    centroids = np.tile(reference * MM, (len(faces), 1))
+    centroids[positive] = (integrals[positive, 1:4] / area[positive, None] + reference) * MM
+    for f, a, c in zip(faces, (area * MM * MM).tolist(), centroids, strict=True):
+        f.area = a
+        f.centroid = c
     edges = [sampler.records[i] for i in sorted(sampler.records)]
     bb = bb * MM
     return BrepRecords(faces, edges, float(np.linalg.norm(bb[1] - bb[0])), bb, integrals, reference)
@@ -985,10 +1172,10 @@ class SegmentProbe:
             if (
                 f.axis_dir is not None
                 and f.kind in ("cylinder", "cone", "torus", "revolution")
-                and np.linalg.norm(np.cross(f.axis_dir, seg_dir)) < 1e-6
+                and norm(cross(f.axis_dir, seg_dir)) < 1e-6
             ):
                 r = start - f.axis_point
-                if np.linalg.norm(r - (r @ f.axis_dir) * f.axis_dir) < 1e-6:
+                if norm(r - (r @ f.axis_dir) * f.axis_dir) < 1e-6:
                     if f.kind == "cone":
                         s_apex = float((f.apex - start) @ seg_dir)
                         if -1e-9 <= s_apex <= seg_len + 1e-9:
@@ -996,5 +1183,5 @@ class SegmentProbe:
                     continue
             count += self._kernel_hits(int(i), start, seg_dir, seg_len)
         if apexes:
-            count += len(np.unique(np.round(np.array(apexes) / 1e-7).astype(np.int64), axis=0))
+            count += len({tuple(np.round(a / 1e-7).astype(np.int64).tolist()) for a in apexes})
         return count % 2 == 1
