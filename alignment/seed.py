@@ -1,25 +1,23 @@
 """An Assembly seeded from an assembly STEP's instances: their designed placements become the designed
 relative poses (tested first), and, unless given, the sequence is read off the mates at those poses.
 
-A part mounts onto the parts that support it (it rests on their upward faces) and onto the parts whose
-pegs its holes go over (or whose holes its holes line up with, the lower first); the base is the part
-with the largest volume unless named.
+A part mounts onto the parts that constrain it at those placements (`mounting`: fits and face contacts
+of any direction, gravity ordering the candidates and deciding support); the base is the part with the
+largest volume unless named.
 """
 
 from __future__ import annotations
 
-from collections import defaultdict
-from graphlib import CycleError, TopologicalSorter
-
 import numpy as np
 
 from cadloc.cad.model import PartFeatures
+from cadloc.cad.step_import import unique_names
 
-from .errors import CyclicSequence, NoPathToBase, UnknownInstance
-from .feasibility import SUPPORT_COS
+from .errors import InvalidAssembly, UnknownInstance
 from .frames import compose, inverse
-from .mates import Placed, axis_mates, plane_mates
+from .mates import Placed
 from .model import Assembly
+from .mounting import infer_sequence
 from .parts import PartGeometry
 
 
@@ -43,8 +41,13 @@ def assembly_from_parts(
             names,
             key=lambda n: (by_name[n].mass.volume, -float(placed[n].to_world(by_name[n].mass.center_of_mass) @ up)),
         )
+    if len(by_name) < 2:
+        raise InvalidAssembly(
+            f"The assembly holds one part ('{names[0]}'): an assembly needs a base and at least one part "
+            "to mount on it."
+        )
     if sequence is None:
-        sequence = _infer_sequence(placed, base, up, max_clearance)
+        sequence = infer_sequence(placed, base, up, max_clearance)
     designed = {}
     for part, onto in sequence:
         designed[part] = compose(inverse(by_name[onto[0]].placement), by_name[part].placement)
@@ -54,59 +57,6 @@ def assembly_from_parts(
 
 
 def _unique_names(parts: list[PartFeatures]) -> list[str]:
-    seen: dict[str, int] = defaultdict(int)
-    out = []
-    for p in parts:
-        seen[p.name] += 1
-        out.append(p.name if seen[p.name] == 1 else f"{p.name}#{seen[p.name]}")
-    return out
-
-
-def _infer_sequence(
-    placed: dict[str, Placed], base: str, up: np.ndarray, max_clearance: float
-) -> list[tuple[str, tuple[str, ...]]]:
-    before: dict[str, dict[str, float]] = defaultdict(dict)  # part -> {target: weight}
-    names = list(placed)
-    for i, a in enumerate(names):
-        for b in names[i + 1 :]:
-            pa, pb = placed[a], placed[b]
-            for x, y in ((a, b), (b, a)):
-                for m in plane_mates(placed[x], [placed[y]]):
-                    if m.kind == "plane" and m.normal @ up >= SUPPORT_COS:
-                        before[x][y] = before[x].get(y, 0.0) + 1.0 + m.overlap  # y supports x
-            if b in before[a] or a in before[b]:
-                continue
-            for m in axis_mates(pa, [pb], max_clearance):
-                fa = next(f for f in pa.geom.axes if f.id == m.feature)
-                fb = next(f for f in pb.geom.axes if f.id == m.target_feature)
-                if fa.role == "hole" and fb.role == "peg":
-                    before[a][b] = 0.5
-                elif fb.role == "hole" and fa.role == "peg":
-                    before[b][a] = 0.5
-                else:  # two holes lined up: the lower part first
-                    ha = float(pa.to_world(pa.geom.com) @ up)
-                    hb = float(pb.to_world(pb.geom.com) @ up)
-                    before[a if ha > hb else b][b if ha > hb else a] = 0.5
-    before.pop(base, None)
-    graph = {n: set(before.get(n, {})) for n in names}
-    try:
-        order = list(TopologicalSorter(graph).static_order())
-    except CycleError as e:
-        raise CyclicSequence(
-            "The mates at the designed placements form a cycle "
-            f"({' -> '.join(e.args[1])}); give the sequence explicitly."
-        ) from None
-    seq = []
-    reached = {base}
-    for n in order:
-        if n == base:
-            continue
-        onto = sorted(before.get(n, {}), key=lambda t: -before[n][t])
-        if not onto or not set(onto) <= reached:
-            raise NoPathToBase(
-                f"'{n}' touches nothing that leads to the base '{base}' at its designed "
-                "placement; give the sequence explicitly."
-            )
-        reached.add(n)
-        seq.append((n, tuple(onto)))
-    return seq
+    """Instance names, unique in file order by the rule of `cad.step_import.unique_names` (the reader
+    already applies it; features assembled from several files may still repeat a name)."""
+    return unique_names([p.name for p in parts])
