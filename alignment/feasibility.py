@@ -32,14 +32,20 @@ CACHE_LIMIT = 200_000  # cached depths kept (oldest dropped first)
 BROADPHASE_MAX_CELLS = 4096  # a part spanning more grid cells than this is tested against every part
 
 
+HELD_FIT_CLEARANCE = 1e-5  # m: a round peg-in-hole fit this tight (drawn at nominal size) holds in any direction
+
+
 def supported(mates: list[Mate], gravity: FloatArray) -> bool:
-    """A part is supported if it rests on an upward-facing contact, or hangs on a pin or in a hole whose
-    axis is far from vertical."""
+    """A part is supported if it rests on an upward-facing contact, hangs on a pin or in a hole whose
+    axis is far from vertical, or is held by a zero-clearance round fit of any direction (a nut on its
+    bolt, a threaded fastener drawn at its nominal size: threads are not modelled)."""
     up = -floats(gravity)
     for m in mates:
         if m.kind == "plane" and m.normal is not None and m.normal @ up >= SUPPORT_COS:
             return True
         if m.line is not None and abs(m.line[1] @ up) < SUPPORT_COS:
+            return True
+        if m.kind == "hole" and m.line is not None and m.clearance <= HELD_FIT_CLEARANCE:
             return True
     return False
 
