@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from cadloc.cad.features import ExtractOptions
-from cadloc.cad.model import PartFeatures
+from cadloc.cad.model import PartFeatures, Pose
 from cadloc.cad.sandbox import extract_file
 
 from .errors import PartsUnavailable, UnknownPart
@@ -43,3 +43,26 @@ def load_assembly_parts(assembly: Assembly, parts_dir: str | None) -> dict[str, 
             raise UnknownPart(f"Part '{ref}' is neither a STEP file in {folder} nor a part in one.")
         found[ref] = index[ref]
     return found
+
+
+def assembly_from_step(
+    path: str | Path, base: str | None = None, mesh: bool = True
+) -> tuple[Assembly, dict[str, PartFeatures]]:
+    """An Assembly seeded from an assembly STEP file (`seed.assembly_from_parts`: instances by their
+    unique names, designed placements, the inferred sequence) and its parts' features by part id.
+    The kernel runs in a limited child process."""
+    from .seed import assembly_from_parts
+
+    parts = extract_file(path, ExtractOptions(mesh=mesh))
+    assembly = assembly_from_parts(parts, base=base, name=Path(path).stem)
+    return assembly, {p.id: p for p in parts}
+
+
+def experiment_inputs(
+    assembly: Assembly, parts: dict[str, PartFeatures]
+) -> tuple[dict[str, PartFeatures], list[tuple[str, str, Pose]], list[tuple[str, tuple[str, ...]]]]:
+    """What `experiment.run_experiment` takes, from a seeded assembly: features by part id, instances
+    (name, part id, designed world pose) and the sequence."""
+    by_id = {p.id: p for p in parts.values()}
+    instances = [(name, ref, by_id[ref].placement) for name, ref in assembly.parts.items()]
+    return by_id, instances, list(assembly.sequence)

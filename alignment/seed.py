@@ -13,7 +13,7 @@ import numpy as np
 from cadloc.cad.model import PartFeatures
 from cadloc.cad.step_import import unique_names
 
-from .errors import InvalidAssembly, UnknownInstance
+from .errors import UnknownInstance
 from .frames import compose, inverse
 from .mates import Placed
 from .model import Assembly
@@ -40,11 +40,6 @@ def assembly_from_parts(
         base = max(
             names,
             key=lambda n: (by_name[n].mass.volume, -float(placed[n].to_world(by_name[n].mass.center_of_mass) @ up)),
-        )
-    if len(by_name) < 2:
-        raise InvalidAssembly(
-            f"The assembly holds one part ('{names[0]}'): an assembly needs a base and at least one part "
-            "to mount on it."
         )
     if sequence is None:
         sequence = infer_sequence(placed, base, up, max_clearance)

@@ -8,7 +8,8 @@ every expected mount follows from the construction below:
   located by three R5 holes lined up with the plate's, an 8 thick 60 high wall) with their walls at x in [-64,
   -56] and [56, 64]; a rod (R5, 144 long) along x at z = 55 through R5 holes in both walls; an M10 nut (8
   thick) on each end of the rod against the wall's outer face, the rod's ends flush with the nuts' outer
-  faces.
+  faces. With `collars`, the rod carries two R8 collars 30 long whose outer faces bear on the walls' inner
+  faces (x = -56 and 56): a plain rod has no face that seats it along its axis.
 - `bolted`: the plate with three R5 holes, one bracket whose flange has three R5 holes over them, three
   bolts (hex head 5 thick on the flange, R5 shank 26 long through flange and plate) and a nut under the
   plate on each, the shank's end flush with the nut's lower face. With `nested`, each bolt and its nut are
@@ -30,6 +31,7 @@ HEAD_T = 5.0
 PLATE_T = 10.0
 FLANGE_T = 8.0
 WALL_T = 8.0
+COLLAR_R, COLLAR_T = 8.0, 30.0
 ROD_Z = 55.0  # the rod's axis height (mm)
 FLANGE_HOLES = ((18.0, -20.0), (18.0, 20.0), (32.0, 0.0))  # in a bracket's frame (mm): no shift maps two onto two
 WALL_DOWELS = ((0.0, -13.0), (0.0, 13.0))  # vertical holes through the side wall and the plate (mm)
@@ -80,10 +82,15 @@ def bolt(shank: float):  # type: ignore[no-untyped-def]
     return head.union(cq.Workplane("XY").circle(R).extrude(-shank))
 
 
-def rod(length: float):  # type: ignore[no-untyped-def]
-    """A plain rod along z, z in [0, length]."""
+def rod(length: float, collar_gap: float | None = None):  # type: ignore[no-untyped-def]
+    """A rod along z, z in [0, length]; with `collar_gap`, an R8 collar 30 long each side of the middle,
+    their outer faces `collar_gap` apart (they then bear on the brackets' inner faces)."""
     cq = _cq()
-    return cq.Workplane("XY").circle(R).extrude(length)
+    body = cq.Workplane("XY").circle(R).extrude(length)
+    if collar_gap is not None:
+        for z0 in (length / 2 - collar_gap / 2, length / 2 + collar_gap / 2 - COLLAR_T):
+            body = body.union(cq.Workplane("XY").circle(COLLAR_R).extrude(COLLAR_T).translate((0, 0, z0)))
+    return body
 
 
 def headed_pin():  # type: ignore[no-untyped-def]
@@ -97,9 +104,9 @@ def _loc(x: float = 0, y: float = 0, z: float = 0, axis: tuple[float, float, flo
     return cq.Location(cq.Vector(x, y, z), cq.Vector(*axis), angle)
 
 
-def rod_brackets():  # type: ignore[no-untyped-def]
+def rod_brackets(collars: bool = False):  # type: ignore[no-untyped-def]
     cq = _cq()
-    a = cq.Assembly(name="rod_brackets")
+    a = cq.Assembly(name="rod_collars" if collars else "rod_brackets")
     holes = [(-64 + x, y) for x, y in FLANGE_HOLES] + [(64 - x, -y) for x, y in FLANGE_HOLES]
     a.add(plate(tuple(holes)), name="plate")
     b = bracket()
@@ -107,7 +114,11 @@ def rod_brackets():  # type: ignore[no-untyped-def]
     a.add(b, name="bracket_right", loc=_loc(64, 0, PLATE_T, angle=180))
     length = 2 * (64 + NUT_T)
     # the rod's z axis turned onto world x, starting at x = -72
-    a.add(rod(length), name="rod", loc=_loc(-64 - NUT_T, 0, ROD_Z, axis=(0, 1, 0), angle=90))
+    a.add(
+        rod(length, 2 * 56.0 if collars else None),
+        name="rod",
+        loc=_loc(-64 - NUT_T, 0, ROD_Z, axis=(0, 1, 0), angle=90),
+    )
     n = nut()
     a.add(n, name="nut_left", loc=_loc(-64, 0, ROD_Z, axis=(0, 1, 0), angle=-90))  # z -> -x, face on x = -64
     a.add(n, name="nut_right", loc=_loc(64, 0, ROD_Z, axis=(0, 1, 0), angle=90))  # z -> +x, face on x = 64
