@@ -14,9 +14,10 @@ every expected mount follows from the construction below:
   bolts (hex head 5 thick on the flange, R5 shank 26 long through flange and plate) and a nut under the
   plate on each, the shank's end flush with the nut's lower face. With `nested`, each bolt and its nut are
   one `fastener` sub-assembly instanced three times.
-- `side_pin`: the plate, a 20 x 40 x 40 wall block standing on it (two vertical R5 holes through it lined
-  up with two in the plate locate it) with an R5 hole along x at z = 30, and
-  a headed pin (R8 head 4 thick, R5 shank 20 long) in that hole, its head against the wall's face.
+- `side_pin`: a frame (the plate with a 20 x 40 x 40 wall standing on it, one solid) with an R5 hole along x
+  through the wall at z = 30, and a headed pin (R8 head 4 thick, R5 shank 20 long) in that hole, its head
+  against the wall's +x face: held from the side.
+- `nut_under_plate`: the plate and a nut against its underside, nothing through either.
 """
 
 from __future__ import annotations
@@ -34,7 +35,6 @@ WALL_T = 8.0
 COLLAR_R, COLLAR_T = 8.0, 30.0
 ROD_Z = 55.0  # the rod's axis height (mm)
 FLANGE_HOLES = ((18.0, -20.0), (18.0, 20.0), (32.0, 0.0))  # in a bracket's frame (mm): no shift maps two onto two
-WALL_DOWELS = ((0.0, -13.0), (0.0, 13.0))  # vertical holes through the side wall and the plate (mm)
 BOLTED_AT = -50.0  # x of the bolted bracket's frame (mm)
 BOLT_XY = tuple((BOLTED_AT + x, y) for x, y in FLANGE_HOLES)  # where the bolts go through the plate (mm)
 
@@ -149,12 +149,10 @@ def bolted(nested: bool = False):  # type: ignore[no-untyped-def]
 def side_pin():  # type: ignore[no-untyped-def]
     cq = _cq()
     a = cq.Assembly(name="side_pin")
-    a.add(plate(WALL_DOWELS), name="plate")
-    wall = cq.Workplane("XY").box(20, 40, 40, centered=(True, True, False))
-    wall = wall.cut(cq.Workplane("YZ").circle(R).extrude(20).translate((-10, 0, 20)))
-    for x, y in WALL_DOWELS:  # vertical R5 holes through the block, lined up with the plate's
-        wall = wall.cut(cq.Workplane("XY").circle(R).extrude(40).translate((x, y, 0)))
-    a.add(wall, name="wall", loc=_loc(0, 0, PLATE_T))
+    wall = cq.Workplane("XY").box(20, 40, 40, centered=(True, True, False)).translate((0, 0, PLATE_T))
+    frame = plate().union(wall)
+    frame = frame.cut(cq.Workplane("YZ").circle(R).extrude(20).translate((-10, 0, PLATE_T + 20)))
+    a.add(frame, name="frame")
     # the pin's z axis onto world +x: its head on the wall's +x face (x = 10), the shank in the hole
     a.add(headed_pin(), name="pin", loc=_loc(10, 0, PLATE_T + 20, axis=(0, 1, 0), angle=90))
     return a
@@ -164,3 +162,12 @@ def write(assembly, path: Path) -> Path:  # type: ignore[no-untyped-def]
     """Write a cadquery Assembly to a STEP file (its names on the instances)."""
     assembly.save(str(path), exportType="STEP")
     return path
+
+
+def nut_under_plate():  # type: ignore[no-untyped-def]
+    """The plate with a nut pressed against its underside and nothing through it: held from above only."""
+    cq = _cq()
+    a = cq.Assembly(name="nut_alone")
+    a.add(plate(), name="plate")
+    a.add(nut(), name="nut", loc=_loc(0, 0, -NUT_T))
+    return a
