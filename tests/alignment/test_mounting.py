@@ -142,3 +142,28 @@ def test_noisy_observations_are_corrected_onto_the_inferred_sequence(steps, name
             assert before > 1e-3  # the observation was off: the correction did the work
             if part.startswith(("bolt", "nut", "rod", "pin")):
                 assert pc.free == ("spin",), (part, pc.free)  # fasteners keep their spin about their axis
+
+
+@pytest.mark.parametrize(
+    ("name", "a", "b"),
+    [
+        ("rod_collars", "rod", "bracket_left"),
+        ("rod_collars", "nut_left", "rod"),
+        ("nested", "bolt", "bracket"),
+        ("nested", "bolt", "plate"),
+        ("nested", "nut", "bolt"),
+        ("side_pin", "pin", "frame"),
+    ],
+)
+def test_equal_radii_do_not_read_as_interpenetration(steps, name, a, b):
+    from cadloc.alignment.feasibility import Collider
+    from cadloc.alignment.mates import Placed
+    from cadloc.alignment.options import CorrectionOptions
+
+    by = {p.name: p for p in steps[name]}
+    pa, pb = (Placed(n, PartGeometry(by[n]), by[n].placement.rotation, by[n].placement.position) for n in (a, b))
+    depth = Collider().depth(pa, pb)
+    assert depth < 1e-5 < CorrectionOptions().penetration  # a shank in its hole: surfaces shared, no overlap
+    # and a real overlap of the same pair still reads as one: the shank 2 mm off its hole's axis
+    off = Placed(a, pa.geom, pa.rotation, pa.position + np.array([0.0, 2e-3, 0.0]))
+    assert Collider().depth(off, pb) > CorrectionOptions().penetration
