@@ -39,13 +39,13 @@ BOLTED_AT = -50.0  # x of the bolted bracket's frame (mm)
 BOLT_XY = tuple((BOLTED_AT + x, y) for x, y in FLANGE_HOLES)  # where the bolts go through the plate (mm)
 
 
-def _cq():  # type: ignore[no-untyped-def]
+def _cq():
     import cadquery as cq
 
     return cq
 
 
-def plate(holes: tuple[tuple[float, float], ...] = ()):  # type: ignore[no-untyped-def]
+def plate(holes: tuple[tuple[float, float], ...] = ()):
     cq = _cq()
     wp = cq.Workplane("XY").box(200, 100, PLATE_T, centered=(True, True, False))
     if holes:
@@ -53,7 +53,7 @@ def plate(holes: tuple[tuple[float, float], ...] = ()):  # type: ignore[no-untyp
     return wp
 
 
-def bracket(flange_holes: tuple[tuple[float, float], ...] = FLANGE_HOLES):  # type: ignore[no-untyped-def]
+def bracket(flange_holes: tuple[tuple[float, float], ...] = FLANGE_HOLES):
     """An L-bracket in its own frame: flange x in [0, 40], y in [-30, 30], z in [0, 8]; wall x in [0, 8]
     up to z = 60, with an R5 hole along x at z = ROD_Z - PLATE_T; flange holes at (x, y) in its frame."""
     cq = _cq()
@@ -67,7 +67,7 @@ def bracket(flange_holes: tuple[tuple[float, float], ...] = FLANGE_HOLES):  # ty
     return body
 
 
-def nut():  # type: ignore[no-untyped-def]
+def nut():
     """A hex nut: z in [0, 8], an R5 hole along z."""
     cq = _cq()
     return (
@@ -75,14 +75,14 @@ def nut():  # type: ignore[no-untyped-def]
     )
 
 
-def bolt(shank: float):  # type: ignore[no-untyped-def]
+def bolt(shank: float):
     """A hex bolt: head z in [0, 5], R5 shank z in [-shank, 0]."""
     cq = _cq()
     head = cq.Workplane("XY").polygon(6, NUT_AF / math.cos(math.pi / 6)).extrude(HEAD_T)
     return head.union(cq.Workplane("XY").circle(R).extrude(-shank))
 
 
-def rod(length: float, collar_gap: float | None = None):  # type: ignore[no-untyped-def]
+def rod(length: float, collar_gap: float | None = None):
     """A rod along z, z in [0, length]; with `collar_gap`, an R8 collar 30 long each side of the middle,
     their outer faces `collar_gap` apart (they then bear on the brackets' inner faces)."""
     cq = _cq()
@@ -93,18 +93,18 @@ def rod(length: float, collar_gap: float | None = None):  # type: ignore[no-unty
     return body
 
 
-def headed_pin():  # type: ignore[no-untyped-def]
+def headed_pin():
     """A pin along z: an R8 head z in [0, 4], an R5 shank z in [-20, 0]."""
     cq = _cq()
     return cq.Workplane("XY").circle(8).extrude(4).union(cq.Workplane("XY").circle(R).extrude(-20))
 
 
-def _loc(x: float = 0, y: float = 0, z: float = 0, axis: tuple[float, float, float] = (0, 0, 1), angle: float = 0):  # type: ignore[no-untyped-def]
+def _loc(x: float = 0, y: float = 0, z: float = 0, axis: tuple[float, float, float] = (0, 0, 1), angle: float = 0):
     cq = _cq()
     return cq.Location(cq.Vector(x, y, z), cq.Vector(*axis), angle)
 
 
-def rod_brackets(collars: bool = False):  # type: ignore[no-untyped-def]
+def rod_brackets(collars: bool = False):
     cq = _cq()
     a = cq.Assembly(name="rod_collars" if collars else "rod_brackets")
     holes = [(-64 + x, y) for x, y in FLANGE_HOLES] + [(64 - x, -y) for x, y in FLANGE_HOLES]
@@ -125,7 +125,7 @@ def rod_brackets(collars: bool = False):  # type: ignore[no-untyped-def]
     return a
 
 
-def bolted(nested: bool = False):  # type: ignore[no-untyped-def]
+def bolted(nested: bool = False):
     cq = _cq()
     a = cq.Assembly(name="bolted_subassemblies" if nested else "bolted")
     a.add(plate(BOLT_XY), name="plate")
@@ -146,7 +146,7 @@ def bolted(nested: bool = False):  # type: ignore[no-untyped-def]
     return a
 
 
-def side_pin():  # type: ignore[no-untyped-def]
+def side_pin():
     cq = _cq()
     a = cq.Assembly(name="side_pin")
     wall = cq.Workplane("XY").box(20, 40, 40, centered=(True, True, False)).translate((0, 0, PLATE_T))
@@ -158,13 +158,13 @@ def side_pin():  # type: ignore[no-untyped-def]
     return a
 
 
-def write(assembly, path: Path) -> Path:  # type: ignore[no-untyped-def]
+def write(assembly, path: Path) -> Path:
     """Write a cadquery Assembly to a STEP file (its names on the instances)."""
     assembly.save(str(path), exportType="STEP")
     return path
 
 
-def nut_under_plate():  # type: ignore[no-untyped-def]
+def nut_under_plate():
     """The plate with a nut pressed against its underside and nothing through it: held from above only."""
     cq = _cq()
     a = cq.Assembly(name="nut_alone")
