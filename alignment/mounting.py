@@ -35,6 +35,7 @@ from .mates import Placed, axis_mates, plane_mates
 Sequence_ = list[tuple[str, tuple[str, ...]]]
 
 _COS_OPPOSITE = float(np.cos(np.deg2rad(1.0)))
+REACH_SLACK = 1e-3  # m: parts whose bounding spheres are further apart than this are not tested
 
 
 @dataclass
@@ -68,8 +69,14 @@ def relations(placed: dict[str, Placed], up: np.ndarray, max_clearance: float) -
     """relations[a][b]: how a is constrained by b (only pairs that touch)."""
     names = list(placed)
     out: dict[str, dict[str, Relation]] = {n: {} for n in names}
+    centre = {n: placed[n].to_world(placed[n].geom.com) for n in names}
+    meshed = {n: placed[n].geom.features.mesh is not None for n in names}
     for i, a in enumerate(names):
         for b in names[i + 1 :]:
+            if meshed[a] and meshed[b]:  # bounding spheres apart: they cannot touch
+                reach = placed[a].geom.radius + placed[b].geom.radius + REACH_SLACK
+                if float(np.linalg.norm(centre[a] - centre[b])) > reach:
+                    continue
             ra, rb = Relation(), Relation()
             for x, y, rel in ((a, b, ra), (b, a, rb)):
                 for m in plane_mates(placed[x], [placed[y]]):
