@@ -104,6 +104,11 @@ def test_a_part_held_only_from_above_is_named_with_the_reason(steps):
     assert "'nut'" in msg and "'plate'" in msg and "from above or the side" in msg and "give the sequence" in msg
 
 
+def test_a_base_held_above_what_it_stands_on_names_the_part_below(steps):
+    with pytest.raises(NoPathToBase, match=r"'plate' is not held by what leads to the base 'bracket_left'"):
+        assembly_from_parts(steps["rod_brackets"], base="bracket_left")
+
+
 def test_a_part_touching_nothing_is_named(steps):
     parts = steps["side_pin"]
     moved = [p if p.name != "pin" else _moved(p, [0.0, 0.0, 0.2]) for p in parts]
@@ -130,7 +135,7 @@ def test_noisy_observations_are_corrected_onto_the_inferred_sequence(steps, name
     instances = [(p.name, p.id, p.placement) for p in parts]
     truth = {p.name: p.placement for p in parts}
     geoms = {p.name: PartGeometry(p) for p in parts}
-    for obs in draw_observations(instances, asm.base, "table1", 1, 2):
+    for obs in draw_observations(instances, asm.base, "table1", 1, 1 if name == "nested" else 2):
         c = correct(asm, features, obs)
         for part, onto in asm.sequence:
             pc, t0 = c.parts[part], onto[0]

@@ -40,9 +40,6 @@ def test_a_rod_through_two_brackets_with_nuts_seeds(files):
         {"part": "nut_left", "onto": ["rod", "bracket_left"]},
         {"part": "nut_right", "onto": ["rod", "bracket_right"]},
     ]
-    # the bracket as the base: the plate under it touches it from below only, and is named as such
-    r = run("assembly", str(files["rod"]), "--base", "bracket_left")
-    assert r.returncode == 2 and "'plate' is not held by what leads to the base 'bracket_left'" in r.stderr
 
 
 def test_a_part_that_cannot_be_placed_is_one_line_and_exit_2(files):
