@@ -56,13 +56,9 @@ def _correct(args: argparse.Namespace) -> int:
     from cadloc.alignment.model import Assembly, parse_poses
 
     if args.assembly.lower().endswith((".step", ".stp")):
-        from cadloc.alignment.seed import assembly_from_parts
-        from cadloc.cad.features import ExtractOptions
-        from cadloc.cad.sandbox import extract_file
+        from cadloc.alignment.loading import assembly_from_step
 
-        parts_list = extract_file(args.assembly, ExtractOptions(mesh=True))
-        assembly = assembly_from_parts(parts_list)
-        parts = {p.id: p for p in parts_list}
+        assembly, parts = assembly_from_step(args.assembly)
     else:
         from cadloc.alignment.loading import load_assembly_parts
 
@@ -83,12 +79,9 @@ def _correct(args: argparse.Namespace) -> int:
 
 
 def _assembly(args: argparse.Namespace) -> int:
-    from cadloc.alignment.seed import assembly_from_parts
-    from cadloc.cad.features import ExtractOptions
-    from cadloc.cad.sandbox import extract_file
+    from cadloc.alignment.loading import assembly_from_step
 
-    parts = extract_file(args.file, ExtractOptions(mesh=True))
-    asm = assembly_from_parts(parts, base=args.base)
+    asm, _ = assembly_from_step(args.file, base=args.base)  # named for the file, as the service names it
     json.dump(asm.to_dict(), sys.stdout, indent=1 if not args.json else None)
     sys.stdout.write("\n")
     return 0
