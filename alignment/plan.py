@@ -37,6 +37,28 @@ from .parts import PartGeometry
 PLAN_VERSION = "plan-1"  # changes whenever the plan's content or its meaning changes
 
 
+def _code_version() -> str:
+    """A stamp of the code a plan is made and read by (this package and the features model): a plan
+    stored by other code is compiled again, never unpickled into classes that may have changed."""
+    from pathlib import Path
+
+    from cadloc.cad import model
+
+    h = hashlib.sha256(PLAN_VERSION.encode())
+    here = Path(__file__).parent
+    for p in [*sorted(here.glob("*.py")), Path(model.__file__)]:
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:32]
+
+
+CODE_VERSION = _code_version()
+
+
+class StalePlan(InvalidAssembly):
+    """Plan bytes made by another version of the code: compile the plan again."""
+
+
 class AssemblyPlan:
     """A compiled assembly (see the module docstring). Build it with `compile_plan`."""
 
@@ -82,20 +104,26 @@ class AssemblyPlan:
         return t
 
     def to_bytes(self) -> bytes:
-        """The plan as bytes (zlib-compressed pickle, with its version), for a store or another process."""
-        return zlib.compress(pickle.dumps((PLAN_VERSION, self), protocol=pickle.HIGHEST_PROTOCOL), 1)
+        """The plan as bytes for a store or another process: the code stamp (`CODE_VERSION`, 32 ASCII
+        bytes) then the zlib-compressed pickle."""
+        return CODE_VERSION.encode() + zlib.compress(pickle.dumps(self, protocol=pickle.HIGHEST_PROTOCOL), 1)
 
     @classmethod
     def from_bytes(cls, data: bytes) -> AssemblyPlan:
-        """A plan back from `to_bytes`; InvalidAssembly if the bytes are from another plan version."""
+        """A plan back from `to_bytes`; StalePlan if the bytes were made by other code (they are not
+        unpickled then), InvalidAssembly if they are not a plan."""
+        stamp = data[: len(CODE_VERSION)]
+        if stamp != CODE_VERSION.encode():
+            raise StalePlan(
+                f"The compiled plan was made by other code ({stamp[:12]!r}, not {CODE_VERSION[:12]!r}): "
+                "compile it again."
+            )
         try:
-            version, plan = pickle.loads(zlib.decompress(data))
+            plan = pickle.loads(zlib.decompress(data[len(CODE_VERSION) :]))
         except Exception as e:  # noqa: BLE001 - any unpickling failure means the bytes are not a plan
             raise InvalidAssembly(f"These bytes are not a compiled plan ({type(e).__name__}).") from None
-        if version != PLAN_VERSION or not isinstance(plan, cls):
-            raise InvalidAssembly(
-                f"The compiled plan is of version {version!r}, not {PLAN_VERSION!r}: compile it again."
-            )
+        if not isinstance(plan, cls):
+            raise InvalidAssembly("These bytes are not a compiled plan.")
         return plan
 
 

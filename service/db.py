@@ -1,5 +1,5 @@
-"""The relational store (SQLAlchemy 2): parts, assemblies, corrections, robots, their measurements,
-snapshots and trajectories, jobs and API keys. SQLite by default, PostgreSQL by URL. JSON documents
+"""The relational store (SQLAlchemy 2): parts, assemblies and their compiled plans, corrections, robots,
+their measurements, snapshots and trajectories, jobs and API keys. SQLite by default, PostgreSQL by URL. JSON documents
 are stored as text (the same on both); filter snapshots as bytes."""
 
 from __future__ import annotations
@@ -69,6 +69,18 @@ class AssemblyRow(Base):
     name: Mapped[str] = mapped_column(String(256), index=True)
     document: Mapped[str] = mapped_column(Text)
     created: Mapped[datetime] = mapped_column(UTCDateTime(), default=_now, index=True)
+
+
+class PlanRow(Base):
+    """An assembly's compiled correction plan (`alignment.plan.AssemblyPlan.to_bytes`), by its content
+    key; `code_version` is the code that made it (a plan of other code is compiled again, not read)."""
+
+    __tablename__ = "assembly_plans"
+    assembly_id: Mapped[str] = mapped_column(ForeignKey("assemblies.id"), primary_key=True)
+    key: Mapped[str] = mapped_column(String(64), index=True)
+    code_version: Mapped[str] = mapped_column(String(64))
+    plan: Mapped[bytes] = mapped_column(LargeBinary)
+    created: Mapped[datetime] = mapped_column(UTCDateTime(), default=_now)
 
 
 class CorrectionRow(Base):

@@ -1,23 +1,38 @@
-"""Assemblies (validated, their parts uploaded) and their corrections (every request and result kept,
-each under a string id)."""
+"""Assemblies (validated, their parts uploaded), their compiled correction plans, and their corrections
+(every request and result kept, each under a string id).
+
+An assembly's plan (`alignment.plan.compile_plan` with the service's options) is compiled when the
+assembly is created and stored beside it with the code version that made it; the correction workers
+read it from there once per assembly. A plan missing or made by other code (an upgrade) is compiled
+again before the first correction that needs it, and stored, so a restart does not rebuild it."""
 
 from __future__ import annotations
 
 import json
+import logging
+import threading
 import uuid
 from typing import Any
 
 from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
 
 from cadloc.alignment.errors import UnknownPart
 from cadloc.alignment.graph import placement_order
 from cadloc.alignment.model import Assembly, parse_poses
+from cadloc.alignment.options import CorrectionOptions
+from cadloc.alignment.plan import CODE_VERSION, AssemblyPlan, compile_plan
 
-from ..db import AssemblyRow, CorrectionRow, Sessions
+from ..db import AssemblyRow, CorrectionRow, PlanRow, Sessions
 from ..settings import Settings
 from .errors import NotFound, check_count
 from .pages import newest_first
 from .parts import PartStore
+
+log = logging.getLogger("cadloc.service.assemblies")
+
+SERVICE_OPTIONS = CorrectionOptions()
+"""The options the service corrects with (and compiles its plans for)."""
 
 
 class AssemblyStore:
@@ -26,6 +41,59 @@ class AssemblyStore:
         self.session = session
         self.writes = writes  # BEGIN IMMEDIATE on SQLite: concurrent writers wait instead of failing
         self.parts = parts
+        self._assemblies: dict[str, Assembly] = {}  # parsed documents (an assembly never changes)
+        self._planned: set[str] = set()  # assemblies whose plan of this code is known to be stored
+        self._plan_lock = threading.Lock()  # one compilation at a time in this process
+
+    def compile(self, asm: Assembly) -> AssemblyPlan:
+        """The assembly's plan, compiled from its parts' stored features."""
+        refs = sorted(set(asm.parts.values()))
+        return compile_plan(asm, {r: self.parts.features(r) for r in refs}, SERVICE_OPTIONS)
+
+    def assembly(self, aid: str) -> Assembly:
+        """The stored assembly, parsed (NotFound if there is none)."""
+        asm = self._assemblies.get(aid)
+        if asm is None:
+            asm = Assembly.from_dict(self.get(aid))
+            if len(self._assemblies) > 1024:
+                self._assemblies.clear()
+            self._assemblies[aid] = asm
+        return asm
+
+    def _store_plan(self, aid: str, plan: AssemblyPlan) -> None:
+        data = plan.to_bytes()
+        try:
+            with self.writes.begin() as s:
+                row = s.get(PlanRow, aid)
+                if row is None:
+                    s.add(PlanRow(assembly_id=aid, key=plan.key, code_version=CODE_VERSION, plan=data))
+                else:
+                    row.key, row.code_version, row.plan = plan.key, CODE_VERSION, data
+        except IntegrityError:  # another replica stored it first: the same content
+            log.info("the plan of assembly %s was stored by another process", aid)
+        self._planned.add(aid)
+
+    def ensure_plan(self, aid: str) -> None:
+        """Make sure the assembly's plan, made by this code, is stored (compiled again if not)."""
+        if aid in self._planned:
+            return
+        with self._plan_lock:
+            if aid in self._planned:
+                return
+            with self.session() as s:
+                version = s.scalar(select(PlanRow.code_version).where(PlanRow.assembly_id == aid))
+            if version == CODE_VERSION:
+                self._planned.add(aid)
+                return
+            asm = self.assembly(aid)
+            log.info("compiling the plan of assembly %s (%s)", aid, "stale" if version else "missing")
+            self._store_plan(aid, self.compile(asm))
+
+    def plan_bytes(self, aid: str) -> bytes | None:
+        """The stored plan's bytes, if one of this code is stored."""
+        with self.session() as s:
+            row = s.get(PlanRow, aid)
+            return row.plan if row is not None and row.code_version == CODE_VERSION else None
 
     def create(self, doc: dict[str, Any]) -> dict[str, Any]:
         """Check (the sequence graph, the parts named) and store an Assembly document."""
@@ -37,11 +105,16 @@ class AssemblyStore:
         for inst, ref in asm.parts.items():
             if ref not in stored_ids:
                 raise UnknownPart(f"Instance '{inst}' names part '{ref}', which has not been uploaded.")
+        plan = self.compile(asm)  # here, so that the first correction finds it
         aid = str(uuid.uuid4())
         stored = asm.to_dict()
         with self.writes.begin() as s:
             row = AssemblyRow(id=aid, name=asm.name[:256], document=json.dumps(stored))
             s.add(row)
+            s.flush()
+            s.add(PlanRow(assembly_id=aid, key=plan.key, code_version=CODE_VERSION, plan=plan.to_bytes()))
+        self._planned.add(aid)
+        self._assemblies[aid] = asm
         return {"id": aid, **stored, "created": row.created}
 
     def get(self, aid: str) -> dict[str, Any]:
@@ -69,12 +142,13 @@ class AssemblyStore:
 
     def check_poses(self, aid: str, poses: list[dict[str, Any]]) -> None:
         """Raise what a correction of these Poses documents would refuse (unknown assembly, instances,
-        bad poses, too many), before any work is queued."""
-        asm = Assembly.from_dict(self.get(aid))
+        bad poses, too many), before any work is queued; and make sure its plan is stored for the workers."""
+        asm = self.assembly(aid)
         check_count(len(poses), "observations", self.settings.max_observations)
         for doc in poses:
             check_count(len(doc["poses"]), "poses", self.settings.max_instances)
             parse_poses(doc, asm)
+        self.ensure_plan(aid)
 
     def record(self, aid: str, requests: list[dict[str, Any]], results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         """Store each (request, result) pair; the results come back with their correction ids."""

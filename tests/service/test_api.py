@@ -274,7 +274,7 @@ def test_migrations_are_applied_at_start(client):
 
     engine = client.app.state.store.engine
     with engine.connect() as c:
-        assert c.execute(sa.text("select version_num from alembic_version")).scalar() == "0002"
+        assert c.execute(sa.text("select version_num from alembic_version")).scalar() == "0003"
         tables = set(sa.inspect(c).get_table_names())
     assert {
         "parts",
@@ -286,6 +286,7 @@ def test_migrations_are_applied_at_start(client):
         "api_keys",
         "trajectory",
         "robot_snapshots",
+        "assembly_plans",
     } <= tables
 
 

@@ -76,5 +76,5 @@ def test_part_ids_names_and_robots_are_rewritten(tmp_path):
         assert c.execute(sa.text("select seq, clock from robots")).one() == (3, 3.0)
         assert c.execute(sa.text("select seq, t from measurements order by id")).all() == [(1, 3.0), (2, 1.0), (3, 2.0)]
         assert c.execute(sa.text("select public_id from corrections")).scalar_one()
-        assert c.execute(sa.text("select version_num from alembic_version")).scalar_one() == "0002"
+        assert c.execute(sa.text("select version_num from alembic_version")).scalar_one() == "0003"  # the newest
     migrate(engine)  # a second start: nothing to do
