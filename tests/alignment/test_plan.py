@@ -13,7 +13,14 @@ from cadloc.alignment.correction import PlanCache, correct, correct_many
 from cadloc.alignment.errors import InvalidAssembly, UnknownPart
 from cadloc.alignment.experiment import cranfield_assembly_doc, draw_observations
 from cadloc.alignment.options import CorrectionOptions
-from cadloc.alignment.plan import AssemblyPlan, compile_plan, correct_planned, correct_planned_many
+from cadloc.alignment.plan import (
+    CODE_VERSION,
+    AssemblyPlan,
+    StalePlan,
+    compile_plan,
+    correct_planned,
+    correct_planned_many,
+)
 from cadloc.cad.cranfield import cranfield_layout
 
 
@@ -56,8 +63,10 @@ def test_bytes_and_pickle_carry_the_plan(cranfield):
     again = pickle.loads(pickle.dumps(plan))
     for obs in draws:
         _same(correct_planned(again, obs), correct_planned(plan, obs))
+    with pytest.raises(StalePlan, match="made by other code"):  # never unpickled
+        AssemblyPlan.from_bytes(b"0" * len(CODE_VERSION) + data[len(CODE_VERSION) :])
     with pytest.raises(InvalidAssembly, match="not a compiled plan"):
-        AssemblyPlan.from_bytes(b"garbage")
+        AssemblyPlan.from_bytes(CODE_VERSION.encode() + b"garbage")
 
 
 def test_the_list_form_and_the_one_call_form_agree(cranfield):
