@@ -469,11 +469,11 @@ def _correct_part(
         if hyps:
             h = hyps[j]
             h.log_likelihood = float(lls[j])
-            _check(run, h, geom, inst, onto, dict([h.turn]) if h.turn else {}, options)
+            _check(run, h, geom, inst, onto, dict([h.turn]) if h.turn else {}, options, verdict_only=first is not None)
         elif int(i) in resolved:
             h = resolved[int(i)]
             h.log_likelihood = float(lls[j])
-            _check(run, h, geom, inst, onto, dict([h.turn]) if h.turn else {}, options)
+            _check(run, h, geom, inst, onto, dict([h.turn]) if h.turn else {}, options, verdict_only=first is not None)
         else:
             h = _hypothesis(table, int(i), where, onto, config.perms, mates=False)
             h.log_likelihood = float(lls[j])
@@ -596,13 +596,21 @@ def _check(
     known: dict[str, bool] | None = None,
     remember: tuple[dict[tuple[object, ...], bool], dict[str, tuple[object, ...]]] | None = None,
     structure: bool = False,
+    verdict_only: bool = False,
 ) -> None:
     """Set h.feasible (and h.why): supported, and no penetration. A free spin that collides at its
     observed value is turned to the nearest angle that clears (the part keeps touching, not sinking).
     `structure`: the plane contact and the support are already known to hold; `known`: verdicts on
-    targets already known; `remember`: where to keep the verdicts on some targets (memo, keys)."""
+    targets already known; `remember`: where to keep the verdicts on some targets (memo, keys);
+    `verdict_only`: only h.feasible will be read (h.why is reported for the first hypothesis tested
+    alone), so the cheap test that decides most of them, penetrating a target, goes first."""
     scene = run.scene
     targets = scene.view(onto, turns)
+    if verdict_only and not structure:
+        hit = _target_hit(run, h, geom, inst, targets, options.penetration)
+        if hit is not None:
+            h.feasible, h.why, h.why_part = False, COLLIDES, hit
+            return
     if not structure:
         if not any(m.line is None for m in h.mates):
             h.mates = plane_mates(Placed(inst, geom, h.rotation, h.position), targets, least=True) + h.mates
@@ -648,6 +656,21 @@ def _check(
                 h.feasible = True
                 return
     h.feasible, h.why = not why, why
+
+
+def _target_hit(
+    run: _Run, h: Hypothesis, geom: PartGeometry, inst: str, targets: list[Placed], penetration: float
+) -> str | None:
+    """The first target the part at h's pose penetrates (gripped targets turned to the grip), if any:
+    such a hypothesis is infeasible whatever its support, and its spin is not pushed off a target."""
+    part = Placed(inst, geom, h.rotation, floats(h.position))
+    shape = run.plan.shape(inst)
+    gripped = turn_coupled(part, h.mates, {t.name: t for t in targets})
+    for t in targets:
+        o = gripped.get(t.name, t)
+        if COLLISIONS.penetrates(part, shape, o, run.plan.shape(o.name), penetration):
+            return o.name
+    return None
 
 
 COLLIDES = "\x00collides"  # h.why until the sentence is needed (`_reason`): its depth takes a mesh query
