@@ -3,25 +3,31 @@
 A part whose spin stays free (a shaft in a round hole) starts a spin group about its free line. A later
 part joins the group when it grips the group by a polygon (a pendulum's square hole on the shaft's
 square) or sits on a feature of it off the line (a weight on the pendulum's pin); its observation then
-turns the whole group. World frame, metres, radians.
+turns the whole group. `Run` is one correction's scene with the broad phase over its placed parts'
+boxes. World frame, metres, radians.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Iterable, Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import Pose
 
+from .feasibility import BroadPhase
 from .frames import spin, twist_angle
 from .hypotheses import Hypothesis, turned
 from .mates import Mate, Placed
 from .model import Observation, PartCorrection
 from .results import relative, residual
-from .types import floats
+from .types import FloatArray, floats
+
+if TYPE_CHECKING:
+    from .plan import AssemblyPlan
 
 TargetsOf = Callable[[str], tuple[str, ...]]
 
@@ -109,6 +115,30 @@ class Scene:
         old = self.out[inst]
         assert old.pose is not None
         self.out[inst] = dataclasses.replace(old, relative_pose=relative(self.placed[first], old.pose))
+
+
+class Run:
+    """One correction: the scene, and the broad phase over the placed parts' boxes."""
+
+    def __init__(self, plan: AssemblyPlan, observations: Mapping[str, Observation]) -> None:
+        self.plan = plan
+        self.scene = Scene(observations)
+        self.scene.on_move = self.moved
+        self.broad = BroadPhase(plan.cell)
+        self.boxes: dict[str, tuple[FloatArray, FloatArray]] = {}
+        self.pending: dict[int, tuple[Placed, list[Placed], dict[str, float]]] = {}  # for `checks.reason`, by id(h)
+
+    def put(self, name: str, placed: Placed) -> None:
+        self.scene.placed[name] = placed
+        self.moved(name)
+
+    def moved(self, name: str) -> None:
+        old = self.boxes.get(name)
+        if old is not None:
+            self.broad.remove(name, *old)
+        box = BroadPhase.world_box(self.scene.placed[name], self.plan.shape(name))
+        self.boxes[name] = box
+        self.broad.add(name, *box)
 
 
 def turn_coupled(part: Placed, mates: list[Mate], placed: Mapping[str, Placed]) -> dict[str, Placed]:

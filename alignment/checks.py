@@ -1,0 +1,273 @@
+"""Feasibility of one hypothesis in the scene being built: a plane contact, support under gravity
+(`feasibility.supported`), and no interpenetration with its targets or with the placed parts its box
+reaches (`feasibility.Collisions`, `feasibility.BroadPhase`); a free spin that collides with a part it
+does not mount on is turned off the collision. What holds for every correction of one configuration is
+remembered by the part's table. The reason a hypothesis fails is put into words only when it is
+reported (`reason`). World frame, metres, radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .compile import ANCHOR_FRAME, Configuration, PartTable
+from .feasibility import BroadPhase, Collisions, supported
+from .frames import spin
+from .hypotheses import Hypothesis, round_about
+from .mates import Mate, Placed, axis_mates, free_dofs, plane_mates
+from .options import SPIN_PUSH_BISECTIONS, SPIN_PUSH_STEP, SPIN_PUSH_STEPS, CorrectionOptions
+from .parts import PartGeometry
+from .placement import Placements, table_mates
+from .scene import Run, turn_coupled
+from .types import FloatArray, floats
+
+COLLISIONS = Collisions()  # per process: depths by relative pose, shared by every plan
+
+
+@dataclass
+class Work:
+    """What the corrections of this process did, for the scale test and the benchmarks: parts placed,
+    hypotheses placed in the world, feasibility tests, and parts tested for collision with a part."""
+
+    parts: int = 0
+    hypotheses: int = 0
+    checks: int = 0
+    collision_pairs: int = 0
+
+
+WORK = Work()
+
+
+def check_planned(
+    run: Run,
+    table: PartTable,
+    i: int,
+    where: Placements,
+    config: Configuration,
+    h: Hypothesis,
+    geom: PartGeometry,
+    inst: str,
+    onto: list[str],
+    gravity: FloatArray,
+    options: CorrectionOptions,
+) -> None:
+    """`_check` for a table hypothesis, with what holds for every correction of this configuration
+    remembered by the table: whether it has a plane contact and is supported (by the gravity in its
+    frame), and whether it penetrates a target placed exactly as in the table (for a fixed pose)."""
+    _, fm, _ = where.frames[where.row[i]]
+    g = where.gravity.get(id(fm))
+    if g is None:  # the gravity in this hypothesis's frame (most share the anchor's)
+        g = where.gravity[id(fm)] = tuple(np.round(fm.T @ gravity / 1e-9).astype(np.int64).tolist())
+    key = ("support", i, *g)
+    ok = table.memo.get(key)
+    if ok is None:
+        h.mates = table_mates(table, i, where, onto, config.perms)
+        has_plane = any(m.kind == "plane" for m in h.mates)
+        table.memo[("plane", i)] = has_plane
+        ok = has_plane and supported(h.mates, gravity)
+        table.memo[key] = ok
+    if not ok:
+        h.feasible = False
+        if table.memo[("plane", i)]:
+            h.why = "it would not be supported: no upward contact and no horizontal pin"
+        else:
+            h.why = "no face of it would touch a face of its targets"
+        return
+    fixed = int(table.frame[i]) == ANCHOR_FRAME
+    if fixed and h.spin_line is not None:  # a free spin about the part's own axis of revolution changes nothing
+        fixed = table.memo.get(("round", i))  # type: ignore[assignment]
+        if fixed is None:
+            fixed = table.memo[("round", i)] = round_about(geom, h.rotation, h.position, h.spin_line)
+    known = {}
+    if fixed:
+        for k, name in enumerate(onto):
+            v = table.memo.get(("target", i, k)) if config.exact[k] else None
+            if v is not None:
+                known[name] = v
+    if not h.mates and (set(onto) - set(known)):
+        h.mates = table_mates(table, i, where, onto, config.perms)
+    turns = dict([h.turn]) if h.turn else {}
+    remember: dict[str, tuple[object, ...]] = {
+        name: ("target", i, k) for k, name in enumerate(onto) if fixed and config.exact[k]
+    }
+    check(run, h, geom, inst, onto, turns, options, known=known, remember=(table.memo, remember), structure=True)
+
+
+def check(
+    run: Run,
+    h: Hypothesis,
+    geom: PartGeometry,
+    inst: str,
+    onto: list[str],
+    turns: dict[str, float],
+    options: CorrectionOptions,
+    known: dict[str, bool] | None = None,
+    remember: tuple[dict[tuple[object, ...], bool], dict[str, tuple[object, ...]]] | None = None,
+    structure: bool = False,
+    verdict_only: bool = False,
+) -> None:
+    """Set h.feasible (and h.why): supported, and no penetration. A free spin that collides at its
+    observed value is turned to the nearest angle that clears (the part keeps touching, not sinking).
+    `structure`: the plane contact and the support are already known to hold; `known`: verdicts on
+    targets already known; `remember`: where to keep the verdicts on some targets (memo, keys);
+    `verdict_only`: only h.feasible will be read (h.why is reported for the first hypothesis tested
+    alone), so the cheap test that decides most of them, penetrating a target, goes first."""
+    scene = run.scene
+    targets = scene.view(onto, turns)
+    if verdict_only and not structure:
+        hit = target_hit(run, h, geom, inst, targets, options.penetration)
+        if hit is not None:
+            h.feasible, h.why, h.why_part = False, COLLIDES, hit
+            return
+    if not structure:
+        if not any(m.line is None for m in h.mates):
+            h.mates = plane_mates(Placed(inst, geom, h.rotation, h.position), targets, least=True) + h.mates
+        if not any(m.kind == "plane" for m in h.mates):
+            h.feasible, h.why = False, "no face of it would touch a face of its targets"
+            return
+        if not supported(h.mates, run.plan.assembly.gravity):
+            h.feasible, h.why = False, "it would not be supported: no upward contact and no horizontal pin"
+            return
+    why = collision(run, h.rotation, h.position, h, geom, inst, onto, targets, turns, options, True, known, remember)
+    # turn a free spin off a collision only with a part it does not mount on: against its own targets
+    # a collision means the mates are wrong, not that the spin needs moving
+    if (
+        why
+        and h.spin_line is not None
+        and not round_about(geom, h.rotation, h.position, h.spin_line)
+        and h.why_part not in set(onto)
+    ):
+        q, u = h.spin_line
+        step = SPIN_PUSH_STEP
+        for k in range(1, SPIN_PUSH_STEPS + 1):
+            for sgn in (1.0, -1.0):
+                r, p = spin(h.rotation, h.position, q, u, sgn * k * step)
+                if collision(run, r[0], p[0], h, geom, inst, onto, targets, turns, options):
+                    continue
+                lo, hi = (k - 1) * step, k * step  # refine towards the observed spin
+                for _ in range(SPIN_PUSH_BISECTIONS):
+                    mid = 0.5 * (lo + hi)
+                    rm, pm = spin(h.rotation, h.position, q, u, sgn * mid)
+                    if collision(run, rm[0], pm[0], h, geom, inst, onto, targets, turns, options):
+                        lo = mid
+                    else:
+                        hi = mid
+                r, p = spin(h.rotation, h.position, q, u, sgn * hi)
+                moved = Placed(inst, geom, r[0], p[0])
+                coupled = {t.name for t in targets if t.spin_axis is not None}
+                mates = axis_mates(moved, targets, options.max_clearance, slack=2 * options.penetration)
+                if free_dofs(mates, coupled)[1] is None:
+                    # clear only where more features mate: that is another (constrained) hypothesis
+                    h.feasible, h.why = False, why
+                    return
+                h.rotation, h.position, h.spin_pushed = r[0], floats(p[0]), True
+                h.feasible = True
+                return
+    h.feasible, h.why = not why, why
+
+
+def target_hit(
+    run: Run, h: Hypothesis, geom: PartGeometry, inst: str, targets: list[Placed], penetration: float
+) -> str | None:
+    """The first target the part at h's pose penetrates (gripped targets turned to the grip), if any:
+    such a hypothesis is infeasible whatever its support, and its spin is not pushed off a target."""
+    part = Placed(inst, geom, h.rotation, floats(h.position))
+    shape = run.plan.shape(inst)
+    gripped = turn_coupled(part, h.mates, {t.name: t for t in targets})
+    for t in targets:
+        o = gripped.get(t.name, t)
+        if COLLISIONS.penetrates(part, shape, o, run.plan.shape(o.name), penetration):
+            return o.name
+    return None
+
+
+COLLIDES = "\x00collides"  # h.why until the sentence is needed (`reason`): its depth takes a mesh query
+
+
+def collision(
+    run: Run,
+    rotation: Rotation,
+    position: FloatArray,
+    h: Hypothesis,
+    geom: PartGeometry,
+    inst: str,
+    onto: list[str],
+    targets: list[Placed],
+    turns: dict[str, float],
+    options: CorrectionOptions,
+    record: bool = False,
+    known: dict[str, bool] | None = None,
+    remember: tuple[dict[tuple[object, ...], bool], dict[str, tuple[object, ...]]] | None = None,
+) -> str:
+    """COLLIDES if the part at this pose would penetrate a target or a placed part, else "". The placed
+    parts tested are those whose boxes its box reaches, plus any turned with a target's spin group.
+    h.why_part becomes a target if any target is penetrated (the reference tests targets first), else
+    the part penetrated; with `record`, what the sentence needs is kept for `reason`."""
+    plan, scene = run.plan, run.scene
+    part = Placed(inst, geom, rotation, floats(position))
+    shape = plan.shape(inst)
+    known = known or {}
+    if record:  # what the sentence needs: every target (as the test sees it), then the placed parts
+        run.pending[id(h)] = (part, list(targets), turns)
+    if any(known.get(t.name) for t in targets):
+        h.why_part = next(t.name for t in targets if known.get(t.name))
+        return COLLIDES
+    targets = [t for t in targets if t.name not in known]  # the rest are known to be clear
+    gripped = turn_coupled(part, h.mates, {t.name: t for t in targets}) if targets else {}
+    lo, hi = BroadPhase.world_box(part, shape)
+    exclude = set(onto)
+    near = [n for n in run.broad.near(lo, hi) if n not in exclude]
+    turned_names = {m for t in turns for m in scene.groups.get(t, [t])} - exclude
+    if turned_names - set(near):
+        pos = {n: i for i, n in enumerate(scene.placed)}
+        near = sorted(set(near) | turned_names, key=pos.__getitem__)
+    tested = [gripped.get(t.name, t) for t in targets]
+    others = scene.view(near, turns)
+    objs = tested + others
+    WORK.checks += record
+    WORK.collision_pairs += len(objs)
+
+    def costly(o: Placed) -> bool:  # a spinning part that is not round: its depths are rarely cached
+        return o.spin_axis is not None and plan.shape(o.name).axis is None
+
+    # any order gives the same verdict; only the first test must tell a target from a placed part
+    groups = [sorted(tested, key=costly), sorted(others, key=costly)] if record else [sorted(objs, key=costly)]
+    pen = options.penetration
+    memo, keys = remember if remember is not None else ({}, {})
+    hit = None
+    for g in groups:
+        for o in g:
+            v = COLLISIONS.penetrates(part, shape, o, plan.shape(o.name), pen)
+            if o.name in keys:
+                memo[keys[o.name]] = v
+            if v:
+                hit = o
+                break
+        if hit is not None:
+            break
+    if hit is None:
+        return ""
+    h.why_part = hit.name
+    return COLLIDES
+
+
+def reason(run: Run, h: Hypothesis, penetration: float, mates: list[Mate] | None = None) -> str:
+    """h.why as a sentence: for a collision, the first part penetrated in the reference's order
+    (targets, gripped ones turned to the grip, then placed parts in placement order) and by how much.
+    `mates`: the hypothesis's mates, if h.mates was left empty."""
+    if h.why != COLLIDES:
+        return h.why
+    part, targets, turns = run.pending[id(h)]
+    gripped = turn_coupled(part, mates if mates is not None else h.mates, {t.name: t for t in targets})
+    onto = {t.name for t in targets}
+    others = [n for n in run.scene.placed if n not in onto and n != part.name]
+    objs = [gripped.get(t.name, t) for t in targets] + run.scene.view(others, turns)
+    shape = run.plan.shape(part.name)
+    for o in objs:
+        d = COLLISIONS.depth(part, shape, o, run.plan.shape(o.name))
+        if d > penetration:
+            return f"it would penetrate '{o.name}' by {d * 1e3:.1f} mm"
+    return "it would penetrate a placed part"  # pragma: no cover - the verdict and the depth agree

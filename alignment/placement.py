@@ -1,0 +1,250 @@
+"""A part's table hypotheses in the world, for one observation: placed by their frames' world poses (a
+spinning target turned to face the part where a hypothesis turns it, a free spin turned to its observed
+value), snapped again from their members where a free spin changes the mates (as the reference
+evaluates such a candidate), and gated by their distance from the observation. World frame, metres,
+radians.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from . import quat
+from .compile import ANCHOR_FRAME, Configuration, Member, Origin, PartTable, close_pairs
+from .frames import rotation_between
+from .hypotheses import Candidate, Hypothesis, evaluate, turned
+from .mates import Mate, Placed, free_dofs
+from .options import CorrectionOptions
+from .parts import PartGeometry
+from .scene import Run
+from .types import FloatArray, IntArray, Line, floats
+
+
+class Placements:
+    """The world poses of some of a table's hypotheses (`index`, table indices) for one observation (see
+    `_place`): orientations `quat` (n, 4), positions (n, 3), free spin lines, the turn of a spinning
+    target each needs, and the world pose of each one's frame (quaternion, matrix, position). `row`
+    maps a table index to its row."""
+
+    def __init__(self, index: IntArray) -> None:
+        n = len(index)
+        self.index = index
+        self.row = {int(i): r for r, i in enumerate(index)}
+        self.quat = np.zeros((n, 4))
+        self.pos = np.zeros((n, 3))
+        self.lines: list[Line | None] = [None] * n
+        self.turns: list[tuple[str, float] | None] = [None] * n
+        self.frames: list[tuple[FloatArray, FloatArray, FloatArray]] = []
+        self.gravity: dict[int, tuple[int, ...]] = {}  # the gravity in each frame, by id of its matrix
+
+
+def place(
+    table: PartTable,
+    index: IntArray,
+    config: Configuration,
+    targets: list[Placed],
+    onto: list[str],
+    r_obs: Rotation,
+    p_obs: FloatArray,
+) -> Placements:
+    """The table's hypotheses `index` in the world: anchor-frame ones by the anchor's pose, the others
+    by their target's, turned to face the observation where the hypothesis turns it; a free spin taken
+    from the observation is turned to its observed value (zero twist from the observed rotation)."""
+    out = Placements(index)
+    anchor = (floats(config.rotation.as_quat()), floats(config.rotation.as_matrix()), config.position)
+    frames = [anchor] * len(index)
+    frame = table.frame[index]
+    for r in np.nonzero(frame != ANCHOR_FRAME)[0].tolist():
+        i = int(index[r])
+        k = int(frame[r])
+        t = targets[k]
+        spec = table.turn[i]
+        if spec is not None and t.spin_axis is not None:
+            q, u = t.spin_axis
+            gp = t.to_world(spec.target_point)
+            xf = r_obs.apply(spec.part_point) + p_obs
+            a, b = gp - q - ((gp - q) @ u) * u, xf - q - ((xf - q) @ u) * u
+            if np.linalg.norm(a) > 1e-6 and np.linalg.norm(b) > 1e-6:
+                ang = float(np.arctan2(u @ np.cross(a, b), a @ b))
+                t = turned(t, ang)
+                out.turns[r] = (onto[k], ang)
+        frames[r] = (t.quat, t.matrix, t.position)
+    out.frames = frames
+    fq = np.array([f[0] for f in frames]).reshape(-1, 4)
+    fm = np.array([f[1] for f in frames]).reshape(-1, 3, 3)
+    fp = np.array([f[2] for f in frames]).reshape(-1, 3)
+    out.quat = quat.mul(fq, table.quat[index])
+    out.pos = floats(np.einsum("nij,nj->ni", fm, table.pos[index]) + fp)
+    for r, ti in enumerate(index.tolist()):
+        line = table.lines[ti]
+        if line is not None:
+            out.lines[r] = (floats(fm[r] @ line[0] + fp[r]), floats(fm[r] @ line[1]))
+    free = np.nonzero(table.from_obs[index])[0]
+    if len(free):
+        lines = [out.lines[r] for r in free]
+        u = np.array([ln[1] for ln in lines if ln is not None])
+        q = np.array([ln[0] for ln in lines if ln is not None])
+        qe = quat.mul(floats(r_obs.as_quat()), quat.conj(out.quat[free]))
+        s = quat.about(u, quat.twist(qe, u))
+        out.quat[free] = quat.mul(s, out.quat[free])
+        out.pos[free] = q + quat.rotate(s, out.pos[free] - q)
+    return out
+
+
+def resolve(
+    run: Run,
+    table: PartTable,
+    i: int,
+    r: int,
+    where: Placements,
+    geom: PartGeometry,
+    inst: str,
+    onto: list[str],
+    perms: list[dict[str, str]],
+    r_obs: Rotation,
+    p_obs: FloatArray,
+    gate: float,
+    config_key: object = None,
+) -> Hypothesis | None:
+    """Hypothesis i snapped again from its members, each at its observed spin, as the reference does
+    for a free spin whose mates depend on the spin: the first member with the most axis mates wins
+    (None if no member is within the gate or has an axis mate). Row r of `where` becomes its pose."""
+    members = table.members[i]
+    assert members is not None
+    fq, fm, fp = where.frames[r]
+    q_obs = floats(r_obs.as_quat())
+    turn = where.turns[r]
+    view = run.scene.view(onto, dict([turn]) if turn is not None else {})
+    best: Hypothesis | None = None
+    twins: list[tuple[FloatArray, FloatArray]] = []
+    placed: list[tuple[tuple[float, ...], FloatArray, FloatArray, Member]] = []
+    for n, m in enumerate(members):
+        q, p = quat.mul(fq, m.quat), floats(fm @ m.pos + fp)
+        if m.from_obs and m.origins:
+            line = m.origins[0].line
+            lq, lu = floats(fm @ line[0] + fp), floats(fm @ line[1])
+            s = quat.about(lu, float(quat.twist(quat.mul(q_obs, quat.conj(q)), lu)))
+            q, p = quat.mul(s, q), floats(lq + quat.rotate(s, p - lq))
+        memo = (i, n, config_key)
+        key = table.orders.get(memo)  # where it is generated does not change with the spin
+        if key is None:
+            key = min((generation_order(o, q, p, fm, view, perms) for o in m.origins), default=(-1, -1, -1, -1, 0.0))
+            if config_key is not None:
+                table.orders[memo] = key
+        placed.append((key, q, p, m))
+    keys = [k for k, *_ in placed]
+    if len(set(keys)) < len(keys):  # members of one pair, direction and position: ordered by their turn
+        placed = [
+            ((*k, member_turn(m, q, fm, r_obs)), q, p, m) if keys.count(k) > 1 else ((*k, 0.0), q, p, m)
+            for k, q, p, m in placed
+        ]
+    for _, q, p, m in sorted(placed, key=lambda x: x[0]):
+        if np.linalg.norm(p_obs - p) > gate:
+            continue
+        h = member_hypothesis(m, q, p, fm, fp, geom, inst, onto, view, perms, where.turns[r], run.plan.options)
+        twins.append((floats(h.rotation.as_quat()), h.position))
+        if best is None or len(h.mates) > len(best.mates):
+            best = h
+    if best is None or not any(m.line is not None for m in best.mates):
+        return None
+    best.twins = twins
+    best.index = i
+    where.quat[r], where.pos[r], where.lines[r] = floats(best.rotation.as_quat()), best.position, best.spin_line
+    return best
+
+
+def member_hypothesis(
+    m: Member,
+    q: FloatArray,
+    p: FloatArray,
+    fm: FloatArray,
+    fp: FloatArray,
+    geom: PartGeometry,
+    inst: str,
+    onto: list[str],
+    view: list[Placed],
+    perms: list[dict[str, str]],
+    turn: tuple[str, float] | None,
+    options: CorrectionOptions,
+) -> Hypothesis:
+    """A member evaluated at its pose (q, p) as the reference evaluates a candidate: its axis mates, from
+    the table when the same feature pairs are near coaxial as when it was compiled (the usual case: the
+    spin does not bring another feature onto another axis), else found and snapped again."""
+    part = Placed(inst, geom, Rotation.from_quat(q), p)
+    same = m.spin_free or {(i, k, perms[k].get(g, g)) for i, k, g in m.close} == close_pairs(
+        part, view, options.max_clearance
+    )
+    if same and not any(t.kind == "polygon" for t in m.mates):
+        mates = [t.to_world(fm, fp, onto, perms) for t in m.mates]
+        coupled = {t.name for t in view if t.spin_axis is not None}
+        free, line = free_dofs(mates, coupled)
+        return Hypothesis(part.rotation, p, mates, free, line, turn, source=m.source)
+    return evaluate(geom, inst, Candidate(part.rotation, p, m.source, turn), view, options.max_clearance, planes=False)
+
+
+def generation_order(
+    o: Origin, q: FloatArray, p: FloatArray, fm: FloatArray, view: list[Placed], perms: list[dict[str, str]]
+) -> tuple[float, ...]:
+    """Where the reference generates a candidate from this origin, for the pose (q, p): part feature,
+    target and target feature (as placed), direction along it, position along it."""
+    lu = floats(fm @ o.line[1])
+    t = view[o.target]
+    g_id = perms[o.target].get(o.target_feature, o.target_feature)
+    gi = next(k for k, a in enumerate(t.geom.axes) if a.id == g_id)
+    sign = 0 if lu @ (t.matrix @ t.geom.axes[gi].direction) > 0 else 1
+    along = round(float((quat.rotate(q, o.point) + p) @ lu), 9)
+    return (o.feature, o.target, gi, sign, along)
+
+
+def member_turn(m: Member, q: FloatArray, fm: FloatArray, r_obs: Rotation) -> float:
+    """The member's turn about its line from the observation's (the order the reference generates its
+    turns in); 0 for a turn taken from the observation."""
+    if m.from_obs or not m.origins:
+        return 0.0
+    o = m.origins[0]
+    lu = floats(fm @ o.line[1])
+    r1 = floats((rotation_between(r_obs.apply(o.direction), lu) * r_obs).as_quat())
+    return round(float(quat.twist(quat.mul(q, quat.conj(r1)), lu)), 7)
+
+
+def gate_distance(where: Placements, geom: PartGeometry, p_obs: FloatArray) -> FloatArray:
+    """How far each placed hypothesis is from the observed position: the nearest of its symmetric twins'
+    origins (the reference generates every twin and gates each; a placement is in if one of them is)."""
+    qs = floats(geom.sym_rotations.as_quat()).reshape(1, -1, 4)
+    qh = where.quat[:, None]
+    c = geom.sym_center
+    pos = where.pos[:, None] + quat.rotate(qh, c) - quat.rotate(quat.mul(qh, qs), c)
+    return floats(np.linalg.norm(p_obs - pos, axis=2).min(1)) if len(pos) else np.zeros(0)
+
+
+def table_mates(
+    table: PartTable, i: int, where: Placements, onto: list[str], perms: list[dict[str, str]]
+) -> list[Mate]:
+    """Hypothesis i's mates in the world (plane contacts first, as the reference lists them)."""
+    _, fm, fp = where.frames[where.row[i]]
+    mates = [m.to_world(fm, fp, onto, perms) for m in table.plane_mates(i)]
+    return mates + [m.to_world(fm, fp, onto, perms) for m in table.axis[i]]
+
+
+def table_hypothesis(
+    table: PartTable, i: int, where: Placements, onto: list[str], perms: list[dict[str, str]], mates: bool = True
+) -> Hypothesis:
+    """Hypothesis i in the world (its mates now, or when needed)."""
+    r = where.row[i]
+    h = Hypothesis(
+        Rotation.from_quat(where.quat[r]),
+        where.pos[r].copy(),
+        table_mates(table, i, where, onto, perms) if mates else [],
+        table.free[i],
+        where.lines[r],
+        where.turns[r],
+        index=i,
+    )
+    return h
+
+
+def table_twins(table: PartTable, i: int, where: Placements) -> list[tuple[FloatArray, FloatArray]]:
+    """The world poses of the candidates merged into hypothesis i (for the pose it reports)."""
+    fq, fm, fp = where.frames[where.row[i]]
+    return [(quat.mul(fq, q), floats(fm @ p + fp)) for q, p in table.twins[i]]
