@@ -54,7 +54,7 @@ def check_planned(
     gravity: FloatArray,
     options: CorrectionOptions,
 ) -> None:
-    """`_check` for a table hypothesis, with what holds for every correction of this configuration
+    """`check` for a table hypothesis, with what holds for every correction of this configuration
     remembered by the table: whether it has a plane contact and is supported (by the gravity in its
     frame), and whether it penetrates a target placed exactly as in the table (for a fixed pose)."""
     _, fm, _ = where.frames[where.row[i]]

@@ -106,7 +106,7 @@ class Member:
     peg): its raw pose in the hypothesis's frame, whether its spin is the observation's, and the
     origins of the raw repeats it stands for (the first one generated orders it; none for the designed
     pose, which the reference tests first). Such a hypothesis is
-    snapped again from its members at each correction (`correction._resolve`)."""
+    snapped again from its members at each correction (`placement.resolve`)."""
 
     quat: FloatArray
     pos: FloatArray
