@@ -25,7 +25,6 @@ from .types import FloatArray, IntArray, floats
 _PERMS: IntArray = np.array(list(itertools.permutations(range(3))), dtype=np.int64)
 _WRAPS: FloatArray = np.array(list(itertools.product((-1, 0, 1), repeat=3)), dtype=np.float64) * 2 * np.pi
 _TWO_PI = 2 * np.pi
-_WRAP3: FloatArray = np.array([0.0, -_TWO_PI, _TWO_PI])  # the wraps of one angle
 _LOG_2PI = float(np.log(2 * np.pi))
 
 
@@ -114,16 +113,20 @@ def _euler_log_density(err: Rotation, pairs: FloatArray, permute: bool) -> Float
     of the pairs to the axes then sum to the permanent of exp(W) (6 terms)."""
     e = floats(np.atleast_2d(err.as_euler("xyz")))  # (n, 3)
     n = len(e)
-    alt = np.stack([(e[:, 0] + _TWO_PI) % _TWO_PI - np.pi, (_TWO_PI - e[:, 1]) % _TWO_PI - np.pi])
-    alt = np.concatenate([alt, ((e[:, 2] + _TWO_PI) % _TWO_PI - np.pi)[None]])  # (3, n)
-    sols = np.stack([e.T, alt], -1)  # (3 axes, n, 2 solutions)
-    mean, std = pairs[:, 0], pairs[:, 1]
-    d = sols[:, None, :, :, None] - mean[None, :, None, None, None] + _WRAP3  # (i, j, n, 2, 3 wraps)
-    q = -0.5 * (d * (1.0 / std)[None, :, None, None, None]) ** 2
-    top = q.max(-1)
-    w = top + np.log(np.exp(q - top[..., None]).sum(-1)) - np.log(std)[None, :, None, None]  # (3, 3, n, 2)
+    alt = [(e[:, 0] + _TWO_PI) % _TWO_PI - np.pi, (_TWO_PI - e[:, 1]) % _TWO_PI - np.pi]
+    alt.append((e[:, 2] + _TWO_PI) % _TWO_PI - np.pi)
+    sols = [np.stack([e[:, i], alt[i]], 1) for i in range(3)]  # per axis: (n, 2), both solutions
+    w = np.empty((3, 3, n, 2))
+    for j in range(3):
+        mean, std = pairs[j]
+        inv = 1.0 / std
+        for i in range(3):
+            d = sols[i] - mean
+            q0, qm, qp = -0.5 * (d * inv) ** 2, -0.5 * ((d - _TWO_PI) * inv) ** 2, -0.5 * ((d + _TWO_PI) * inv) ** 2
+            top = np.maximum(np.maximum(q0, qm), qp)
+            w[i, j] = top + np.log(np.exp(q0 - top) + np.exp(qm - top) + np.exp(qp - top)) - np.log(std)
     perms = _PERMS if permute else _PERMS[:1]
-    terms = (w[0, perms[:, 0]] + w[1, perms[:, 1]] + w[2, perms[:, 2]]).transpose(1, 2, 0).reshape(n, -1)
+    terms = np.stack([w[0, a] + w[1, b] + w[2, c] for a, b, c in perms], -1).reshape(n, -1)  # (n, 2 k)
     top = terms.max(1)
     total = top + np.log(np.exp(terms - top[:, None]).sum(1)) - np.log(len(perms)) - 1.5 * _LOG_2PI
     jac = np.maximum(np.abs(np.cos(e[:, 1])), 1e-9)
