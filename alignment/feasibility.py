@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Iterable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,7 @@ OCCUPANCY_RAYS = 3  # rays per occupancy query (a majority vote)
 POSE_KEY_RESOLUTION = 1e-6  # m and quaternion units: relative poses this close share a cached depth
 CACHE_LIMIT = 200_000  # cached depths kept (oldest dropped first)
 BROADPHASE_MAX_CELLS = 4096  # a part spanning more grid cells than this is tested against every part
+SAMPLE_CLUSTERS = 4  # per axis of a part's box: its samples are grouped in up to 4^3 clusters
 
 
 def supported(mates: list[Mate], gravity: FloatArray) -> bool:
@@ -178,10 +180,11 @@ class CollisionShape:
         self.has_mesh = mesh is not None
         self.vertices = floats(mesh.vertices) if mesh is not None else np.zeros((0, 3))
         self.triangles = np.asarray(mesh.triangles, dtype=np.int64) if mesh is not None else np.zeros((0, 3), np.int64)
-        self.samples = collision_samples(geom, self.key) if mesh is not None else np.zeros((0, 3))
+        samples = collision_samples(geom, self.key) if mesh is not None else np.zeros((0, 3))
         v = self.vertices if len(self.vertices) else floats(geom.points).reshape(-1, 3)
         self.lo = floats(v.min(0)) if len(v) else np.zeros(3)
         self.hi = floats(v.max(0)) if len(v) else np.zeros(3)
+        self.samples, self.clusters = _clustered(samples, self.lo, self.hi)
         self.center = 0.5 * (self.lo + self.hi)
         self.half = 0.5 * (self.hi - self.lo)
         self.com = floats(geom.com)
@@ -238,6 +241,38 @@ class CollisionShape:
         h = cell * np.sqrt(3) / 2  # a point is at most this far from its cell's centre
         deep = bool((d + h < -penetration).any())
         return deep, floats(local[d - h < -penetration])
+
+
+@dataclass(frozen=True)
+class Clusters:
+    """A part's samples in groups (its box cut into SAMPLE_CLUSTERS^3 cells): group k is
+    `samples[start[k]:start[k + 1]]`, all within `radius[k]` (m) of `centre[k]` (part frame). Whole groups
+    are dropped by one test of their centre when they cannot reach the other part."""
+
+    start: IntArray
+    centre: FloatArray
+    radius: FloatArray
+
+
+def _clustered(samples: FloatArray, lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, Clusters]:
+    """The samples ordered by cluster, and the clusters."""
+    if not len(samples):
+        return samples, Clusters(np.zeros(1, dtype=np.int64), np.zeros((0, 3)), np.zeros(0))
+    k = SAMPLE_CLUSTERS
+    cell = np.clip(((samples - lo) / np.maximum(hi - lo, 1e-12) * k).astype(np.int64), 0, k - 1)
+    label = (cell[:, 0] * k + cell[:, 1]) * k + cell[:, 2]
+    order = np.argsort(label, kind="stable")
+    samples, label = floats(samples[order]), label[order]
+    _, start = np.unique(label, return_index=True)
+    bounds = np.append(start, len(samples)).astype(np.int64)
+    centre = np.array([samples[a:b].mean(0) for a, b in zip(bounds[:-1], bounds[1:], strict=True)])
+    radius = np.array(
+        [
+            np.linalg.norm(samples[a:b] - c, axis=1).max()
+            for a, b, c in zip(bounds[:-1], bounds[1:], centre, strict=True)
+        ]
+    )
+    return samples, Clusters(bounds, floats(centre), floats(radius) + 1e-9)
 
 
 def _supporting_planes(
@@ -393,22 +428,38 @@ class Collisions:
 
     @staticmethod
     def _near(x: Placed, sx: CollisionShape, y: Placed, sy: CollisionShape) -> FloatArray:
-        """x's samples in y's frame that lie inside y's box and sphere (only those can be inside y)."""
+        """x's samples in y's frame that lie inside y's box and sphere (only those can be inside y):
+        only the clusters of samples whose bounding spheres reach y's box and sphere are moved."""
         m = y.matrix.T @ x.matrix  # x's frame to y's
-        pts = sx.samples @ m.T + y.matrix.T @ (x.position - y.position)
+        t = y.matrix.T @ (x.position - y.position)
+        cl = sx.clusters
+        cc = cl.centre @ m.T + t
+        reach = (np.abs(cc - sy.center) <= sy.half + cl.radius[:, None] + 1e-9).all(1)
+        reach &= ((cc - sy.com) ** 2).sum(1) <= (sy.radius + cl.radius) ** 2
+        ks = np.flatnonzero(reach)
+        if not len(ks):
+            return np.zeros((0, 3))
+        if len(ks) == len(reach):
+            local = sx.samples
+        else:
+            local = sx.samples[np.concatenate([np.arange(cl.start[k], cl.start[k + 1]) for k in ks.tolist()])]
+        pts = local @ m.T + t
         near = (np.abs(pts - sy.center) <= sy.half + 1e-9).all(1)
         pts = pts[near]
         return floats(pts[((pts - sy.com) ** 2).sum(1) <= sy.radius**2])
 
     def penetrates(self, a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape, penetration: float) -> bool:
         """Whether either part reaches deeper than `penetration` (m) into the other."""
-        if self._apart(a, sa, b, sb):
+        if not sa.has_mesh or not sb.has_mesh:
             return False
         key = (*relative_key(a, sa, b, sb), penetration)
         found = self._verdicts.get(key)
         if found is not None:
             self.hits += 1
             return found
+        if self._apart(a, sa, b, sb):
+            self._remember(self._verdicts, key, False)
+            return False
         unsure: list[tuple[CollisionShape, FloatArray]] = []
         verdict = False
         for x, sx, y, sy in ((a, sa, b, sb), (b, sb, a, sa)):
