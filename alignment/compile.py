@@ -314,21 +314,40 @@ def _spin_free(part: Placed, targets: Sequence[Placed], line: Line | None, max_c
     return True
 
 
-def close_pairs(part: Placed, targets: Sequence[Placed], max_clearance: float) -> set[tuple[int, int, str]]:
-    """The (part feature, target index, target feature id) pairs whose axes are parallel and within the
-    clearance at the part's pose: the pairs `mates.axis_mates` looks at."""
-    out: set[tuple[int, int, str]] = set()
-    fp, fd = part.world_axes
+AxesStack = tuple[FloatArray, FloatArray, list[tuple[int, str]]]
+
+
+def target_axes(targets: Sequence[Placed]) -> AxesStack:
+    """Every target's axis features in the world, stacked: points (n, 3), directions (n, 3), and each
+    one's (target index, feature id)."""
+    gp, gd, ids = [], [], []
     for k, t in enumerate(targets):
-        if not len(fp) or not t.geom.axes:
+        if not t.geom.axes:
             continue
-        gp, gd = t.world_axes
-        off = fp[:, None] - gp[None]
-        along = np.einsum("ijk,jk->ij", off, gd)
-        dist = np.linalg.norm(off - along[..., None] * gd[None], axis=2)
-        close = (np.abs(fd @ gd.T) > np.cos(ANGLE_TOL)) & (dist < max_clearance + 1e-6)
-        out.update((int(i), k, t.geom.axes[j].id) for i, j in zip(*np.nonzero(close), strict=True))
-    return out
+        p, d = t.world_axes
+        gp.append(p)
+        gd.append(d)
+        ids += [(k, a.id) for a in t.geom.axes]
+    if not ids:
+        return np.zeros((0, 3)), np.zeros((0, 3)), []
+    return floats(np.vstack(gp)), floats(np.vstack(gd)), ids
+
+
+def close_pairs(
+    part: Placed, targets: Sequence[Placed], max_clearance: float, stack: AxesStack | None = None
+) -> set[tuple[int, int, str]]:
+    """The (part feature, target index, target feature id) pairs whose axes are parallel and within the
+    clearance at the part's pose: the pairs `mates.axis_mates` looks at. `stack`: `target_axes(targets)`,
+    if already known."""
+    gp, gd, ids = stack if stack is not None else target_axes(targets)
+    fp, fd = part.world_axes
+    if not len(fp) or not ids:
+        return set()
+    off = fp[:, None] - gp[None]
+    along = np.einsum("ijk,jk->ij", off, gd)
+    dist = np.linalg.norm(off - along[..., None] * gd[None], axis=2)
+    close = (np.abs(fd @ gd.T) > np.cos(ANGLE_TOL)) & (dist < max_clearance + 1e-6)
+    return {(int(i), *ids[j]) for i, j in zip(*np.nonzero(close), strict=True)}
 
 
 def _origin(c: Candidate, ri: Rotation, pi: FloatArray, geom: PartGeometry) -> Origin:

@@ -11,7 +11,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import quat
-from .compile import ANCHOR_FRAME, Configuration, Member, Origin, PartTable, close_pairs
+from .compile import ANCHOR_FRAME, AxesStack, Configuration, Member, Origin, PartTable, close_pairs, target_axes
 from .frames import rotation_between
 from .hypotheses import Candidate, Hypothesis, evaluate, turned
 from .mates import Mate, Placed, free_dofs
@@ -116,6 +116,7 @@ def resolve(
     q_obs = floats(r_obs.as_quat())
     turn = where.turns[r]
     view = run.scene.view(onto, dict([turn]) if turn is not None else {})
+    stack = target_axes(view)
     best: Hypothesis | None = None
     twins: list[tuple[FloatArray, FloatArray]] = []
     placed: list[tuple[tuple[float, ...], FloatArray, FloatArray, Member]] = []
@@ -142,7 +143,7 @@ def resolve(
     for _, q, p, m in sorted(placed, key=lambda x: x[0]):
         if np.linalg.norm(p_obs - p) > gate:
             continue
-        h = member_hypothesis(m, q, p, fm, fp, geom, inst, onto, view, perms, where.turns[r], run.plan.options)
+        h = member_hypothesis(m, q, p, fm, fp, geom, inst, onto, view, perms, where.turns[r], run.plan.options, stack)
         twins.append((floats(h.rotation.as_quat()), h.position))
         if best is None or len(h.mates) > len(best.mates):
             best = h
@@ -167,13 +168,15 @@ def member_hypothesis(
     perms: list[dict[str, str]],
     turn: tuple[str, float] | None,
     options: CorrectionOptions,
+    stack: AxesStack | None = None,
 ) -> Hypothesis:
     """A member evaluated at its pose (q, p) as the reference evaluates a candidate: its axis mates, from
     the table when the same feature pairs are near coaxial as when it was compiled (the usual case: the
-    spin does not bring another feature onto another axis), else found and snapped again."""
+    spin does not bring another feature onto another axis), else found and snapped again. `stack`: the
+    view's axes (`compile.target_axes`)."""
     part = Placed(inst, geom, Rotation.from_quat(q), p)
     same = m.spin_free or {(i, k, perms[k].get(g, g)) for i, k, g in m.close} == close_pairs(
-        part, view, options.max_clearance
+        part, view, options.max_clearance, stack
     )
     if same and not any(t.kind == "polygon" for t in m.mates):
         mates = [t.to_world(fm, fp, onto, perms) for t in m.mates]
