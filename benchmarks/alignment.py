@@ -150,11 +150,11 @@ def main() -> None:
     draws = draw_observations(instances, asm.base, args.noise, args.seed, args.warm + args.runs + 1)
     first, warm, measured = draws[0], draws[1 : args.warm + 1], draws[args.warm + 1 :]
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     plan = compile_plan(asm, features, options)
     t_compile = time.perf_counter() - t0
     correct_planned(plan, first)
-    t_first = time.perf_counter() - t0
+    t_first, c_first = time.perf_counter() - t0, time.process_time() - c0
     size = len(plan.to_bytes())
     for obs in warm:
         correct_planned(plan, obs)
@@ -205,7 +205,10 @@ def main() -> None:
         f"  compiled (correct_planned), warm   {ours * 1e3:9.2f} ms  [{lo * 1e3:.2f}, {hi * 1e3:.2f}], {len(cpu)} runs"
     )
     print(f"                              wall     {wall_med * 1e3:9.2f} ms (median)")
-    print(f"  first correction, compilation incl.  {t_first * 1e3:9.1f} ms  (compile_plan {t_compile * 1e3:.1f} ms)")
+    print(
+        f"  first correction, compilation incl.  {t_first * 1e3:9.1f} ms wall, {c_first * 1e3:.1f} ms CPU"
+        f"  (compile_plan {t_compile * 1e3:.1f} ms wall; target < 1000 ms)"
+    )
     print(f"  compiled plan as bytes               {size / 1024:9.1f} KiB")
     print(f"  in-process throughput, one plan      {rate:9.1f} corrections/s")
     print(
@@ -233,6 +236,8 @@ def main() -> None:
                 "unit": "s",
                 "ratio": base / ours,
                 "target": TARGET,
+                "first_correction_s": t_first,
+                "first_correction_cpu_s": c_first,
             }
         )
     )
