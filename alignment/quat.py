@@ -11,6 +11,17 @@ from .types import FloatArray, floats
 
 def mul(a: FloatArray, b: FloatArray) -> FloatArray:
     """The Hamilton product a * b (broadcasting)."""
+    if a.ndim == 1 and b.ndim == 1:  # one pair: plain floats (the same IEEE operations, in the same order)
+        ax, ay, az, aw = a.tolist()
+        bx, by, bz, bw = b.tolist()
+        return np.array(
+            [
+                aw * bx + ax * bw + ay * bz - az * by,
+                aw * by - ax * bz + ay * bw + az * bx,
+                aw * bz + ax * by - ay * bx + az * bw,
+                aw * bw - ax * bx - ay * by - az * bz,
+            ]
+        )
     ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
@@ -23,6 +34,10 @@ def mul(a: FloatArray, b: FloatArray) -> FloatArray:
 
 def cross(a: FloatArray, b: FloatArray) -> FloatArray:
     """The cross product of (..., 3) vectors (broadcasting), without numpy.cross's overhead."""
+    if a.ndim == 1 and b.ndim == 1:
+        a0, a1, a2 = a.tolist()
+        b0, b1, b2 = b.tolist()
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
@@ -37,6 +52,13 @@ def conj(q: FloatArray) -> FloatArray:
 
 def rotate(q: FloatArray, v: FloatArray) -> FloatArray:
     """v rotated by q (broadcasting)."""
+    if q.ndim == 1 and v.ndim == 1:
+        x, y, z, w0 = q.tolist()
+        v0, v1, v2 = v.tolist()
+        t0, t1, t2 = 2 * (y * v2 - z * v1), 2 * (z * v0 - x * v2), 2 * (x * v1 - y * v0)
+        return np.array(
+            [v0 + w0 * t0 + (y * t2 - z * t1), v1 + w0 * t1 + (z * t0 - x * t2), v2 + w0 * t2 + (x * t1 - y * t0)]
+        )
     u, w = q[..., :3], q[..., 3:]
     t = 2 * cross(u, v)
     return floats(v + w * t + cross(u, t))
