@@ -2,8 +2,8 @@
 built once per assembly and reused by every correction of it.
 
 An `AssemblyPlan` holds the assembly, its placement order, each part's geometry arrays (planes with
-their regions, axis features, symmetry) and collision shape (samples, boxes, the mesh arrays), and the
-hypothesis tables of `compile` by configuration (filled as configurations are met: `compile_plan`
+their regions, axis features, symmetry) and collision shape (samples, boxes, distance grid, the mesh
+arrays), and the hypothesis tables of `compile` by configuration (filled as configurations are met: `compile_plan`
 fills those of the designed configuration when the assembly has designed poses). It is plain data:
 `pickle` and `to_bytes` / `from_bytes` carry it to another process or into a store, and `key` names
 its content (the assembly, the features and the options).
@@ -144,6 +144,9 @@ def compile_plan(
     refs = sorted(set(assembly.parts.values()))
     geometries = {ref: _geometry(features[ref]) for ref in refs}
     shapes = {ref: CollisionShape(geometries[ref]) for ref in refs}
+    for shape in shapes.values():  # the distance grids too: a worker that reads the plan need not build them
+        if shape.has_mesh:
+            shape.bound()
     plan = AssemblyPlan(assembly, geometries, shapes, options, plan_key(assembly, features, options))
     if options.method == "ours" and all(i in assembly.designed for i in plan.order[1:]) and len(plan.order) > 1:
         from .correction import correct_planned
