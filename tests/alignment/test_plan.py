@@ -99,3 +99,31 @@ def test_an_assembly_with_designed_poses_compiles_its_tables(parts):
     assert plan.tables  # compiled by correcting the designed poses
     with pytest.raises(UnknownPart, match="whose features are not available"):
         compile_plan(asm, {parts["pin"].id: parts["pin"]})
+
+
+def test_sample_clusters_keep_every_sample_that_can_reach_the_other_part(cranfield):
+    """The clustered near-sample search returns exactly the samples the brute-force test keeps (inside
+    the other part's box and sphere), over poses from far apart to overlapping."""
+    from scipy.spatial.transform import Rotation
+
+    from cadloc.alignment.feasibility import Collisions, CollisionShape
+    from cadloc.alignment.mates import Placed
+    from cadloc.alignment.parts import PartGeometry
+
+    _, feats, _ = cranfield
+    gx, gy = PartGeometry(feats["face_plate"]), PartGeometry(feats["round_peg"])
+    sx, sy = CollisionShape(gx), CollisionShape(gy)
+    assert len(sx.clusters.start) > 2 and sx.clusters.start[-1] == len(sx.samples)
+    rng = np.random.default_rng(5)
+    kept = 0
+    for _ in range(200):
+        x = Placed("x", gx, Rotation.random(random_state=rng), rng.normal(0, 0.06, 3))
+        y = Placed("y", gy, Rotation.random(random_state=rng), rng.normal(0, 0.06, 3))
+        got = Collisions._near(x, sx, y, sy)
+        pts = sx.samples @ (y.matrix.T @ x.matrix).T + y.matrix.T @ (x.position - y.position)
+        pts = pts[(np.abs(pts - sy.center) <= sy.half + 1e-9).all(1)]
+        want = pts[((pts - sy.com) ** 2).sum(1) <= sy.radius**2]
+        assert len(got) == len(want)
+        assert np.allclose(np.sort(got, axis=0), np.sort(want, axis=0), atol=1e-12)
+        kept += len(got)
+    assert kept > 0  # some poses do overlap
