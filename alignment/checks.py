@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .compile import ANCHOR_FRAME, Configuration, PartTable
-from .feasibility import BroadPhase, Collisions, supported
+from .feasibility import BroadPhase, Collisions, seated, supported
 from .frames import spin
 from .hypotheses import Hypothesis, round_about
 from .mates import Mate, Placed, axis_mates, free_dofs, plane_mates
@@ -65,7 +65,7 @@ def check_planned(
     ok = table.memo.get(key)
     if ok is None:
         h.mates = table_mates(table, i, where, onto, config.perms)
-        has_plane = any(m.kind == "plane" for m in h.mates)
+        has_plane = seated(h.mates, h.source)
         table.memo[("plane", i)] = has_plane
         ok = has_plane and supported(h.mates, gravity)
         table.memo[key] = ok
@@ -125,7 +125,7 @@ def check(
     if not structure:
         if not any(m.line is None for m in h.mates):
             h.mates = plane_mates(Placed(inst, geom, h.rotation, h.position), targets, least=True) + h.mates
-        if not any(m.kind == "plane" for m in h.mates):
+        if not seated(h.mates, h.source):
             h.feasible, h.why = False, "no face of it would touch a face of its targets"
             return
         if not supported(h.mates, run.plan.assembly.gravity):

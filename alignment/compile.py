@@ -177,6 +177,7 @@ class PartTable:
         self.lines: list[Line | None] = []
         self.from_obs = np.zeros(n, dtype=bool)
         self.free: list[tuple[str, ...]] = []
+        self.source: list[str] = []  # how each was generated ("designed": the designed pose)
         self.axis: list[list[TableMate]] = []
         self.turn: list[TurnSpec | None] = []
         self.twins: list[list[tuple[FloatArray, FloatArray]]] = []  # (quat, position) in the hypothesis frame
@@ -210,6 +211,7 @@ class PartTable:
             self.lines.append(line)
             self.from_obs[i] = h.spin_line is not None and h.candidate is not None and h.candidate.observed
             self.free.append(h.free)
+            self.source.append(h.source)
             self.axis.append([_table_mate(m, ri, pi) for m in h.mates])
             self.turn.append(spec)
             qi = floats(ri.as_quat())

@@ -37,6 +37,16 @@ SAMPLE_CLUSTERS = 4  # per axis of a part's box: its samples are grouped in up t
 HELD_FIT_CLEARANCE = 1e-5  # m: a round peg-in-hole fit this tight (drawn at nominal size) holds in any direction
 
 
+def seated(mates: list[Mate], source: str) -> bool:
+    """A hypothesis is seated along its fits when a face of it touches a face of its targets. At its
+    designed placement a part held by a fit is seated too: a rod through two brackets' holes has nothing
+    bearing on it along its axis (its nuts come after it), so the designed position along the axis is
+    the only one there is; elsewhere along the axis it is not seated."""
+    if any(m.kind == "plane" for m in mates):
+        return True
+    return source == "designed" and any(m.line is not None for m in mates)
+
+
 def supported(mates: list[Mate], gravity: FloatArray) -> bool:
     """A part is supported if it rests on an upward-facing contact, hangs on a pin or in a hole whose
     axis is far from vertical, or is held by a zero-clearance round fit of any direction (a nut on its

@@ -13,6 +13,7 @@ with E a world-frame rotation error and n a position error (metres). Two familie
 from __future__ import annotations
 
 import itertools
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -107,11 +108,20 @@ class NoiseModel:
         return self.position_log_density(p_obs, p_hyp) + _euler_log_density_direct(err, self.angle_pairs, self.permute)
 
 
+def _euler_xyz(err: Rotation) -> FloatArray:
+    """xyz Euler angles of each rotation, (n, 3). At gimbal lock (b = +-pi/2) scipy warns and sets the
+    third angle to 0; any split of the first and third is as good there, since the density sums over
+    both Euler solutions and floors the Haar Jacobian, so the warning is not passed on to users."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Gimbal lock detected", category=UserWarning)
+        return floats(np.atleast_2d(err.as_euler("xyz")))
+
+
 def _euler_log_density(err: Rotation, pairs: FloatArray, permute: bool) -> FloatArray:
     """log p(E) w.r.t. the Haar measure, factorised: for each Euler solution, axis i and pair j, the
     wrapped normal W[i, j] = log sum over 3 wraps of N(angle_i + 2 pi w; mean_j, std_j); the assignments
     of the pairs to the axes then sum to the permanent of exp(W) (6 terms)."""
-    e = floats(np.atleast_2d(err.as_euler("xyz")))  # (n, 3)
+    e = _euler_xyz(err)  # (n, 3)
     n = len(e)
     alt = [(e[:, 0] + _TWO_PI) % _TWO_PI - np.pi, (_TWO_PI - e[:, 1]) % _TWO_PI - np.pi]
     alt.append((e[:, 2] + _TWO_PI) % _TWO_PI - np.pi)
@@ -134,7 +144,7 @@ def _euler_log_density(err: Rotation, pairs: FloatArray, permute: bool) -> Float
 
 
 def _euler_log_density_direct(err: Rotation, pairs: FloatArray, permute: bool) -> FloatArray:
-    e = floats(np.atleast_2d(err.as_euler("xyz")))  # (n, 3)
+    e = _euler_xyz(err)  # (n, 3)
     alt = np.column_stack([e[:, 0] + np.pi, np.pi - e[:, 1], e[:, 2] + np.pi])
     alt = (alt + np.pi) % (2 * np.pi) - np.pi
     sols = np.stack([e, alt], 1)[:, :, None, :] + _WRAPS[None, None]  # (n, 2, 27, 3)

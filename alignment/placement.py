@@ -243,6 +243,7 @@ def table_hypothesis(
         where.lines[r],
         where.turns[r],
         index=i,
+        source=table.source[i],
     )
     return h
 

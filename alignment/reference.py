@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from cadloc.cad.model import PartFeatures, Pose
 
 from .errors import UnknownPart
-from .feasibility import Collider, supported
+from .feasibility import Collider, seated, supported
 from .frames import compose, spin
 from .graph import placement_order
 from .hypotheses import (
@@ -202,7 +202,7 @@ def _check(
     observed value is turned to the nearest angle that clears (the part keeps touching, not sinking)."""
     if not any(m.line is None for m in h.mates):
         h.mates = plane_mates(Placed(inst, geom, h.rotation, h.position), targets, least=True) + h.mates
-    if not any(m.kind == "plane" for m in h.mates):
+    if not seated(h.mates, h.source):
         h.feasible, h.why = False, "no face of it would touch a face of its targets"
         return
     if not supported(h.mates, gravity):

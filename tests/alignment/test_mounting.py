@@ -124,7 +124,7 @@ def _moved(p, d):
     return replace(p, placement=Pose(p.placement.position + np.asarray(d), p.placement.orientation))
 
 
-CORRECTED = ["rod_collars", "nested", "side_pin"]
+CORRECTED = ["rod_brackets", "rod_collars", "nested", "side_pin"]
 
 
 @pytest.mark.parametrize("name", CORRECTED)
@@ -142,6 +142,11 @@ def test_noisy_observations_are_corrected_onto_the_inferred_sequence(steps, name
             assert pc.pose is not None and pc.status in ("corrected", "low_confidence"), (part, pc.reason)
             true_rel = compose(inverse(truth[t0]), truth[part])
             err = relative_error(pc, c.parts[t0], true_rel, geoms[part], geoms[t0])
+            if name == "rod_brackets" and part.startswith("nut") and pc.status == "low_confidence":
+                # A nut on a plain rod may sit against either face of the bracket wall (16 mm apart), as
+                # far as the static geometry tells: the correction may not choose, but must say so.
+                assert pc.alternative is not None, part
+                continue
             assert err.position < 1e-6 and err.angle < 1e-6, (part, err)
             before = np.linalg.norm(obs[part].pose.position - truth[part].position)
             assert before > 1e-3  # the observation was off: the correction did the work
