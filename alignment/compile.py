@@ -380,10 +380,13 @@ def compile_table(
 
     Runs the reference's generation on a canonical observation (or on `observed`, in the anchor frame,
     for a configuration whose hypotheses depend on it) with no position gate; `designed` is the
-    designed pose in the first target's frame, tested as a hypothesis too."""
+    designed pose in the first target's frame, tested as a hypothesis too — unless that target spins
+    freely: its frame's turn about its axis is then only its observed spin, and the designed pose
+    composed with it would stand off the design by that spin's error (a plate on a shaft would be
+    turned off its pegs)."""
     r_obs, p_obs = observed if observed is not None else (Rotation.identity(), CANONICAL_POSITION)
     cands = generate(geom, r_obs, floats(p_obs), view, max_clearance, np.inf)
-    if designed is not None:
+    if designed is not None and view[0].spin_axis is None:  # not on a freely spinning target (below)
         t0 = view[0]
         d = compose(Pose(t0.position, t0.rotation.as_quat()), designed)
         cands.insert(0, Candidate(d.rotation, d.position, "designed"))

@@ -131,7 +131,7 @@ def _correct_part(
         return part_result(hyp, [hyp], targets[0], obs, options, 1.0, geom), None
     cands = generate(geom, r_obs, p_obs, targets, options.max_clearance, position_gate(noise, options.gate_sigmas))
     rel = assembly.designed.get(inst)
-    if rel is not None:
+    if rel is not None and targets[0].spin_axis is None:  # a freely spinning target's frame is its observed spin
         t0 = targets[0]
         d = compose(Pose(t0.position, t0.rotation.as_quat()), rel)
         cands.insert(0, Candidate(d.rotation, d.position, "designed"))

@@ -83,4 +83,5 @@ def test_walkthrough_runs_verbatim(tmp_path):
         assert abs(a["confidence"] - b["confidence"]) < 1e-9, name
     # The base stays where its fixture holds it; every other part was moved onto its targets.
     assert np.allclose(cli["parts"][assembly["base"]]["pose"]["position"], [0.0, 0.0, 0.0], atol=1e-12)
-    assert sum(p["status"] == "corrected" for p in cli["parts"].values()) >= len(names) - 2
+    # As the page says: every part comes out corrected on this draw.
+    assert all(p["status"] == "corrected" for p in cli["parts"].values()), cli["parts"]
