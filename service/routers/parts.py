@@ -11,34 +11,14 @@ from fastapi.concurrency import run_in_threadpool
 from cadloc.cad.errors import CadError
 
 from ..deps import After, KernelDep, Limit, StoreDep, edge
-from ..schemas.common import ID_PATTERN, Name, errors
+from ..schemas.common import ID_PATTERN, Name, errors, step_files_body
 from ..schemas.parts import Part, PartList, Upload
 from ..uploads import FIELD, discard, receive_files
 
 router = APIRouter(prefix="/v1/parts", tags=["parts"], dependencies=[Depends(edge)])
 PartId = Annotated[str, Path(pattern=ID_PATTERN, description="`<sha256[:16]>:<instance path>` (URL-safe)")]
 
-MULTIPART = {
-    "requestBody": {
-        "required": True,
-        "content": {
-            "multipart/form-data": {
-                "schema": {
-                    "type": "object",
-                    "title": "StepFiles",
-                    "required": [FIELD],
-                    "properties": {
-                        FIELD: {
-                            "type": "array",
-                            "items": {"type": "string", "format": "binary"},
-                            "description": "one or more STEP files (AP203/AP214/AP242)",
-                        }
-                    },
-                }
-            }
-        },
-    }
-}
+MULTIPART = step_files_body("StepFiles", "one or more STEP files (AP203/AP214/AP242)", field=FIELD)
 
 
 @router.post(

@@ -8,33 +8,13 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Discriminator, Field, Tag, field_validator
 
-from .common import Finite, Id, Matrix6, Name, Pose, Request, Response, Time, Vec3, one_or_many
+from .common import Finite, Id, Matrix6, Name, Pose, Request, Response, Time, Vec3, one_or_many, step_files_body
 
 Instance = Name
 
-FROM_STEP_BODY: dict[str, Any] = {
-    "requestBody": {
-        "required": True,
-        "content": {
-            "multipart/form-data": {
-                "schema": {
-                    "type": "object",
-                    "title": "AssemblyStepFile",
-                    "required": ["files"],
-                    "properties": {
-                        "files": {
-                            "type": "array",
-                            "items": {"type": "string", "format": "binary"},
-                            "minItems": 1,
-                            "maxItems": 1,
-                            "description": "one assembly STEP file (AP203/AP214/AP242) with two or more parts",
-                        }
-                    },
-                }
-            }
-        },
-    }
-}
+FROM_STEP_BODY = step_files_body(
+    "AssemblyStepFile", "one assembly STEP file (AP203/AP214/AP242) with two or more parts", max_items=1
+)
 """The request body of POST /v1/assemblies/from-step (streamed by `service.uploads`, not by a model)."""
 GRAVITY_NORM = (0.1, 100.0)  # a direction, or m/s^2
 

@@ -108,3 +108,14 @@ def one_or_many(v: Any) -> str:
 def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
     """The `responses` of a route: each status it can answer with, documented as an Error."""
     return {c: {"model": Error, "description": STATUS_TEXT[c]} for c in codes}
+
+
+def step_files_body(title: str, description: str, field: str = "files", max_items: int | None = None) -> dict[str, Any]:
+    """The OpenAPI request body of a multipart upload of STEP files in `field` (the routes stream it
+    through `service.uploads`, not through a model, so it is declared here as `openapi_extra`)."""
+    files: dict[str, Any] = {"type": "array", "items": {"type": "string", "format": "binary"}, "minItems": 1}
+    if max_items is not None:
+        files["maxItems"] = max_items
+    files["description"] = description
+    schema = {"type": "object", "title": title, "required": [field], "properties": {field: files}}
+    return {"requestBody": {"required": True, "content": {"multipart/form-data": {"schema": schema}}}}
