@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .compile import ANCHOR_FRAME, Configuration, PartTable
-from .feasibility import BroadPhase, Collisions, seated, supported
+from .feasibility import BroadPhase, Collisions, path_blocked, seated, supported
 from .frames import spin
 from .hypotheses import Hypothesis, round_about
 from .mates import Mate, Placed, axis_mates, free_dofs, plane_mates
@@ -87,7 +87,7 @@ def check_planned(
             v = table.memo.get(("target", i, k)) if config.exact[k] else None
             if v is not None:
                 known[name] = v
-    if not h.mates and (set(onto) - set(known)):
+    if not h.mates:  # the collision test needs them for the targets not known, the path test always
         h.mates = table_mates(table, i, where, onto, config.perms)
     turns = dict([h.turn]) if h.turn else {}
     remember: dict[str, tuple[object, ...]] = {
@@ -114,7 +114,45 @@ def check(
     `structure`: the plane contact and the support are already known to hold; `known`: verdicts on
     targets already known; `remember`: where to keep the verdicts on some targets (memo, keys);
     `verdict_only`: only h.feasible will be read (h.why is reported for the first hypothesis tested
-    alone), so the cheap test that decides most of them, penetrating a target, goes first."""
+    alone), so the cheap test that decides most of them, penetrating a target, goes first. A hypothesis
+    feasible at its pose must also have a way along its fit's axis onto it (`feasibility.path_blocked`)."""
+    _check_pose(run, h, geom, inst, onto, turns, options, known, remember, structure, verdict_only)
+    if h.feasible:
+        why = path(run, h, geom, inst, onto, turns, options.penetration)
+        if why:
+            h.feasible, h.why = False, why
+
+
+def path(
+    run: Run, h: Hypothesis, geom: PartGeometry, inst: str, onto: list[str], turns: dict[str, float], penetration: float
+) -> str:
+    """Why the part could not be slid along its fit's axis onto h's pose among the parts placed (the
+    targets and the others, turned as the collision test sees them), or "" if it could."""
+    scene, plan = run.scene, run.plan
+    exclude = set(onto)
+    placed = scene.view([n for n in scene.placed if n not in exclude and n != inst], turns)
+    part = Placed(inst, geom, h.rotation, floats(h.position))
+
+    def penetrates(a: Placed, b: Placed) -> bool:
+        return COLLISIONS.penetrates(a, plan.shape(a.name), b, plan.shape(b.name), penetration)
+
+    return path_blocked(part, h.mates, scene.view(onto, turns), placed, penetrates, h.spin_line)
+
+
+def _check_pose(
+    run: Run,
+    h: Hypothesis,
+    geom: PartGeometry,
+    inst: str,
+    onto: list[str],
+    turns: dict[str, float],
+    options: CorrectionOptions,
+    known: dict[str, bool] | None,
+    remember: tuple[dict[tuple[object, ...], bool], dict[str, tuple[object, ...]]] | None,
+    structure: bool,
+    verdict_only: bool,
+) -> None:
+    """`check` at the hypothesis's pose (and its spin pushed off a collision), without the path."""
     scene = run.scene
     targets = scene.view(onto, turns)
     if verdict_only and not structure:

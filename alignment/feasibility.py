@@ -14,15 +14,16 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from .frames import spin
 from .mates import Mate, Placed
 from .parts import PartGeometry
-from .types import FloatArray, IntArray, floats
+from .types import FloatArray, IntArray, Line, floats
 
 SUPPORT_COS = float(np.cos(np.deg2rad(60.0)))
 INTERIOR_DEPTH = 1e-3  # m: interior samples lie at least this deep inside their part
@@ -577,3 +578,163 @@ def ordered(names: Iterable[str], first: str) -> list[str]:
     """`names` with `first` moved to the front (the part hit last is the likeliest to be hit again)."""
     ns = list(names)
     return sorted(ns, key=lambda n: n != first)
+
+
+# ------------------------------------------------------------------------------------ insertion path
+
+
+PATH_STEP_FRACTION = 0.5  # the sweep's step: at most this fraction of the part's length along the axis
+PATH_MIN_STEP = 1e-4  # m: the step of a part (almost) flat across its axis
+PATH_SPINS = 12  # a part free to spin about its axis is slid at this many spins a turn (30 degrees apart)
+PATH_BOX_TOL = 1e-9  # m: boxes closer than this along a separating axis still count as overlapping
+
+_PATH_VERTICES: dict[str, FloatArray] = {}
+
+
+def _vertices(geom: PartGeometry) -> FloatArray:
+    """The part's mesh vertices (part frame), or its plane points when it has no mesh."""
+    v = _PATH_VERTICES.get(geom.id)
+    if v is None:
+        mesh = geom.features.mesh
+        v = floats(mesh.vertices) if mesh is not None else floats(geom.points).reshape(-1, 3)
+        _PATH_VERTICES[geom.id] = v
+    return v
+
+
+def _world_box(p: Placed) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The part's oriented bounding box in the world: centre (3,), axes (3, 3) as columns, half sizes (3,)."""
+    v = _vertices(p.geom)
+    if not len(v):
+        return p.position, p.matrix, np.zeros(3)
+    lo, hi = v.min(0), v.max(0)
+    return p.to_world(0.5 * (lo + hi)), p.matrix, floats(0.5 * (hi - lo))
+
+
+def _axis_role(geom: PartGeometry, feature: str) -> str | None:
+    """The role ("peg" or "hole") of the part's axis feature with this id."""
+    return next((f.role for f in geom.axes if f.id == feature), None)
+
+
+def insertion_axes(
+    part: Placed, mates: list[Mate], targets: Iterable[Placed]
+) -> list[tuple[FloatArray, frozenset[str]]]:
+    """The directions (world, unit) the part can be slid along onto its hypothesised pose, each with the
+    targets that guide it there: a fit of a hole of the part over a peg of a target, or of a peg of the
+    part in a hole of a target. Parallel fits share one direction (a plate over several pegs slides along
+    all of them). Two holes lined up guide nothing: the part does not slide along them."""
+    by_name = {t.name: t for t in targets}
+    groups: list[tuple[FloatArray, set[str]]] = []
+    for m in mates:
+        t = by_name.get(m.target)
+        if m.line is None or t is None:
+            continue
+        role, target_role = _axis_role(part.geom, m.feature), _axis_role(t.geom, m.target_feature)
+        if role is None or target_role is None or role == target_role:
+            continue
+        u = floats(m.line[1]) / float(np.linalg.norm(m.line[1]))
+        for d, names in groups:
+            if abs(float(d @ u)) > _PARALLEL_COS:
+                names.add(m.target)
+                break
+        else:
+            groups.append((u, {m.target}))
+    return [(d, frozenset(n)) for d, n in groups]
+
+
+_PARALLEL_COS = float(np.cos(1e-4))  # the mates' parallel tolerance (mates.ANGLE_TOL)
+
+
+def _box_overlap(part: Placed, u: FloatArray, blocker: Placed) -> tuple[float, float] | None:
+    """The interval of t (m) over which the part's bounding box, moved by t u, overlaps the blocker's
+    (the separating axis test, solved for the translation); None if never."""
+    ca, a, ha = _world_box(part)
+    cb, b, hb = _world_box(blocker)
+    cross = np.cross(a.T[:, None, :], b.T[None, :, :]).reshape(9, 3)
+    axes = np.vstack([a.T, b.T, cross[np.linalg.norm(cross, axis=1) > 1e-9]])
+    reach = np.abs(axes @ a) @ ha + np.abs(axes @ b) @ hb + PATH_BOX_TOL
+    d0 = axes @ (cb - ca)
+    s = axes @ u
+    lo, hi = -np.inf, np.inf
+    moving = np.abs(s) > 1e-12
+    if (np.abs(d0[~moving]) > reach[~moving]).any():
+        return None
+    if moving.any():
+        t1 = (d0[moving] - reach[moving]) / s[moving]
+        t2 = (d0[moving] + reach[moving]) / s[moving]
+        lo, hi = float(np.minimum(t1, t2).max()), float(np.maximum(t1, t2).min())
+    return (lo, hi) if lo <= hi else None
+
+
+def path_step(part: Placed, u: FloatArray) -> float:
+    """The sweep's step (m): PATH_STEP_FRACTION of the part's length along the world direction u."""
+    v = _vertices(part.geom)
+    if not len(v):
+        return PATH_MIN_STEP
+    along = v @ (part.matrix.T @ u)
+    return max(PATH_STEP_FRACTION * float(along.max() - along.min()), PATH_MIN_STEP)
+
+
+def path_blocker(
+    part: Placed, u: FloatArray, blockers: list[Placed], penetrates: Callable[[Placed, Placed], bool]
+) -> str | None:
+    """The first of `blockers` the part meets when slid from its pose along u (world, unit) out to beyond
+    them all, or None if the way is clear. The part is tested at steps of `path_step`, only where its
+    bounding box overlaps a blocker's; nearest steps first, blockers in their given order at each step."""
+    step = path_step(part, u)
+    events: list[tuple[int, int]] = []
+    for j, b in enumerate(blockers):
+        span = _box_overlap(part, u, b)
+        if span is None or span[1] < step:
+            continue
+        k0 = max(1, math.ceil(span[0] / step))
+        k1 = math.floor(span[1] / step)
+        events.extend((k, j) for k in range(k0, k1 + 1))
+    for k, j in sorted(events):
+        moved = Placed(part.name, part.geom, part.rotation, floats(part.position + k * step * u))
+        if penetrates(moved, blockers[j]):
+            return blockers[j].name
+    return None
+
+
+def path_blocked(
+    part: Placed,
+    mates: list[Mate],
+    targets: list[Placed],
+    placed: list[Placed],
+    penetrates: Callable[[Placed, Placed], bool],
+    spin_line: Line | None = None,
+) -> str:
+    """Why the part could not be slid onto its hypothesised pose, or "" if it could.
+
+    A part fitted coaxially (a hole over a peg, a peg in a hole) must be slid there along the fit's axis,
+    one way or the other, from far away, without penetrating anything placed before it other than the
+    parts guiding it along that axis: its other `targets` and the `placed` parts (world poses, in this
+    order). A nut against the inner face of a bracket's wall is rejected: from the rod's near end its way
+    crosses that wall, from the far end the other bracket's. A part whose spin about that axis is free
+    (`spin_line`, world) may be slid at any spin: it is tried at PATH_SPINS spins a turn, its own first
+    (a pendulum slid onto its shaft with its arm clear of the separator, then turned)."""
+    axes = insertion_axes(part, mates, targets)
+    if not axes:
+        return ""
+    first: list[str] = []
+    for u, guides in axes:
+        blockers = [o for o in (*targets, *placed) if o.name not in guides and o.name != part.name]
+        poses = [part]
+        if spin_line is not None and abs(float(floats(spin_line[1]) @ u)) > _PARALLEL_COS:
+            angles = 2 * np.pi * np.arange(1, PATH_SPINS) / PATH_SPINS
+            rs, ps = spin(part.rotation, part.position, floats(spin_line[0]), floats(spin_line[1]), angles)
+            poses += [Placed(part.name, part.geom, rs[k], floats(ps[k])) for k in range(len(angles))]
+        hits = []
+        for sense in (1.0, -1.0):
+            hit = None
+            for p in poses:
+                found = path_blocker(p, sense * u, blockers, penetrates)
+                if found is None:
+                    return ""
+                hit = hit or found
+            assert hit is not None
+            hits.append(hit)
+        first = first or hits
+    a, b = first
+    way = f"'{a}' both ways" if a == b else f"'{a}' one way and '{b}' the other"
+    return f"it could not be slid onto its axis: the way along it is blocked by {way}"

@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from cadloc.cad.model import PartFeatures, Pose
 
 from .errors import UnknownPart
-from .feasibility import Collider, seated, supported
+from .feasibility import Collider, path_blocked, seated, supported
 from .frames import compose, spin
 from .graph import placement_order
 from .hypotheses import (
@@ -198,8 +198,29 @@ def _check(
     options: CorrectionOptions,
     cache: ReferenceCache,
 ) -> None:
-    """Set h.feasible (and h.why): supported, and no penetration. A free spin that collides at its
-    observed value is turned to the nearest angle that clears (the part keeps touching, not sinking)."""
+    """Set h.feasible (and h.why): supported, no penetration, and a way along its fit's axis onto its
+    pose (`feasibility.path_blocked`). A free spin that collides at its observed value is turned to the
+    nearest angle that clears (the part keeps touching, not sinking)."""
+    _check_pose(h, geom, inst, targets, others, gravity, options, cache)
+    if h.feasible:
+        part = Placed(inst, geom, h.rotation, floats(h.position))
+        pen = options.penetration
+        why = path_blocked(part, h.mates, targets, others, lambda a, b: cache.collider.depth(a, b) > pen, h.spin_line)
+        if why:
+            h.feasible, h.why = False, why
+
+
+def _check_pose(
+    h: Hypothesis,
+    geom: PartGeometry,
+    inst: str,
+    targets: list[Placed],
+    others: list[Placed],
+    gravity: FloatArray,
+    options: CorrectionOptions,
+    cache: ReferenceCache,
+) -> None:
+    """`_check` at the hypothesis's pose (and its spin pushed off a collision), without the path."""
     if not any(m.line is None for m in h.mates):
         h.mates = plane_mates(Placed(inst, geom, h.rotation, h.position), targets, least=True) + h.mates
     if not seated(h.mates, h.source):

@@ -142,11 +142,6 @@ def test_noisy_observations_are_corrected_onto_the_inferred_sequence(steps, name
             assert pc.pose is not None and pc.status in ("corrected", "low_confidence"), (part, pc.reason)
             true_rel = compose(inverse(truth[t0]), truth[part])
             err = relative_error(pc, c.parts[t0], true_rel, geoms[part], geoms[t0])
-            if name == "rod_brackets" and part.startswith("nut") and pc.status == "low_confidence":
-                # A nut on a plain rod may sit against either face of the bracket wall (16 mm apart), as
-                # far as the static geometry tells: the correction may not choose, but must say so.
-                assert pc.alternative is not None, part
-                continue
             assert err.position < 1e-6 and err.angle < 1e-6, (part, err)
             before = np.linalg.norm(obs[part].pose.position - truth[part].position)
             assert before > 1e-3  # the observation was off: the correction did the work
@@ -177,3 +172,57 @@ def test_equal_radii_do_not_read_as_interpenetration(steps, name, a, b):
     # and a real overlap of the same pair still reads as one: the shank 2 mm off its hole's axis
     off = Placed(a, pa.geom, pa.rotation, pa.position + np.array([0.0, 2e-3, 0.0]))
     assert Collider().depth(off, pb) > CorrectionOptions().penetration
+
+
+def _rod_scene(parts, nut_shift):
+    """The rod_brackets parts before the nuts at their designed poses, and nut_left moved by `nut_shift`
+    (m, world) from its designed pose."""
+    from cadloc.alignment.mates import Placed
+
+    by = {p.name: p for p in parts}
+    placed = {
+        n: Placed(n, PartGeometry(by[n]), by[n].placement.rotation, by[n].placement.position)
+        for n in ("plate", "bracket_left", "bracket_right", "rod")
+    }
+    nut = by["nut_left"]
+    part = Placed("nut_left", PartGeometry(nut), nut.placement.rotation, nut.placement.position + np.asarray(nut_shift))
+    return part, placed
+
+
+@pytest.mark.parametrize("collider", ["reference", "compiled"])
+def test_a_nut_against_the_inner_face_of_the_wall_cannot_be_slid_onto_the_rod(steps, collider):
+    from cadloc.alignment.feasibility import Collider, Collisions, CollisionShape, path_blocked
+    from cadloc.alignment.mates import axis_mates, plane_mates
+    from cadloc.alignment.options import CorrectionOptions
+
+    options = CorrectionOptions()
+    pen = options.penetration
+    ref, fast, shapes = Collider(), Collisions(), {}
+
+    def penetrates(a, b):
+        if collider == "reference":
+            return ref.depth(a, b) > pen
+        for p in (a, b):
+            shapes.setdefault(p.name, CollisionShape(p.geom))
+        return fast.penetrates(a, shapes[a.name], b, shapes[b.name], pen)
+
+    # outer face (designed, x = -64 mm) and inner face (the nut 16 mm further in: the wall is 8 mm, the
+    # nut 8 mm): both touch the wall and fit over the rod, both clear of everything at their pose
+    results = {}
+    for face, shift in (("outer", 0.0), ("inner", 2 * ab.WALL_T * 1e-3)):
+        part, placed = _rod_scene(steps["rod_brackets"], [shift, 0.0, 0.0])
+        targets = [placed["rod"], placed["bracket_left"]]
+        others = [placed["plate"], placed["bracket_right"]]
+        mates = plane_mates(part, targets) + axis_mates(part, targets, options.max_clearance)
+        assert any(m.kind == "plane" and m.target == "bracket_left" for m in mates), face
+        assert any(m.line is not None and m.target == "rod" for m in mates), face
+        assert not any(penetrates(part, o) for o in targets + others), face
+        results[face] = path_blocked(part, mates, targets, others, penetrates)
+    assert results["outer"] == ""
+    # slid in from the rod's near end it crosses its own bracket's wall, from the far end the other's
+    ways = re.fullmatch(
+        r"it could not be slid onto its axis: the way along it is blocked by '(\w+)' one way and '(\w+)' the other",
+        results["inner"],
+    )
+    assert ways is not None, results["inner"]
+    assert set(ways.groups()) == {"bracket_left", "bracket_right"}
