@@ -588,26 +588,19 @@ PATH_MIN_STEP = 1e-4  # m: the step of a part (almost) flat across its axis
 PATH_SPINS = 12  # a part free to spin about its axis is slid at this many spins a turn (30 degrees apart)
 PATH_BOX_TOL = 1e-9  # m: boxes closer than this along a separating axis still count as overlapping
 
-_PATH_VERTICES: dict[str, FloatArray] = {}
+_PATH_BOXES: dict[str, tuple[FloatArray, FloatArray]] = {}
 
 
-def _vertices(geom: PartGeometry) -> FloatArray:
-    """The part's mesh vertices (part frame), or its plane points when it has no mesh."""
-    v = _PATH_VERTICES.get(geom.id)
-    if v is None:
+def _local_box(geom: PartGeometry) -> tuple[FloatArray, FloatArray]:
+    """The part's bounding box in its own frame: centre (3,) and half sizes (3,), from its mesh vertices
+    (or its plane points when it has no mesh)."""
+    box = _PATH_BOXES.get(geom.id)
+    if box is None:
         mesh = geom.features.mesh
         v = floats(mesh.vertices) if mesh is not None else floats(geom.points).reshape(-1, 3)
-        _PATH_VERTICES[geom.id] = v
-    return v
-
-
-def _world_box(p: Placed) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The part's oriented bounding box in the world: centre (3,), axes (3, 3) as columns, half sizes (3,)."""
-    v = _vertices(p.geom)
-    if not len(v):
-        return p.position, p.matrix, np.zeros(3)
-    lo, hi = v.min(0), v.max(0)
-    return p.to_world(0.5 * (lo + hi)), p.matrix, floats(0.5 * (hi - lo))
+        lo, hi = (v.min(0), v.max(0)) if len(v) else (np.zeros(3), np.zeros(3))
+        box = _PATH_BOXES[geom.id] = (floats(0.5 * (lo + hi)), floats(0.5 * (hi - lo)))
+    return box
 
 
 def _axis_role(geom: PartGeometry, feature: str) -> str | None:
@@ -644,50 +637,76 @@ def insertion_axes(
 _PARALLEL_COS = float(np.cos(1e-4))  # the mates' parallel tolerance (mates.ANGLE_TOL)
 
 
-def _box_overlap(part: Placed, u: FloatArray, blocker: Placed) -> tuple[float, float] | None:
-    """The interval of t (m) over which the part's bounding box, moved by t u, overlaps the blocker's
-    (the separating axis test, solved for the translation); None if never."""
-    ca, a, ha = _world_box(part)
-    cb, b, hb = _world_box(blocker)
-    cross = np.cross(a.T[:, None, :], b.T[None, :, :]).reshape(9, 3)
-    axes = np.vstack([a.T, b.T, cross[np.linalg.norm(cross, axis=1) > 1e-9]])
-    reach = np.abs(axes @ a) @ ha + np.abs(axes @ b) @ hb + PATH_BOX_TOL
-    d0 = axes @ (cb - ca)
-    s = axes @ u
-    lo, hi = -np.inf, np.inf
-    moving = np.abs(s) > 1e-12
-    if (np.abs(d0[~moving]) > reach[~moving]).any():
-        return None
-    if moving.any():
-        t1 = (d0[moving] - reach[moving]) / s[moving]
-        t2 = (d0[moving] + reach[moving]) / s[moving]
-        lo, hi = float(np.minimum(t1, t2).max()), float(np.maximum(t1, t2).min())
-    return (lo, hi) if lo <= hi else None
+def _box_overlaps(part: Placed, u: FloatArray, blockers: list[Placed]) -> FloatArray:
+    """(n, 2): for each blocker, the interval of t (m) over which the part's bounding box, moved by t u,
+    overlaps the blocker's (the separating axis test solved for the translation); (inf, -inf) if never.
+    Moving by -t u mirrors the interval."""
+    out = np.tile([np.inf, -np.inf], (len(blockers), 1))
+    # the part's bounding sphere swept along the line first: most parts are nowhere near it
+    c = part.to_world(part.geom.com)
+    d = np.array([o.to_world(o.geom.com) for o in blockers]).reshape(-1, 3) - c
+    off = d - np.outer(d @ u, u)
+    radii = np.array([o.geom.radius for o in blockers]) + part.geom.radius
+    near = np.flatnonzero((off**2).sum(1) <= radii**2)
+    if len(near):
+        out[near] = _box_spans(part, u, [blockers[j] for j in near])
+    return floats(out)
+
+
+def _box_spans(part: Placed, u: FloatArray, blockers: list[Placed]) -> FloatArray:
+    """`_box_overlaps` for blockers that may be reached."""
+    ca, ha = _local_box(part.geom)
+    a = part.matrix
+    boxes = [_local_box(o.geom) for o in blockers]
+    b = np.stack([o.matrix for o in blockers])  # (n, 3, 3)
+    hb = np.stack([h for _, h in boxes])
+    cb = np.stack([o.to_world(c) for o, (c, _) in zip(blockers, boxes, strict=True)])
+    cross = np.cross(a.T[None, :, None, :], np.swapaxes(b, 1, 2)[:, None, :, :]).reshape(len(blockers), 9, 3)
+    axes = np.concatenate([np.broadcast_to(a.T, (len(blockers), 3, 3)), np.swapaxes(b, 1, 2), cross], axis=1)
+    degenerate = np.linalg.norm(axes, axis=2) <= 1e-9  # parallel edges: no separating axis there
+    reach = np.abs(axes @ a) @ ha + np.einsum("naj,nj->na", np.abs(axes @ b), hb) + PATH_BOX_TOL
+    d0 = np.einsum("nak,nk->na", axes, cb - part.to_world(ca))
+    sp = axes @ u
+    moving = (np.abs(sp) > 1e-12) & ~degenerate
+    never = ((np.abs(d0) > reach) & ~moving & ~degenerate).any(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = np.where(moving, (d0 - reach) / sp, -np.inf)
+        t2 = np.where(moving, (d0 + reach) / sp, np.inf)
+    lo = np.where(moving, np.minimum(t1, t2), -np.inf).max(1)
+    hi = np.where(moving, np.maximum(t1, t2), np.inf).min(1)
+    out = np.stack([lo, hi], 1)
+    out[never] = (np.inf, -np.inf)
+    return floats(out)
 
 
 def path_step(part: Placed, u: FloatArray) -> float:
-    """The sweep's step (m): PATH_STEP_FRACTION of the part's length along the world direction u."""
-    v = _vertices(part.geom)
-    if not len(v):
-        return PATH_MIN_STEP
-    along = v @ (part.matrix.T @ u)
-    return max(PATH_STEP_FRACTION * float(along.max() - along.min()), PATH_MIN_STEP)
+    """The sweep's step (m): PATH_STEP_FRACTION of the part's length along the world direction u (of its
+    bounding box, which is the part's own length when the axis is one of its box's)."""
+    _, half = _local_box(part.geom)
+    length = 2 * float(np.abs(part.matrix.T @ u) @ half)
+    return max(PATH_STEP_FRACTION * length, PATH_MIN_STEP)
 
 
 def path_blocker(
-    part: Placed, u: FloatArray, blockers: list[Placed], penetrates: Callable[[Placed, Placed], bool]
+    part: Placed,
+    u: FloatArray,
+    blockers: list[Placed],
+    penetrates: Callable[[Placed, Placed], bool],
+    spans: FloatArray | None = None,
 ) -> str | None:
     """The first of `blockers` the part meets when slid from its pose along u (world, unit) out to beyond
     them all, or None if the way is clear. The part is tested at steps of `path_step`, only where its
-    bounding box overlaps a blocker's; nearest steps first, blockers in their given order at each step."""
+    bounding box overlaps a blocker's (`spans`, from `_box_overlaps` along u, if known); nearest steps
+    first, blockers in their given order at each step."""
     step = path_step(part, u)
+    if spans is None:
+        spans = _box_overlaps(part, u, blockers)
     events: list[tuple[int, int]] = []
-    for j, b in enumerate(blockers):
-        span = _box_overlap(part, u, b)
-        if span is None or span[1] < step:
+    for j, (lo, hi) in enumerate(spans.tolist()):
+        if hi < step or lo > hi:
             continue
-        k0 = max(1, math.ceil(span[0] / step))
-        k1 = math.floor(span[1] / step)
+        k0 = max(1, math.ceil(lo / step))
+        k1 = math.floor(hi / step)
         events.extend((k, j) for k in range(k0, k1 + 1))
     for k, j in sorted(events):
         moved = Placed(part.name, part.geom, part.rotation, floats(part.position + k * step * u))
@@ -724,11 +743,16 @@ def path_blocked(
             angles = 2 * np.pi * np.arange(1, PATH_SPINS) / PATH_SPINS
             rs, ps = spin(part.rotation, part.position, floats(spin_line[0]), floats(spin_line[1]), angles)
             poses += [Placed(part.name, part.geom, rs[k], floats(ps[k])) for k in range(len(angles))]
+        spans: dict[int, FloatArray] = {}  # the box overlaps along +u of each pose, both ways use them
         hits = []
         for sense in (1.0, -1.0):
             hit = None
-            for p in poses:
-                found = path_blocker(p, sense * u, blockers, penetrates)
+            for k, p in enumerate(poses):
+                span = spans.get(k)
+                if span is None:
+                    span = spans[k] = _box_overlaps(p, u, blockers)
+                along = span if sense > 0 else -span[:, ::-1]
+                found = path_blocker(p, sense * u, blockers, penetrates, along)
                 if found is None:
                     return ""
                 hit = hit or found
