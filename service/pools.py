@@ -10,6 +10,7 @@ import asyncio
 import logging
 import multiprocessing
 import threading
+import time
 from collections.abc import Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -133,7 +134,20 @@ class CorrectionPool(Admission):
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
 
-    def shutdown(self) -> None:
-        if self._executor is not None:
-            self._executor.shutdown(wait=False, cancel_futures=True)
-            self._executor = None
+    def shutdown(self, grace: float = 5.0) -> None:
+        """Stop the workers, so that none outlives the server: waiting corrections are cancelled, running
+        ones get `grace` seconds, then their processes are terminated."""
+        with self._create_lock:
+            executor, self._executor = self._executor, None
+        if executor is None:
+            return
+        # ProcessPoolExecutor does not expose its processes; without joining them here a server stopped by
+        # SIGTERM exits before the executor's manager thread has told them to stop, and they stay behind.
+        procs = list((getattr(executor, "_processes", None) or {}).values())
+        executor.shutdown(wait=False, cancel_futures=True)
+        deadline = time.monotonic() + grace
+        for proc in procs:
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(1.0)

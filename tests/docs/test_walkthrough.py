@@ -46,24 +46,23 @@ def test_walkthrough_runs_verbatim(tmp_path):
         os.environ, PORT=str(_free_port()), PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"
     )
     env.pop("CADLOC_DATABASE_URL", None)
-    proc = subprocess.Popen(
-        ["bash", "-c", script],
-        cwd=tmp_path,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-    try:
-        out, err = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-        try:  # the server the page started in the background, if the page failed before `kill %1`
-            os.killpg(proc.pid, signal.SIGTERM)
-        except ProcessLookupError:
-            pass
+    # Output to files, not pipes: the server the page starts in the background has children (its pools)
+    # that would hold a pipe open after the page's `kill %1`, and a read to EOF would wait for them.
+    out_path, err_path = tmp_path / "stdout.txt", tmp_path / "stderr.txt"
+    with open(out_path, "w") as out_f, open(err_path, "w") as err_f:
+        proc = subprocess.Popen(
+            ["bash", "-c", script], cwd=tmp_path, env=env, stdout=out_f, stderr=err_f, start_new_session=True
+        )
+        try:
+            proc.wait(timeout=600)
+        except subprocess.TimeoutExpired:
+            pytest.fail("the walkthrough did not finish in 600 s: " + err_path.read_text()[-3000:])
+        finally:
+            try:  # whatever the page left running (the server, if it failed before `kill %1`; its pools)
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    out, err = out_path.read_text(), err_path.read_text()
     assert proc.returncode == 0, err[-3000:]
 
     assembly = json.loads((tmp_path / "assembly.json").read_text())

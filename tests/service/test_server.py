@@ -8,6 +8,33 @@ import subprocess
 import sys
 import time
 import urllib.request
+from pathlib import Path
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every process below `pid` (from /proc: the forkserver and the correction workers, say)."""
+    parents: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    out, todo = set(), [pid]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            if child not in out:
+                out.add(child)
+                todo.append(child)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
 
 
 def _free_port() -> int:
@@ -39,9 +66,25 @@ def test_cadloc_serve_answers_over_http(tmp_path):
         assert (tmp_path / "cadloc.sqlite3").exists()
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/v1/assemblies?name=cranfield", timeout=5) as r:
             aid = json.load(r)["items"][0]["id"]
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/v1/assemblies/{aid}", timeout=5) as r:
+            base = json.load(r)["base"]
+        # a correction starts the correction pool's worker processes
+        body = json.dumps({"poses": {base: {"position": [0, 0, 0], "orientation": [0, 0, 0, 1]}}}).encode()
+        req = urllib.request.Request(
+            f"http://127.0.0.1:{port}/v1/assemblies/{aid}/corrections", body, {"Content-Type": "application/json"}
+        )
+        with urllib.request.urlopen(req, timeout=120) as r:
+            assert r.status == 200
+        below = _descendants(proc.pid)
+        assert below, "the correction pool started no process"
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+    # stopped by SIGTERM, the server leaves no process behind (its pools' workers, the forkserver)
+    deadline = time.time() + 15
+    while any(_alive(p) for p in below) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not [p for p in below if _alive(p)], "processes outlived the server"
     # the preloaded assembly's id is printed at start
     assert f"preloaded assembly 'cranfield': id {aid}" in proc.stdout.read().decode()
 
