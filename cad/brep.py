@@ -36,7 +36,6 @@ from OCP.GeomAbs import (
     GeomAbs_Plane,
     GeomAbs_Sphere,
     GeomAbs_SurfaceOfRevolution,
-    GeomAbs_SurfaceType,
     GeomAbs_Torus,
 )
 from OCP.GeomAdaptor import GeomAdaptor_Surface
@@ -87,6 +86,8 @@ _AnalyticSurface: TypeAlias = "gp_Pln | gp_Cylinder | gp_Cone | gp_Torus | gp_Sp
 # Tolerances for recognising analytic surfaces inside B-spline faces (kernel units, mm).
 _ANALYTIC_TOL_MM = 1e-4
 _CIRCLE_STEP = np.pi / 18.0  # boundary sampling of circular edges
+#: curve types by their kernel number (`GeomAbs_CurveType.value`)
+_LINE, _CIRCLE = int(GeomAbs_Line.value), int(GeomAbs_Circle.value)
 
 
 @dataclass
@@ -252,11 +253,8 @@ class _EdgeSampler:
             rec.points = p
         self._arcs = []
 
-    def record(self, edge: TopoDS_Edge) -> EdgeRec:
-        idx = self.map.Add(edge)  # the edge's index, new or not
-        rec = self.records.get(idx)
-        if rec is not None:
-            return rec
+    def record(self, edge: TopoDS_Edge, idx: int) -> EdgeRec:
+        """The record of a new edge, `idx` its index in `map`."""
         if BRep_Tool.Degenerated_s(edge):
             rec = EdgeRec(idx, "degenerate", np.zeros((0, 3)))
             self.records[idx] = rec
@@ -265,8 +263,8 @@ class _EdgeSampler:
             return rec
         curve = BRepAdaptor_Curve(edge)
         t0, t1 = curve.FirstParameter(), curve.LastParameter()
-        ctype = curve.GetType()
-        if ctype == GeomAbs_Line:
+        ctype = int(curve.GetType().value)
+        if ctype == _LINE:
             a, b = curve.Value(t0).Coord(), curve.Value(t1).Coord()
             pts = np.array([a, b]) * MM
             d = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
@@ -274,7 +272,7 @@ class _EdgeSampler:
             rec = EdgeRec(idx, "line", pts, direction=np.array(d) / n if n > 0 else None)
             self.lines[idx] = (a, b)
             self.walkable.add(idx)
-        elif ctype == GeomAbs_Circle:
+        elif ctype == _CIRCLE:
             circ = curve.Circle()
             k = max(2, math.ceil((t1 - t0) / _CIRCLE_STEP) + 1)
             pos = circ.Position()
@@ -601,6 +599,7 @@ def _crossings(
 def _wire_loop(
     wire: TopoDS_Wire,
     face: TopoDS_Face,
+    face_reversed: bool,
     sampler: _EdgeSampler,
     outer: bool,
     uses: list[tuple[int, bool, TopoDS_Edge]],
@@ -611,14 +610,16 @@ def _wire_loop(
     later, for all loops at once (`_EdgeSampler.fill_loops`)."""
     edges: list[int] = []
     travel: list[bool] = []
-    face_reversed = face.Orientation() == TopAbs_REVERSED
+    add, records, record = sampler.map.Add, sampler.records, sampler.record
     exp = BRepTools_WireExplorer(wire, face)
     while exp.More():
         edge = exp.Current()
-        rec = sampler.record(edge)
-        edges.append(rec.index)
-        travel.append(exp.Orientation() == TopAbs_REVERSED)
-        uses.append((rec.index, (edge.Orientation() == TopAbs_REVERSED) != face_reversed, edge))
+        index = add(edge)  # the edge's index, new or not
+        if index not in records:
+            record(edge, index)
+        edges.append(index)
+        travel.append(int(exp.Orientation().value) == _REVERSED)
+        uses.append((index, (int(edge.Orientation().value) == _REVERSED) != face_reversed, edge))
         exp.Next()
     loop = LoopRec(outer, edges, _NO_POINTS)
     sampler.loops.append((loop, travel))
@@ -851,34 +852,6 @@ def _node_rule(kind: SurfaceKind, geometry: Frame | BSplineSurface | SurfaceEval
     return kind
 
 
-def _integration_surface(
-    adaptor: BRepAdaptor_Surface, stype: GeomAbs_SurfaceType
-) -> tuple[SurfaceKind, Frame | BSplineSurface | SurfaceEvaluator, np.ndarray, np.ndarray]:
-    """The face's surface as `cad.integrals` evaluates it (in its own parametrisation), with its knots
-    in u and v (where it is only piecewise smooth)."""
-    none = np.zeros(0)
-    if stype == GeomAbs_Plane:
-        return "plane", _frame(adaptor.Plane().Position()), none, none
-    if stype == GeomAbs_Cylinder:
-        g = adaptor.Cylinder()
-        return "cylinder", _frame(g.Position(), radius=g.Radius()), none, none
-    if stype == GeomAbs_Cone:
-        g = adaptor.Cone()
-        return "cone", _frame(g.Position(), radius=g.RefRadius(), angle=g.SemiAngle()), none, none
-    if stype == GeomAbs_Sphere:
-        g = adaptor.Sphere()
-        return "sphere", _frame(g.Position(), radius=g.Radius()), none, none
-    if stype == GeomAbs_Torus:
-        g = adaptor.Torus()
-        return "torus", _frame(g.Position(), radius=g.MajorRadius(), minor=g.MinorRadius()), none, none
-    if stype == GeomAbs_BSplineSurface:
-        b = adaptor.BSpline()
-        if not (b.IsUPeriodic() or b.IsVPeriodic()):
-            surface = _bspline_surface(b)
-            return "bspline", surface, _inner_knots(surface.tu), _inner_knots(surface.tv)
-    return "kernel", _KernelSurface(adaptor), _intervals(adaptor, True), _intervals(adaptor, False)
-
-
 def _inner_knots(knots: np.ndarray) -> np.ndarray:
     k = np.unique(knots)
     return k[1:-1]
@@ -931,25 +904,66 @@ def _bspline_surface(b: Geom_BSplineSurface) -> BSplineSurface:
 _STRAIGHT_ON = {"plane": ("line",), "cylinder": ("line", "circle"), "cone": ("line", "circle")}
 
 
+#: the surface types by their kernel number (`GeomAbs_SurfaceType.value`): one dispatch per face
+_PLANE, _CYLINDER, _CONE, _SPHERE, _TORUS = (
+    int(t.value) for t in (GeomAbs_Plane, GeomAbs_Cylinder, GeomAbs_Cone, GeomAbs_Sphere, GeomAbs_Torus)
+)
+_BSPLINE_SURFACE = int(GeomAbs_BSplineSurface.value)
+_FREE_FORM_SURFACES = {int(t.value) for t in (GeomAbs_BSplineSurface, GeomAbs_BezierSurface, GeomAbs_OffsetSurface)}
+_REVOLUTION_SURFACE = int(GeomAbs_SurfaceOfRevolution.value)
+_REVERSED = int(TopAbs_REVERSED.value)
+
+
 def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[FaceRec, FaceBoundary | None]:
     adaptor = BRepAdaptor_Surface(face, False)
-    stype = adaptor.GetType()
-    reversed_face = face.Orientation() == TopAbs_REVERSED
-    if stype == GeomAbs_Plane:
-        # S_u x S_v is the frame's z for a right-handed frame, -z for a left-handed one
+    stype = int(adaptor.GetType().value)
+    reversed_face = int(face.Orientation().value) == _REVERSED
+    # The surface, read once: its frame for the integrals (`cad.integrals`) and what the record
+    # keeps of it (axis, radii).
+    none = np.zeros(0)
+    breaks_u = breaks_v = none
+    geometry: Frame | BSplineSurface | SurfaceEvaluator
+    analytic: tuple[FaceKind, _AnalyticSurface] | None = None
+    if stype == _PLANE:
         position = adaptor.Plane().Position()
-        sample = _pnt(position.Location()) * MM
-        z = _dir(position.Direction())
-        normal = z if position.Direct() != reversed_face else -z
-    else:  # the normal at the middle of the face's parameter box
+        kind: SurfaceKind = "plane"
+        geometry = frame = _frame(position)
+        # S_u x S_v is the frame's z for a right-handed frame, -z for a left-handed one
+        sample = frame.loc * MM
+        normal = frame.z if position.Direct() != reversed_face else -frame.z
+    else:
+        if stype == _CYLINDER:
+            g = adaptor.Cylinder()
+            kind, geometry = "cylinder", _frame(g.Position(), radius=g.Radius())
+        elif stype == _CONE:
+            g = adaptor.Cone()
+            kind, geometry = "cone", _frame(g.Position(), radius=g.RefRadius(), angle=g.SemiAngle())
+        elif stype == _SPHERE:
+            g = adaptor.Sphere()
+            kind, geometry = "sphere", _frame(g.Position(), radius=g.Radius())
+        elif stype == _TORUS:
+            g = adaptor.Torus()
+            kind, geometry = "torus", _frame(g.Position(), radius=g.MajorRadius(), minor=g.MinorRadius())
+        else:
+            kind, geometry = "kernel", _KernelSurface(adaptor)
+            if stype == _BSPLINE_SURFACE:
+                b = adaptor.BSpline()
+                if not (b.IsUPeriodic() or b.IsVPeriodic()):
+                    geometry = _bspline_surface(b)
+                    kind = "bspline"
+                    breaks_u, breaks_v = _inner_knots(geometry.tu), _inner_knots(geometry.tv)
+            if kind == "kernel":
+                breaks_u, breaks_v = _intervals(adaptor, True), _intervals(adaptor, False)
+            if stype in _FREE_FORM_SURFACES:
+                analytic = _as_analytic(BRep_Tool.Surface_s(face))
+        # the normal at the middle of the face's parameter box
         u0, u1, v0, v1 = BRepTools.UVBounds_s(face)
         props = BRepLProp_SLProps(adaptor, 0.5 * (u0 + u1), 0.5 * (v0 + v1), 1, 1e-9)
         sample = _pnt(props.Value()) * MM
         normal = _dir(props.Normal()) if props.IsNormalDefined() else np.zeros(3)
         if reversed_face:
             normal = -normal
-    surface = _integration_surface(adaptor, stype)
-    uv = _UVBoundary(_node_rule(surface[0], surface[1]), surface[2], surface[3]) if surface is not None else None
+    uv = _UVBoundary(_node_rule(kind, geometry), breaks_u, breaks_v)
     outer_wire = BRepTools.OuterWire_s(face)
     loops: list[LoopRec] = []
     uses: list[list[tuple[int, bool, TopoDS_Edge]]] = []
@@ -957,70 +971,77 @@ def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[
     while exp.More():
         wire = TopoDS.Wire_s(exp.Current())
         uses.append([])
-        loops.append(_wire_loop(wire, face, sampler, wire.IsSame(outer_wire), uses[-1]))
+        loops.append(_wire_loop(wire, face, reversed_face, sampler, wire.IsSame(outer_wire), uses[-1]))
         exp.Next()
-    if uv is not None and surface is not None and not _walk_boundary(uv, surface[0], surface[1], uses, sampler):
+    if not _walk_boundary(uv, kind, geometry, uses, sampler):
         # The pcurves, as the forward face sees them: an edge's own orientation, turned once more
         # when the face is reversed.
         forward = TopoDS.Face_s(face.Oriented(TopAbs_FORWARD))
         for loop in uses:
             for edge_index, backwards, edge in loop:
                 on_forward = TopoDS.Edge_s(edge.Reversed()) if reversed_face else edge
-                analytic = edge_index in sampler.lines or edge_index in sampler.circles
-                straight = analytic and sampler.records[edge_index].kind in uv.straight_kinds
+                is_analytic = edge_index in sampler.lines or edge_index in sampler.circles
+                straight = is_analytic and sampler.records[edge_index].kind in uv.straight_kinds
                 uv.add(on_forward, forward, backwards, straight)
-    loops.sort(key=lambda lp: not lp.outer)
+    if len(loops) > 1:
+        loops.sort(key=lambda lp: not lp.outer)
+    records = sampler.records
     for lp in loops:
         for e in lp.edges:
-            faces = sampler.records[e].faces
+            faces = records[e].faces
             if not faces or faces[-1] != index:
                 faces.append(index)
-    boundary = None
-    if surface is not None and uv is not None:
-        kind, geometry, breaks_u, breaks_v = surface
-        angular = kind in ("cylinder", "cone", "sphere", "torus"), kind in ("sphere", "torus")
-        inner_v = len(breaks_v) < len(breaks_u)  # the inner rule restarts at each knot: the fewer, the cheaper
-        u, v, du, dv = uv.arrays(*angular, inner_v and kind != "plane")
-        boundary = FaceBoundary(
-            kind,
-            geometry,
-            -1.0 if reversed_face else 1.0,
-            u,
-            v,
-            du,
-            dv,
-            "v" if inner_v else "u",
-            breaks_v if inner_v else breaks_u,
-        )
+    angular = kind in ("cylinder", "cone", "sphere", "torus"), kind in ("sphere", "torus")
+    inner_v = len(breaks_v) < len(breaks_u)  # the inner rule restarts at each knot: the fewer, the cheaper
+    u, v, du, dv = uv.arrays(*angular, inner_v and kind != "plane")
+    boundary = FaceBoundary(
+        kind,
+        geometry,
+        -1.0 if reversed_face else 1.0,
+        u,
+        v,
+        du,
+        dv,
+        "v" if inner_v else "u",
+        breaks_v if inner_v else breaks_u,
+    )
 
     rec = FaceRec(index, "other", 0.0, np.zeros(3), sample, normal, loops)
-    geom: tuple[FaceKind, _AnalyticSurface] | None = None
-    if stype == GeomAbs_Plane:
-        geom = ("plane", adaptor.Plane())
-    elif stype == GeomAbs_Cylinder:
-        geom = ("cylinder", adaptor.Cylinder())
-    elif stype == GeomAbs_Cone:
-        geom = ("cone", adaptor.Cone())
-    elif stype == GeomAbs_Torus:
-        geom = ("torus", adaptor.Torus())
-    elif stype == GeomAbs_Sphere:
-        geom = ("sphere", adaptor.Sphere())
-    elif stype in (GeomAbs_BSplineSurface, GeomAbs_BezierSurface, GeomAbs_OffsetSurface):
-        geom = _as_analytic(BRep_Tool.Surface_s(face))
-    elif stype == GeomAbs_SurfaceOfRevolution:
+    if kind == "plane":
+        # The plane's outward normal: the sign of the sampled face normal (it accounts for the
+        # face's orientation and a left-handed plane frame alike); here the sampled normal is the
+        # frame's z or its opposite already.
+        rec.kind = "plane"
+        rec.axis_point = sample
+        return rec, boundary
+    if isinstance(geometry, Frame):  # cylinder, cone, sphere, torus: the record takes the frame's axis
+        rec.kind = kind  # type: ignore[assignment]
+        rec.axis_point = geometry.loc * MM
+        rec.radius = geometry.radius * MM
+        if kind == "sphere":
+            return rec, boundary
+        rec.axis_dir = geometry.z.copy()
+        if kind == "cone":
+            rec.half_angle = abs(geometry.angle)
+            rec.apex = _pnt(adaptor.Cone().Apex()) * MM
+        if kind != "torus":
+            radial = sample - rec.axis_point
+            radial -= (radial @ rec.axis_dir) * rec.axis_dir
+            rec.concave = bool(normal @ radial < 0)
+        return rec, boundary
+    if stype == _REVOLUTION_SURFACE:
         ax = adaptor.AxeOfRevolution()
         rec.kind = "revolution"
         rec.axis_point = _pnt(ax.Location()) * MM
         rec.axis_dir = _dir(ax.Direction())
         return rec, boundary
-    if geom is None:
+    if analytic is None:
         return rec, boundary
-    rec.kind, g = geom
+    rec.kind, g = analytic
     face_kind = rec.kind
     if face_kind == "plane":
         n = _dir(g.Axis().Direction())
-        # The plane's outward normal: the sign of the sampled face normal (it accounts for the
-        # face's orientation and a left-handed plane frame alike).
+        # The plane's outward normal: the sign of the sampled face normal.
         if normal @ n < 0:
             n = -n
         rec.normal = n

@@ -386,13 +386,20 @@ def _bspline(
     dq = np.einsum("kr,ikrd->kid", dn_out, ctrl)
     k, m = s.shape
     first_in, n_in, dn_in = basis(t_in, k_in, s.ravel())
-    idx = (first_in[:, None] + np.arange(k_in + 1)[None, :]).reshape(k, m, -1)
-    rows = np.arange(k)[:, None, None]
     n_in, dn_in = n_in.reshape(k, m, -1), dn_in.reshape(k, m, -1)
-    qi, dqi = q[rows, idx], dq[rows, idx]
-    h = np.einsum("kmr,kmrd->kmd", n_in, qi)
-    h_in = np.einsum("kmr,kmrd->kmd", dn_in, qi)
-    h_out = np.einsum("kmr,kmrd->kmd", n_in, dqi)
+    if len(q[0]) == k_in + 1:
+        # one polynomial piece along the inner parameter (a Bezier patch that way): every point
+        # takes the same poles, and the gather of a (k, m, p + 1, 4) table is not needed
+        h = np.einsum("kmr,krd->kmd", n_in, q)
+        h_in = np.einsum("kmr,krd->kmd", dn_in, q)
+        h_out = np.einsum("kmr,krd->kmd", n_in, dq)
+    else:
+        idx = (first_in[:, None] + np.arange(k_in + 1)[None, :]).reshape(k, m, -1)
+        rows = np.arange(k)[:, None, None]
+        qi, dqi = q[rows, idx], dq[rows, idx]
+        h = np.einsum("kmr,kmrd->kmd", n_in, qi)
+        h_in = np.einsum("kmr,kmrd->kmd", dn_in, qi)
+        h_out = np.einsum("kmr,kmrd->kmd", n_in, dqi)
     w = h[..., 3:]
     x = h[..., :3] / w
     d_in = (h_in[..., :3] - x * h_in[..., 3:]) / w

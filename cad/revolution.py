@@ -52,38 +52,62 @@ class Segment:
 
 def revolution_segments(rec: BrepRecords, tol: float) -> list[Segment]:
     """Merge the cylinder and cone faces of `rec` into segments (coaxial, same radius or cone, same
-    concavity, overlapping along the axis). `tol` is the length tolerance in metres."""
+    concavity, overlapping along the axis). `tol` is the length tolerance in metres.
+
+    The faces' extents along their line and the polar angles of their boundary points are taken in
+    one pass over all the points (each point measured from its line's foot, in its line's basis)."""
     faces = [f for f in rec.faces if f.kind in ("cylinder", "cone") and f.concave is not None]
     if not faces:
         return []
     dirs = np.array([canonical(need(f.axis_dir, "axis")) for f in faces])
     feet = np.array([foot_point(need(f.axis_point, "axis point"), d) for f, d in zip(faces, dirs, strict=True)])
     labels = cluster_lines(feet, dirs, tol)
-    segments: list[Segment] = []
     order = np.argsort(labels, kind="stable")
-    for line, members_of_line in enumerate(np.split(order, np.flatnonzero(np.diff(labels[order])) + 1)):
-        members = members_of_line.tolist()
-        d = dirs[members[0]]
-        p0 = feet[members[0]]
-        u, v = perpendicular_basis(d)
+    lines = np.split(order, np.flatnonzero(np.diff(labels[order])) + 1)
+    # per line: its first face's direction and foot, and a basis normal to it
+    first = np.array([m[0] for m in lines])
+    line_d, line_p = dirs[first], feet[first]
+    bases = [perpendicular_basis(d) for d in line_d]
+    line_u = np.array([b[0] for b in bases])
+    line_v = np.array([b[1] for b in bases])
+    line_of = np.empty(len(faces), dtype=np.int64)
+    for k, m in enumerate(lines):
+        line_of[m] = k
+    counts = np.array([len(f.boundary) for f in faces])
+    kept = np.flatnonzero(counts > 0)
+    angles: dict[int, np.ndarray] = {}
+    extents: dict[int, tuple[float, float, float, float]] = {}
+    if len(kept):
+        pts = np.vstack([faces[i].boundary for i in kept])
+        n_pts = counts[kept]
+        owner = np.repeat(np.arange(len(kept)), n_pts)
+        line = line_of[kept][owner]
+        d = line_d[line]
+        r = pts - line_p[line]
+        t = r[:, 0] * d[:, 0] + r[:, 1] * d[:, 1] + r[:, 2] * d[:, 2]
+        radial = r - t[:, None] * d
+        rad = np.sqrt(np.einsum("ij,ij->i", radial, radial))
+        ang = np.arctan2(np.einsum("ij,ij->i", radial, line_v[line]), np.einsum("ij,ij->i", radial, line_u[line]))
+        starts = np.cumsum(n_pts) - n_pts
+        t_lo, t_hi = np.minimum.reduceat(t, starts), np.maximum.reduceat(t, starts)
+        index = np.arange(len(t))
+        at_lo = np.minimum.reduceat(np.where(t == t_lo[owner], index, len(t)), starts)  # first minimum
+        at_hi = np.minimum.reduceat(np.where(t == t_hi[owner], index, len(t)), starts)
+        for j, i in enumerate(kept.tolist()):
+            angles[i] = ang[starts[j] : starts[j] + n_pts[j]]
+            extents[i] = (float(t_lo[j]), float(t_hi[j]), float(rad[at_lo[j]]), float(rad[at_hi[j]]))
+    segments: list[Segment] = []
+    for k, members_of_line in enumerate(lines):
         items = []
-        for i in members:
-            f = faces[i]
-            pts = f.boundary
-            if len(pts) == 0:
+        for i in members_of_line.tolist():
+            if i not in extents:
                 continue
-            r = pts - p0
-            t = r @ d
-            radial = r - np.outer(t, d)
-            rad = np.linalg.norm(radial, axis=1)
-            ang = np.arctan2(radial @ v, radial @ u)
-            lo, hi = int(np.argmin(t)), int(np.argmax(t))
+            f = faces[i]
+            t0, t1, r_lo, r_hi = extents[i]
             if f.kind == "cylinder":
                 r_lo = r_hi = f.radius
-            else:
-                r_lo, r_hi = float(rad[lo]), float(rad[hi])
-            items.append({"face": f, "t0": float(t.min()), "t1": float(t.max()), "r0": r_lo, "r1": r_hi, "ang": ang})
-        segments.extend(_merge_line(items, p0, d, line, tol))
+            items.append({"face": f, "t0": t0, "t1": t1, "r0": r_lo, "r1": r_hi, "ang": angles[i]})
+        segments.extend(_merge_line(items, line_p[k], line_d[k], k, tol))
     return segments
 
 
