@@ -199,11 +199,13 @@ class _EdgeSampler:
         self.poles: dict[int, Vec3] = {}
         self.walkable: set[int] = set()  # the keys of lines, circles and poles
         self._arcs: list[tuple[EdgeRec, int]] = []  # circles whose points are still to sample, and how many
+        self._segments: list[EdgeRec] = []  # lines whose points and direction are still to set
         self.loops: list[tuple[LoopRec, list[bool]]] = []  # loops whose points are to fill, edge senses
 
     def fill_loops(self) -> None:
         """Sample the circles and fill every loop's points (edge points in travel order, each edge's
         last point left out as the next one's first), in one pass over all of them."""
+        self._set_lines()
         self._sample_arcs()
         if not self.loops:
             return
@@ -236,11 +238,30 @@ class _EdgeSampler:
             loop.points = pts
         self.loops = []
 
+    def _set_lines(self) -> None:
+        """The ends (m) and unit direction of all the lines recorded so far, in one pass."""
+        if not self._segments:
+            return
+        ends = np.array([self.lines[rec.index] for rec in self._segments])  # (n, 2, 3), kernel units
+        d = ends[:, 1] - ends[:, 0]
+        length = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+        direction = d / np.where(length > 0, length, 1.0)[:, None]
+        points = ends * MM
+        for k, rec in enumerate(self._segments):
+            rec.points = points[k]
+            rec.direction = direction[k] if length[k] > 0 else None
+        self._segments = []
+
     def _sample_arcs(self) -> None:
-        """Points on all the circles recorded so far, every _CIRCLE_STEP at most, ends included (m)."""
+        """Points on all the circles recorded so far, every _CIRCLE_STEP at most, ends included (m),
+        and their centres (m) and axes."""
         if not self._arcs:
             return
-        rows = np.array([self.circles[rec.index][:3] for rec, _ in self._arcs]).reshape(-1, 9)
+        frames = np.array([self.circles[rec.index][:4] for rec, _ in self._arcs])  # (n, 4, 3): c, x, y, axis
+        centres = frames[:, 0] * MM
+        for k, (rec, _) in enumerate(self._arcs):
+            rec.center, rec.axis = centres[k], frames[k, 3]
+        rows = frames[:, :3].reshape(-1, 9)
         params = np.array([self.circles[rec.index][4:] for rec, _ in self._arcs])  # r, t0, t1
         ks = np.array([k for _, k in self._arcs])
         owner = np.repeat(np.arange(len(ks)), ks)
@@ -265,12 +286,9 @@ class _EdgeSampler:
         t0, t1 = curve.FirstParameter(), curve.LastParameter()
         ctype = int(curve.GetType().value)
         if ctype == _LINE:
-            a, b = curve.Value(t0).Coord(), curve.Value(t1).Coord()
-            pts = np.array([a, b]) * MM
-            d = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
-            n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            rec = EdgeRec(idx, "line", pts, direction=np.array(d) / n if n > 0 else None)
-            self.lines[idx] = (a, b)
+            rec = EdgeRec(idx, "line", _NO_POINTS)  # its points and direction: `_set_lines`
+            self.lines[idx] = (curve.Value(t0).Coord(), curve.Value(t1).Coord())
+            self._segments.append(rec)
             self.walkable.add(idx)
         elif ctype == _CIRCLE:
             circ = curve.Circle()
@@ -279,8 +297,8 @@ class _EdgeSampler:
             c, xd, yd = pos.Location().Coord(), pos.XDirection().Coord(), pos.YDirection().Coord()
             axis = pos.Direction().Coord()
             r = circ.Radius()
-            rec = EdgeRec(idx, "circle", _NO_POINTS, center=np.array(c) * MM, axis=np.array(axis), radius=r * MM)
-            self._arcs.append((rec, k))  # sampled with the others (`_sample_arcs`)
+            rec = EdgeRec(idx, "circle", _NO_POINTS, radius=r * MM)
+            self._arcs.append((rec, k))  # sampled, its centre and axis set, with the others (`_sample_arcs`)
             self.circles[idx] = (c, xd, yd, axis, r, t0, t1)
             self.walkable.add(idx)
         else:
@@ -690,9 +708,6 @@ def _walk_loop(
     def at(p: Vec3) -> tuple[float, float]:
         return math.atan2(_sub_dot(p, loc, ey), _sub_dot(p, loc, ex)), _sub_dot(p, loc, ez) / axial
 
-    def radial(p: Vec3) -> float:
-        return math.hypot(_sub_dot(p, loc, ex), _sub_dot(p, loc, ey))
-
     degenerate = [index in sampler.poles for index, _, _ in loop]
     if all(degenerate) or sum(degenerate) > 1:
         return None
@@ -708,13 +723,15 @@ def _walk_loop(
         if index in sampler.lines:
             a, b = sampler.lines[index]
             start, end = (b, a) if reverse else (a, b)
-            su = at(start if radial(start) >= radial(end) else end)[0]
-            sv = at(start)[1]
+            xs, ys = _sub_dot(start, loc, ex), _sub_dot(start, loc, ey)
+            xe, ye = _sub_dot(end, loc, ex), _sub_dot(end, loc, ey)
+            su = math.atan2(ys, xs) if math.hypot(xs, ys) >= math.hypot(xe, ye) else math.atan2(ye, xe)
+            sv = _sub_dot(start, loc, ez) / axial
             if k == 0:
                 u, v = u0, v0 = su, sv
             elif abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
                 return None
-            v_end = at(end)[1]
+            v_end = _sub_dot(end, loc, ez) / axial
             out.append((u, v, u, v_end))
             v = v_end
             continue
@@ -797,7 +814,13 @@ def _walk_boundary(
                     return False
     else:
         axial = 1.0 if kind == "cylinder" else math.cos(frame.angle)  # v per unit of height
-        turn = math.copysign(1.0, float(cross(frame.x, frame.y) @ frame.z))  # u turns about +z or -z
+        # u turns about +z or -z: the sign of (x cross y) . z
+        turn = math.copysign(
+            1.0,
+            (ex[1] * ey[2] - ex[2] * ey[1]) * ez[0]
+            + (ex[2] * ey[0] - ex[0] * ey[2]) * ez[1]
+            + (ex[0] * ey[1] - ex[1] * ey[0]) * ez[2],
+        )
 
         for loop in _in_travel_order(uses, sampler):
             walked = _walk_loop(loop, sampler, loc, ex, ey, ez, axial, turn)

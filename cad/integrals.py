@@ -161,14 +161,6 @@ def _group_sums(values: np.ndarray, owner: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _pack(w: np.ndarray, x: np.ndarray, flux: np.ndarray) -> np.ndarray:
-    """The N_TERMS integrand values from area weights `w` (...), points `x` (..., 3) and flux
-    weights `flux` (...) = (x . n) times the area element."""
-    cols = [w, *(x[..., i] * w for i in range(3)), flux, *(x[..., i] * flux for i in range(3))]
-    cols += [x[..., i] * x[..., j] * flux for i, j in _PAIRS]
-    return np.stack(cols, axis=-1)
-
-
 def _frames(group: list[FaceBoundary]) -> list[Frame]:
     frames = [f.frame for f in group if isinstance(f.frame, Frame)]
     assert len(frames) == len(group), "a group of analytic faces holds only frames"
@@ -322,8 +314,22 @@ def _curved_terms(
     da = np.linalg.norm(normal, axis=-1)
     xr = x - reference
     flux = np.einsum("kmi,kmi->km", xr, normal)
-    per_piece = np.einsum("km,kmn->kn", weights, _pack(da, xr, flux))
-    return _group_sums(per_piece, node, len(t)), t - t0
+    return _group_sums(_weighted_terms(weights * da, weights * flux, xr), node, len(t)), t - t0
+
+
+#: the second moments' entries (x x_i x_j in `_PAIRS` order) in the (1, x) outer product
+_PAIR_ROWS = np.array([i + 1 for i, _ in _PAIRS])
+_PAIR_COLS = np.array([j + 1 for _, j in _PAIRS])
+
+
+def _weighted_terms(wa: np.ndarray, wf: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The N_TERMS sums over the last axis of points `x` (k, m, 3) with area weights `wa` (k, m)
+    and flux weights `wf` (k, m), (k, N_TERMS): `_pack` summed, as two batched products with the
+    points' (1, x)."""
+    x1 = np.concatenate([np.ones((*x.shape[:-1], 1)), x], axis=-1)  # (k, m, 4)
+    area = (wa[:, None, :] @ x1)[:, 0]  # (k, 4): area and first moments
+    flux = np.swapaxes(wf[..., None] * x1, 1, 2) @ x1  # (k, 4, 4): flux of 1, x_i and x_i x_j
+    return np.column_stack([area, flux[:, 0, :], flux[:, _PAIR_ROWS, _PAIR_COLS]])
 
 
 def _evaluate(
@@ -390,9 +396,9 @@ def _bspline(
     if len(q[0]) == k_in + 1:
         # one polynomial piece along the inner parameter (a Bezier patch that way): every point
         # takes the same poles, and the gather of a (k, m, p + 1, 4) table is not needed
-        h = np.einsum("kmr,krd->kmd", n_in, q)
-        h_in = np.einsum("kmr,krd->kmd", dn_in, q)
-        h_out = np.einsum("kmr,krd->kmd", n_in, dq)
+        # one batched product: [N; N'] (k, 2m, p + 1) times [Q, Q'] (k, p + 1, 8)
+        prod = np.concatenate([n_in, dn_in], axis=1) @ np.concatenate([q, dq], axis=2)
+        h, h_out, h_in = prod[:, :m, :4], prod[:, :m, 4:], prod[:, m:, :4]
     else:
         idx = (first_in[:, None] + np.arange(k_in + 1)[None, :]).reshape(k, m, -1)
         rows = np.arange(k)[:, None, None]
