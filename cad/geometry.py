@@ -37,6 +37,24 @@ def canonical(d: np.ndarray) -> np.ndarray:
     return d
 
 
+def canonical_rows(d: np.ndarray) -> np.ndarray:
+    """`canonical` of each row of d (n, 3), in one pass."""
+    d = np.asarray(d, dtype=float)
+    n = np.sqrt(np.einsum("ij,ij->i", d, d))
+    d = d / np.where(n > 0, n, 1.0)[:, None]
+    clear = np.abs(d) > 1e-9
+    lead = d[np.arange(len(d)), np.argmax(clear, axis=1)]  # the first clearly non-zero component
+    return np.where((clear.any(axis=1) & (lead < 0))[:, None], -d, d)
+
+
+def perpendicular_bases(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`perpendicular_basis` of each unit row of d (n, 3): (u, v), each (n, 3)."""
+    helper = np.where((np.abs(d[:, 0]) < 0.9)[:, None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    u = np.cross(helper, d)
+    u = u / np.sqrt(np.einsum("ij,ij->i", u, u))[:, None]
+    return u, np.cross(d, u)
+
+
 def parallel(a: np.ndarray, b: np.ndarray, tol: float = ANGLE_TOL) -> bool:
     """True when the lines of directions a and b are parallel (either sense)."""
     return norm(cross(a, b)) < tol

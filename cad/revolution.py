@@ -9,7 +9,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .brep import BrepRecords, need
-from .geometry import angular_span, canonical, cluster_lines, foot_point, perpendicular_basis
+from .geometry import canonical_rows, cluster_lines, perpendicular_bases
 
 #: a segment covering at least this much of the circle is a full ring (boundary sampled every 10 deg)
 FULL_SPAN = 2 * np.pi - np.radians(21.0)
@@ -59,17 +59,16 @@ def revolution_segments(rec: BrepRecords, tol: float) -> list[Segment]:
     faces = [f for f in rec.faces if f.kind in ("cylinder", "cone") and f.concave is not None]
     if not faces:
         return []
-    dirs = np.array([canonical(need(f.axis_dir, "axis")) for f in faces])
-    feet = np.array([foot_point(need(f.axis_point, "axis point"), d) for f, d in zip(faces, dirs, strict=True)])
+    dirs = canonical_rows(np.array([need(f.axis_dir, "axis") for f in faces]))
+    points = np.array([need(f.axis_point, "axis point") for f in faces])
+    feet = points - np.einsum("ij,ij->i", points, dirs)[:, None] * dirs  # each line's foot (`foot_point`)
     labels = cluster_lines(feet, dirs, tol)
     order = np.argsort(labels, kind="stable")
     lines = np.split(order, np.flatnonzero(np.diff(labels[order])) + 1)
     # per line: its first face's direction and foot, and a basis normal to it
     first = np.array([m[0] for m in lines])
     line_d, line_p = dirs[first], feet[first]
-    bases = [perpendicular_basis(d) for d in line_d]
-    line_u = np.array([b[0] for b in bases])
-    line_v = np.array([b[1] for b in bases])
+    line_u, line_v = perpendicular_bases(line_d)
     line_of = np.empty(len(faces), dtype=np.int64)
     for k, m in enumerate(lines):
         line_of[m] = k
@@ -96,7 +95,7 @@ def revolution_segments(rec: BrepRecords, tol: float) -> list[Segment]:
         for j, i in enumerate(kept.tolist()):
             angles[i] = ang[starts[j] : starts[j] + n_pts[j]]
             extents[i] = (float(t_lo[j]), float(t_hi[j]), float(rad[at_lo[j]]), float(rad[at_hi[j]]))
-    segments: list[Segment] = []
+    groups: list[tuple[int, list[dict[str, Any]]]] = []  # (line, the faces of one segment)
     for k, members_of_line in enumerate(lines):
         items = []
         for i in members_of_line.tolist():
@@ -107,8 +106,31 @@ def revolution_segments(rec: BrepRecords, tol: float) -> list[Segment]:
             if f.kind == "cylinder":
                 r_lo = r_hi = f.radius
             items.append({"face": f, "t0": t0, "t1": t1, "r0": r_lo, "r1": r_hi, "ang": angles[i]})
-        segments.extend(_merge_line(items, line_p[k], line_d[k], k, tol))
-    return segments
+        groups.extend((k, g) for g in _merge_line(items, tol))
+    if not groups:
+        return []
+    spans = _spans(
+        np.concatenate([x["ang"] for _, g in groups for x in g]),
+        np.repeat(np.arange(len(groups)), [sum(len(x["ang"]) for x in g) for _, g in groups]),
+        len(groups),
+    )
+    return [_segment(g, line_p[k], line_d[k], k, span) for (k, g), span in zip(groups, spans.tolist(), strict=True)]
+
+
+def _spans(angles: np.ndarray, group: np.ndarray, n: int) -> np.ndarray:
+    """`angular_span` of each group's polar angles, (n,): `group` (k,) labels the angles (k,)."""
+    a = np.mod(angles, 2 * np.pi)
+    order = np.lexsort((a, group))
+    a, g = a[order], group[order]
+    starts = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1]]))
+    ends = np.concatenate([starts[1:], [len(a)]])
+    gaps = np.empty(len(a))
+    gaps[:-1] = a[1:] - a[:-1]
+    gaps[ends - 1] = a[starts] + 2 * np.pi - a[ends - 1]  # each group's gap across 2 pi
+    span = 2 * np.pi - np.maximum.reduceat(gaps, starts)
+    out = np.zeros(n)
+    out[g[starts]] = np.where(ends - starts >= 2, span, 0.0)
+    return out
 
 
 def _key_matches(a: dict[str, Any], b: dict[str, Any], tol: float) -> bool:
@@ -120,7 +142,8 @@ def _key_matches(a: dict[str, Any], b: dict[str, Any], tol: float) -> bool:
     return bool(abs(fa.half_angle - fb.half_angle) < 1e-4 and np.linalg.norm(fa.apex - fb.apex) < tol)
 
 
-def _merge_line(items: list[dict[str, Any]], p0: np.ndarray, d: np.ndarray, line: int, tol: float) -> list[Segment]:
+def _merge_line(items: list[dict[str, Any]], tol: float) -> list[list[dict[str, Any]]]:
+    """The faces of one line grouped into segments: same key, overlapping along the axis."""
     groups: list[list[dict[str, Any]]] = []
     for it in sorted(items, key=lambda x: (x["t0"], x["t1"])):
         for g in groups:
@@ -133,30 +156,30 @@ def _merge_line(items: list[dict[str, Any]], p0: np.ndarray, d: np.ndarray, line
                 break
         else:
             groups.append([it])
-    out = []
-    for g in groups:
-        t0 = min(x["t0"] for x in g)
-        t1 = max(x["t1"] for x in g)
-        lo = min(g, key=lambda x: x["t0"])
-        hi = max(g, key=lambda x: x["t1"])
-        f0 = g[0]["face"]
-        area = sum(x["face"].area for x in g)
-        centroid = sum(x["face"].area * x["face"].centroid for x in g) / area if area > 0 else p0
-        out.append(
-            Segment(
-                kind=f0.kind,
-                axis_point=p0,
-                axis_dir=d,
-                line=line,
-                t0=t0,
-                t1=t1,
-                r0=lo["r0"],
-                r1=hi["r1"],
-                span=angular_span(np.concatenate([x["ang"] for x in g])),
-                concave=bool(f0.concave),
-                faces=tuple(x["face"].index for x in g),
-                area=area,
-                centroid=np.asarray(centroid),
-            )
-        )
-    return out
+    return groups
+
+
+def _segment(g: list[dict[str, Any]], p0: np.ndarray, d: np.ndarray, line: int, span: float) -> Segment:
+    """The segment of a group of faces on the line (p0, d); `span` the angle it covers."""
+    t0 = min(x["t0"] for x in g)
+    t1 = max(x["t1"] for x in g)
+    lo = min(g, key=lambda x: x["t0"])
+    hi = max(g, key=lambda x: x["t1"])
+    f0 = g[0]["face"]
+    area = sum(x["face"].area for x in g)
+    centroid = sum(x["face"].area * x["face"].centroid for x in g) / area if area > 0 else p0
+    return Segment(
+        kind=f0.kind,
+        axis_point=p0,
+        axis_dir=d,
+        line=line,
+        t0=t0,
+        t1=t1,
+        r0=lo["r0"],
+        r1=hi["r1"],
+        span=span,
+        concave=bool(f0.concave),
+        faces=tuple(x["face"].index for x in g),
+        area=area,
+        centroid=np.asarray(centroid),
+    )
