@@ -202,13 +202,14 @@ class _EdgeSampler:
         self._segments: list[EdgeRec] = []  # lines whose points and direction are still to set
         self.loops: list[tuple[LoopRec, list[bool]]] = []  # loops whose points are to fill, edge senses
 
-    def fill_loops(self) -> None:
+    def fill_loops(self) -> np.ndarray:
         """Sample the circles and fill every loop's points (edge points in travel order, each edge's
-        last point left out as the next one's first), in one pass over all of them."""
+        last point left out as the next one's first), in one pass over all of them; all the points,
+        (k, 3), each loop's a slice of them in the order the loops were added."""
         self._set_lines()
         self._sample_arcs()
         if not self.loops:
-            return
+            return np.zeros((0, 3))
         counts = {i: len(r.points) for i, r in self.records.items()}
         keys = list(counts)
         offsets = dict(zip(keys, np.cumsum([0] + [counts[i] for i in keys[:-1]]).tolist(), strict=True))
@@ -237,6 +238,7 @@ class _EdgeSampler:
         for (loop, _), pts in zip(self.loops, np.split(points, np.cumsum(per_loop)[:-1]), strict=True):
             loop.points = pts
         self.loops = []
+        return points
 
     def _set_lines(self) -> None:
         """The ends (m) and unit direction of all the lines recorded so far, in one pass."""
@@ -579,25 +581,24 @@ def _crossings(
     steps = np.linspace(0.0, 1.0, 9)
     grid = np.unique((bounds[:-1, None] + np.diff(bounds)[:, None] * steps[None, :]).ravel())
     values = points(grid)
-    lo_t: list[float] = []
-    hi_t: list[float] = []
+    at: list[np.ndarray] = []  # grid indices where the curve crosses a break, before the crossing
     axis: list[int] = []
     level: list[float] = []
     for k in (0, 1):
         for b in breaks[k]:
             side = values[:, k] > b
             change = np.flatnonzero(side[1:] != side[:-1])
-            lo_t.extend(grid[change])
-            hi_t.extend(grid[change + 1])
+            at.append(change)
             axis.extend([k] * len(change))
             level.extend([b] * len(change))
-    if not lo_t:
+    if not axis:
         return np.zeros(0)
-    lo, hi = np.array(lo_t), np.array(hi_t)
+    before = np.concatenate(at)
+    lo, hi = grid[before], grid[before + 1]
     ax, lv = np.array(axis), np.array(level)
     rows = np.arange(len(lo))
-    f_lo = points(lo)[rows, ax] - lv
-    f_hi = points(hi)[rows, ax] - lv
+    f_lo = values[before, ax] - lv  # the bracket's ends, as sampled on the grid
+    f_hi = values[before + 1, ax] - lv
     t = 0.5 * (lo + hi)
     for _ in range(60):  # regula falsi, Illinois variant: the curve is smooth inside each bracket
         denom = f_hi - f_lo
@@ -640,7 +641,7 @@ def _wire_loop(
         uses.append((index, (int(edge.Orientation().value) == _REVERSED) != face_reversed, edge))
         exp.Next()
     loop = LoopRec(outer, edges, _NO_POINTS)
-    sampler.loops.append((loop, travel))
+    sampler.loops.append((loop, travel))  # `_face_record` puts the face's outer loop first
     return loop
 
 
@@ -987,15 +988,19 @@ def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[
         if reversed_face:
             normal = -normal
     uv = _UVBoundary(_node_rule(kind, geometry), breaks_u, breaks_v)
-    outer_wire = BRepTools.OuterWire_s(face)
-    loops: list[LoopRec] = []
-    uses: list[list[tuple[int, bool, TopoDS_Edge]]] = []
+    wires = []
     exp = TopExp_Explorer(face, TopAbs_WIRE)
     while exp.More():
-        wire = TopoDS.Wire_s(exp.Current())
-        uses.append([])
-        loops.append(_wire_loop(wire, face, reversed_face, sampler, wire.IsSame(outer_wire), uses[-1]))
+        wires.append(TopoDS.Wire_s(exp.Current()))
         exp.Next()
+    # the kernel's outer wire is the only one where there is one (`BRepTools::OuterWire`)
+    outer_wire = BRepTools.OuterWire_s(face) if len(wires) > 1 else None
+    loops: list[LoopRec] = []
+    uses: list[list[tuple[int, bool, TopoDS_Edge]]] = []
+    for wire in wires:
+        uses.append([])
+        outer = outer_wire is None or wire.IsSame(outer_wire)
+        loops.append(_wire_loop(wire, face, reversed_face, sampler, outer, uses[-1]))
     if not _walk_boundary(uv, kind, geometry, uses, sampler):
         # The pcurves, as the forward face sees them: an edge's own orientation, turned once more
         # when the face is reversed.
@@ -1008,6 +1013,12 @@ def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[
                 uv.add(on_forward, forward, backwards, straight)
     if len(loops) > 1:
         loops.sort(key=lambda lp: not lp.outer)
+        # the face's loops in the same order in the sampler's list (the last ones): its boundary is
+        # then one slice of all the points (`brep_records`)
+        order = {id(lp): k for k, lp in enumerate(loops)}
+        mine = sampler.loops[-len(loops) :]
+        mine.sort(key=lambda x: order[id(x[0])])
+        sampler.loops[-len(loops) :] = mine
     records = sampler.records
     for lp in loops:
         for e in lp.edges:
@@ -1111,7 +1122,12 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
         shapes.append(face)
         boundaries.append(boundary)
         exp.Next()
-    sampler.fill_loops()
+    points = sampler.fill_loops()
+    at = 0
+    for f in faces:  # each face's boundary: its loops' points, one after the other (`FaceRec.boundary`)
+        n = sum(len(lp.points) for lp in f.loops)
+        f.__dict__["boundary"] = points[at : at + n]
+        at += n
     todo = [i for i, b in enumerate(boundaries) if b is not None]
     integrals = np.full((len(faces), N_TERMS), np.nan)
     if todo:

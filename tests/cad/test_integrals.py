@@ -234,3 +234,26 @@ def _moved_point(loc, p):
     trsf = loc.wrapped.Transformation()
     m = np.array([[trsf.Value(i, j) for j in (1, 2, 3, 4)] for i in (1, 2, 3)])
     return m[:, :3] @ np.asarray(p, dtype=float) + m[:, 3]
+
+
+def test_face_boundaries_are_their_loops_outer_first():
+    """Each face's boundary is its loops' points, the outer loop first, whatever order the kernel
+    gives the wires in; every loop closes on its edges (a plate with two holes: faces of 1 to 3 loops)."""
+    from build123d import Box, BuildPart, Hole, Locations
+
+    with BuildPart() as p:
+        Box(40.0, 20.0, 10.0)
+        with Locations((-10.0, 0.0, 5.0), (10.0, 0.0, 5.0)):
+            Hole(3.0)
+    rec = _rec(p.part)
+    assert sorted(len(f.loops) for f in rec.faces if f.kind == "plane") == [1, 1, 1, 1, 3, 3]
+    for f in rec.faces:
+        assert f.loops[0].outer and not any(lp.outer for lp in f.loops[1:])
+        assert np.array_equal(f.boundary, np.vstack([lp.points for lp in f.loops]))
+        for lp in f.loops:
+            # consecutive points are on the loop's edges: no jump longer than a side of the box
+            assert np.linalg.norm(np.diff(lp.points, axis=0), axis=1).max() <= 40.0 * MM + 1e-12
+    top = next(f for f in rec.faces if f.kind == "plane" and f.normal[2] > 0.5)
+    assert top.area == pytest.approx((40.0 * 20.0 - 2 * np.pi * 3.0**2) * MM**2, rel=REL)
+    outer = top.loops[0].points
+    assert np.ptp(outer[:, 0]) == pytest.approx(40.0 * MM) and np.ptp(outer[:, 1]) == pytest.approx(20.0 * MM)
