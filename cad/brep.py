@@ -1180,8 +1180,10 @@ class SegmentProbe:
             exp.Next()
         bounds = [f.boundary for f in rec.faces]
         pad = 1e-6
-        self._lo = np.array([b.min(axis=0) if len(b) else np.full(3, np.inf) for b in bounds]) - pad
-        self._hi = np.array([b.max(axis=0) if len(b) else np.full(3, -np.inf) for b in bounds]) + pad
+        lo = np.array([b.min(axis=0) if len(b) else np.full(3, np.inf) for b in bounds]) - pad
+        hi = np.array([b.max(axis=0) if len(b) else np.full(3, -np.inf) for b in bounds]) + pad
+        # the faces' boxes by axis, (3, n): the test of a segment's box against them is 6 comparisons
+        self._box_lo, self._box_hi = np.ascontiguousarray(lo.T), np.ascontiguousarray(hi.T)
         self._planar_loops: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._intersectors: dict[int, IntCurvesFace_Intersector] = {}
 
@@ -1217,8 +1219,12 @@ class SegmentProbe:
 
     def crosses(self, start: np.ndarray, end: np.ndarray) -> bool:
         """True when the segment from `start` to `end` crosses the boundary an odd number of times."""
-        lo, hi = np.minimum(start, end), np.maximum(start, end)
-        hit = np.flatnonzero(np.all((self._lo <= hi) & (self._hi >= lo), axis=1))
+        lo, hi = np.minimum(start, end).tolist(), np.maximum(start, end).tolist()
+        box_lo, box_hi = self._box_lo, self._box_hi
+        near = (box_lo[0] <= hi[0]) & (box_hi[0] >= lo[0])
+        near &= (box_lo[1] <= hi[1]) & (box_hi[1] >= lo[1])
+        near &= (box_lo[2] <= hi[2]) & (box_hi[2] >= lo[2])
+        hit = np.flatnonzero(near)
         seg = end - start
         seg_len = float(np.linalg.norm(seg))
         seg_dir = seg / seg_len

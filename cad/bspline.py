@@ -54,8 +54,9 @@ def curve(
     first, values, deriv = basis(knots, degree, t)
     idx = first[:, None] + np.arange(degree + 1)[None, :]
     ctrl = poles if weights is None else np.column_stack([poles * weights[:, None], weights])
-    h = np.einsum("nr,nrd->nd", values, ctrl[idx])
-    dh = np.einsum("nr,nrd->nd", deriv, ctrl[idx])
+    near = ctrl[idx]  # the poles of each parameter's span, (n, p + 1, d): gathered once
+    h = np.einsum("nr,nrd->nd", values, near)
+    dh = np.einsum("nr,nrd->nd", deriv, near)
     if weights is None:
         return h, dh
     pts = h[:, :-1] / h[:, -1:]

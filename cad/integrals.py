@@ -213,7 +213,9 @@ def _revolution_terms(
     def col(name: str) -> np.ndarray:
         return _column(fr, name, owner)
 
-    loc, ex, ey, ez = col("loc"), col("x"), col("y"), col("z")
+    ex_f, ey_f, ez_f = (np.array([getattr(x, name) for x in fr]) for name in ("x", "y", "z"))
+    hand = np.einsum("ij,ij->i", np.cross(ex_f, ey_f), ez_f)[owner]  # -1 for a left-handed frame
+    loc, ex, ey, ez = col("loc"), ex_f[owner], ey_f[owner], ez_f[owner]
     r = col("radius")
     if kind == "cylinder":
         rho, drho, z, dz = r, np.zeros_like(v), v, np.ones_like(v)
@@ -225,7 +227,6 @@ def _revolution_terms(
     else:  # torus
         m = col("minor")
         rho, drho, z, dz = r + m * np.cos(v), -m * np.sin(v), m * np.sin(v), m * np.cos(v)
-    hand = np.einsum("ij,ij->i", np.cross(ex, ey), ez)  # -1 for a left-handed frame
     sense = np.array([f.sense for f in group])[owner]
     a = loc - reference + z[:, None] * ez  # the axis point at height z, from the reference
     ax, ay, az = (np.einsum("ij,ij->i", a, e) for e in (ex, ey, ez))
@@ -235,12 +236,23 @@ def _revolution_terms(
     xs = [_trig(a[:, i], rho * ex[:, i], rho * ey[:, i]) for i in range(3)]
     zero = np.zeros_like(u)
     polys = [_trig(density, zero, zero), *(p * density for p in xs), flux]
-    polys += [_tmul(p, flux) for p in xs]
-    polys += [_tmul(_tmul(xs[i], xs[j]), flux) for i, j in _PAIRS]
-    u0 = mid[owner]
-    basis = _antiderivative_basis(u) - _antiderivative_basis(u0)  # (7, k)
-    terms = np.einsum("nck,ck->kn", np.stack(polys), basis)
-    return terms, u - u0
+    first = [_tmul(p, flux) for p in xs]  # x_i times the flux: degree 2
+    polys += first
+    polys += [_tmul(first[i], xs[j]) for i, j in _PAIRS]
+    basis = _antiderivative_basis(u) - _antiderivative_basis(mid)[:, owner]  # (7, k), from each face's start
+    return _apply_basis(polys, basis), u - mid[owner]
+
+
+def _apply_basis(polys: list[np.ndarray], basis: np.ndarray) -> np.ndarray:
+    """Each trigonometric polynomial (7, k) of `polys` against the basis values (7, k), summed over
+    the 7 functions in order: (k, len(polys)) (a stack and an einsum over it cost 3 to 4 times as
+    much)."""
+    out = np.empty((len(polys), basis.shape[1]))
+    for row, p in zip(out, polys, strict=True):
+        np.multiply(p[0], basis[0], out=row)
+        for c in range(1, 7):
+            row += p[c] * basis[c]
+    return out.T
 
 
 def _trig(c0: np.ndarray, c1: np.ndarray, s1: np.ndarray) -> np.ndarray:
@@ -268,9 +280,16 @@ def _tmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 def _antiderivative_basis(u: np.ndarray) -> np.ndarray:
     """The antiderivatives of 1, cos u, sin u, cos 2u, sin 2u, cos 3u, sin 3u at u, (7, k)."""
-    return np.stack(
-        [u, np.sin(u), -np.cos(u), np.sin(2 * u) / 2, -np.cos(2 * u) / 2, np.sin(3 * u) / 3, -np.cos(3 * u) / 3]
-    )
+    s, c = np.sin(u), np.cos(u)
+    out = np.empty((7, len(u)))
+    out[0], out[1], out[2] = u, s, -c
+    # the multiple angles from sin u and cos u (to rounding: every value is at most 1 in size)
+    ss = s * s
+    out[3] = s * c  # sin 2u / 2
+    out[4] = ss - 0.5  # -cos 2u / 2
+    out[5] = s * (1.0 - 4.0 / 3.0 * ss)  # sin 3u / 3
+    out[6] = -c * (4.0 / 3.0 * (c * c) - 1.0)  # -cos 3u / 3
+    return out
 
 
 def _curved_terms(
@@ -311,7 +330,7 @@ def _curved_terms(
     other = (u if along_v else v)[node]
     x, su, sv = _evaluate(group, owner[node], s, other, along_v)
     normal = np.cross(su, sv) * np.array([f.sense for f in group])[owner[node], None, None]
-    da = np.linalg.norm(normal, axis=-1)
+    da = np.sqrt(np.einsum("kmi,kmi->km", normal, normal))
     xr = x - reference
     flux = np.einsum("kmi,kmi->km", xr, normal)
     return _group_sums(_weighted_terms(weights * da, weights * flux, xr), node, len(t)), t - t0
