@@ -159,6 +159,18 @@ class BrepRecords:
     integrals: np.ndarray = field(default_factory=lambda: np.zeros((0, N_TERMS)))
     reference: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
+    @cached_property
+    def neighbours(self) -> list[set[int]]:
+        """For each face, the other faces it shares an edge with (computed once, for every recogniser
+        that asks)."""
+        out: list[set[int]] = [set() for _ in self.faces]
+        for e in self.edges:
+            for a in e.faces:
+                out[a].update(e.faces)
+        for i, n in enumerate(out):
+            n.discard(i)
+        return out
+
 
 T = TypeVar("T")
 #: the points of a loop or circle not yet sampled (filled in by `_EdgeSampler.fill_loops`)
@@ -582,20 +594,20 @@ def _crossings(
     grid = np.unique((bounds[:-1, None] + np.diff(bounds)[:, None] * steps[None, :]).ravel())
     values = points(grid)
     at: list[np.ndarray] = []  # grid indices where the curve crosses a break, before the crossing
-    axis: list[int] = []
-    level: list[float] = []
+    axis: list[np.ndarray] = []
+    level: list[np.ndarray] = []
     for k in (0, 1):
-        for b in breaks[k]:
-            side = values[:, k] > b
-            change = np.flatnonzero(side[1:] != side[:-1])
-            at.append(change)
-            axis.extend([k] * len(change))
-            level.extend([b] * len(change))
-    if not axis:
+        if len(breaks[k]):  # every break of this parameter at once: (grid, breaks) sides
+            side = values[:, k, None] > breaks[k][None, :]
+            before, which = np.nonzero(side[1:] != side[:-1])
+            at.append(before)
+            axis.append(np.full(len(before), k))
+            level.append(breaks[k][which])
+    before = np.concatenate(at) if at else np.zeros(0, dtype=np.int64)
+    if not len(before):
         return np.zeros(0)
-    before = np.concatenate(at)
     lo, hi = grid[before], grid[before + 1]
-    ax, lv = np.array(axis), np.array(level)
+    ax, lv = np.concatenate(axis), np.concatenate(level)
     rows = np.arange(len(lo))
     f_lo = values[before, ax] - lv  # the bracket's ends, as sampled on the grid
     f_hi = values[before + 1, ax] - lv

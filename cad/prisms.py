@@ -206,10 +206,9 @@ def chamfer_faces(rec: BrepRecords, ring: Ring, sense: int, tol: float) -> list[
     t_end = ring.t1 if sense > 0 else ring.t0
     ring_faces = set(ring.faces)
     neighbours: set[int] = set()
-    for e in rec.edges:
-        fs = set(e.faces)
-        if fs & ring_faces:
-            neighbours |= fs - ring_faces
+    for i in ring_faces:
+        neighbours |= rec.neighbours[i]
+    neighbours -= ring_faces
     out = []
     for i in sorted(neighbours):
         f = rec.faces[i]
