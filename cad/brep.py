@@ -796,7 +796,7 @@ def _walk_boundary(
         return False
     lines: list[tuple[float, float, float, float]] = []
     arcs: list[tuple[float, float, float, float, float, float, float, float, float, bool]] = []
-    loc, ex, ey, ez = (tuple(x.tolist()) for x in (frame.loc, frame.x, frame.y, frame.z))
+    loc, ex, ey, ez = (tuple(x) for x in np.array([frame.loc, frame.x, frame.y, frame.z]).tolist())
     if kind == "plane":
         for loop in uses:
             for index, reverse, _ in loop:
@@ -872,13 +872,17 @@ def _as_analytic(surface: Geom_Surface) -> tuple[FaceKind, _AnalyticSurface] | N
 
 
 def _frame(position: gp_Ax3, **extra: float) -> Frame:
-    return Frame(
-        _pnt(position.Location()),
-        _dir(position.XDirection()),
-        _dir(position.YDirection()),
-        _dir(position.Direction()),
-        **extra,
+    """The frame of a kernel position: its origin and axes read once, as one (4, 3) table whose
+    rows the frame holds."""
+    rows = np.array(
+        (
+            position.Location().Coord(),
+            position.XDirection().Coord(),
+            position.YDirection().Coord(),
+            position.Direction().Coord(),
+        )
     )
+    return Frame(rows[0], rows[1], rows[2], rows[3], **extra)
 
 
 def _node_rule(kind: SurfaceKind, geometry: Frame | BSplineSurface | SurfaceEvaluator) -> str:
