@@ -158,6 +158,10 @@ class BrepRecords:
     bbox: np.ndarray  # (2, 3) min, max (m)
     integrals: np.ndarray = field(default_factory=lambda: np.zeros((0, N_TERMS)))
     reference: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: every face's boundary points one after the other, faces in order (k, 3), m
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    #: each face's box of its boundary points (n_faces, 2, 3): min, max (m); +inf, -inf for none
+    boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)))
 
     @cached_property
     def neighbours(self) -> list[set[int]]:
@@ -1139,11 +1143,20 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
         boundaries.append(boundary)
         exp.Next()
     points = sampler.fill_loops()
+    counts = np.zeros(len(faces), dtype=np.int64)
     at = 0
-    for f in faces:  # each face's boundary: its loops' points, one after the other (`FaceRec.boundary`)
+    for k, f in enumerate(faces):  # each face's boundary: its loops' points, one after the other
         n = sum(len(lp.points) for lp in f.loops)
-        f.__dict__["boundary"] = points[at : at + n]
+        f.__dict__["boundary"] = points[at : at + n]  # `FaceRec.boundary`, set
+        counts[k] = n
         at += n
+    boxes = np.empty((len(faces), 2, 3))
+    boxes[:, 0], boxes[:, 1] = np.inf, -np.inf
+    some = counts > 0
+    if some.any():
+        starts = (np.cumsum(counts) - counts)[some]
+        boxes[some, 0] = np.minimum.reduceat(points, starts, axis=0)
+        boxes[some, 1] = np.maximum.reduceat(points, starts, axis=0)
     todo = [i for i, b in enumerate(boundaries) if b is not None]
     integrals = np.full((len(faces), N_TERMS), np.nan)
     if todo:
@@ -1160,7 +1173,7 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
         f.centroid = c
     edges = [sampler.records[i] for i in sorted(sampler.records)]
     bb = bb * MM
-    return BrepRecords(faces, edges, float(np.linalg.norm(bb[1] - bb[0])), bb, integrals, reference)
+    return BrepRecords(faces, edges, float(np.linalg.norm(bb[1] - bb[0])), bb, integrals, reference, points, boxes)
 
 
 def _inside_loops(xy: np.ndarray, edges: np.ndarray) -> bool:
@@ -1194,10 +1207,8 @@ class SegmentProbe:
         while exp.More():
             self._faces.append(TopoDS.Face_s(exp.Current()))
             exp.Next()
-        bounds = [f.boundary for f in rec.faces]
         pad = 1e-6
-        lo = np.array([b.min(axis=0) if len(b) else np.full(3, np.inf) for b in bounds]) - pad
-        hi = np.array([b.max(axis=0) if len(b) else np.full(3, -np.inf) for b in bounds]) + pad
+        lo, hi = rec.boxes[:, 0] - pad, rec.boxes[:, 1] + pad
         # the faces' boxes by axis, (3, n): the test of a segment's box against them is 6 comparisons
         self._box_lo, self._box_hi = np.ascontiguousarray(lo.T), np.ascontiguousarray(hi.T)
         self._planar_loops: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}

@@ -61,7 +61,7 @@ def resting_planes(groups: list[PlaneGroup], rec: BrepRecords, center_of_mass: n
     A plane qualifies when the whole part lies on its inner side (it is a supporting plane) and the
     centre of mass projects inside the convex hull of the contact (the group's boundary) with a margin.
     """
-    all_pts = np.vstack([f.boundary for f in rec.faces if len(f.boundary)])
+    all_pts = rec.points  # every face's boundary
     out = []
     for k, g in enumerate(groups):
         offset = float(g.normal @ g.point)

@@ -238,7 +238,8 @@ def _moved_point(loc, p):
 
 def test_face_boundaries_are_their_loops_outer_first():
     """Each face's boundary is its loops' points, the outer loop first, whatever order the kernel
-    gives the wires in; every loop closes on its edges (a plate with two holes: faces of 1 to 3 loops)."""
+    gives the wires in; every loop closes on its edges (a plate with two holes: faces of 1 to 3 loops);
+    the part's points are the faces' boundaries in order, and each face's box bounds its own."""
     from build123d import Box, BuildPart, Hole, Locations
 
     with BuildPart() as p:
@@ -253,6 +254,9 @@ def test_face_boundaries_are_their_loops_outer_first():
         for lp in f.loops:
             # consecutive points are on the loop's edges: no jump longer than a side of the box
             assert np.linalg.norm(np.diff(lp.points, axis=0), axis=1).max() <= 40.0 * MM + 1e-12
+    assert np.array_equal(rec.points, np.vstack([f.boundary for f in rec.faces]))
+    for f, box in zip(rec.faces, rec.boxes, strict=True):
+        assert np.array_equal(box, [f.boundary.min(axis=0), f.boundary.max(axis=0)])
     top = next(f for f in rec.faces if f.kind == "plane" and f.normal[2] > 0.5)
     assert top.area == pytest.approx((40.0 * 20.0 - 2 * np.pi * 3.0**2) * MM**2, rel=REL)
     outer = top.loops[0].points
