@@ -579,7 +579,8 @@ def _bspline_nodes(
     def evaluate(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return bspline_curve(knots, degree, poles, t, weights)
 
-    bounds = np.unique(np.concatenate([[t0], knots[(knots > t0) & (knots < t1)], [t1]]))
+    bounds = np.concatenate([[t0], knots[(knots > t0) & (knots < t1)], [t1]])  # sorted: the knots are
+    bounds = bounds[np.concatenate([[True], bounds[1:] != bounds[:-1]])]  # without repeats (np.unique)
     if len(breaks[0]) or len(breaks[1]):
         bounds = np.unique(np.concatenate([bounds, _crossings(lambda t: evaluate(t)[0], bounds, breaks)]))
     if len(bounds) > 8:  # short pieces: fewer nodes on each keep the same precision
@@ -619,7 +620,7 @@ def _crossings(
     for _ in range(60):  # regula falsi, Illinois variant: the curve is smooth inside each bracket
         denom = f_hi - f_lo
         t = np.where(denom != 0, hi - f_hi * (hi - lo) / np.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
-        t = np.clip(t, np.minimum(lo, hi), np.maximum(lo, hi))
+        t = np.minimum(np.maximum(t, np.minimum(lo, hi)), np.maximum(lo, hi))  # into the bracket
         f_t = points(t)[rows, ax] - lv
         if np.all(np.abs(f_t) <= 1e-14 * (1.0 + np.abs(lv))):
             break

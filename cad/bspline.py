@@ -22,7 +22,9 @@ def basis(knots: np.ndarray, degree: int, t: np.ndarray) -> tuple[np.ndarray, np
     t = np.asarray(t, dtype=float)
     p = degree
     n_basis = len(u) - p - 1
-    span = np.clip(np.searchsorted(u, t, side="right") - 1, p, n_basis - 1)
+    span = np.searchsorted(u, t, side="right") - 1
+    np.maximum(span, p, out=span)  # (np.clip costs more than both, on arrays this short)
+    np.minimum(span, n_basis - 1, out=span)
     n = len(t)
     if p == 0:
         return span, np.ones((n, 1)), np.zeros((n, 1))
@@ -34,9 +36,12 @@ def basis(knots: np.ndarray, degree: int, t: np.ndarray) -> tuple[np.ndarray, np
     for k in range(1, p + 1):
         r, lft = right[:k], left[k - 1 :: -1]  # right[r + 1] and left[k - r] for r = 0..k-1
         denom = r + lft
-        temp = np.divide(values, denom, out=np.zeros_like(denom), where=denom != 0)
+        if denom.all():  # no repeated knot in the way: a plain division
+            temp = values / denom
+        else:
+            temp = np.divide(values, denom, out=np.zeros_like(denom), where=denom != 0)
         values = np.empty((k + 1, n))
-        values[:k] = r * temp
+        np.multiply(r, temp, out=values[:k])
         values[k] = 0.0
         values[1:] += lft * temp
     deriv = np.empty((p + 1, n))
