@@ -302,7 +302,7 @@ class _EdgeSampler:
             return rec
         curve = BRepAdaptor_Curve(edge)
         t0, t1 = curve.FirstParameter(), curve.LastParameter()
-        ctype = int(curve.GetType().value)
+        ctype = curve.GetType().value
         if ctype == _LINE:
             rec = EdgeRec(idx, "line", _NO_POINTS)  # its points and direction: `_set_lines`
             self.lines[idx] = (curve.Value(t0).Coord(), curve.Value(t1).Coord())
@@ -654,8 +654,8 @@ def _wire_loop(
         if index not in records:
             record(edge, index)
         edges.append(index)
-        travel.append(int(exp.Orientation().value) == _REVERSED)
-        uses.append((index, (int(edge.Orientation().value) == _REVERSED) != face_reversed, edge))
+        travel.append(exp.Orientation().value == _REVERSED)
+        uses.append((index, (edge.Orientation().value == _REVERSED) != face_reversed, edge))
         exp.Next()
     loop = LoopRec(outer, edges, _NO_POINTS)
     sampler.loops.append((loop, travel))  # `_face_record` puts the face's outer loop first
@@ -961,8 +961,8 @@ _REVERSED = int(TopAbs_REVERSED.value)
 
 def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[FaceRec, FaceBoundary | None]:
     adaptor = BRepAdaptor_Surface(face, False)
-    stype = int(adaptor.GetType().value)
-    reversed_face = int(face.Orientation().value) == _REVERSED
+    stype = adaptor.GetType().value
+    reversed_face = face.Orientation().value == _REVERSED
     # The surface, read once: its frame for the integrals (`cad.integrals`) and what the record
     # keeps of it (axis, radii).
     none = np.zeros(0)
