@@ -36,7 +36,6 @@ from OCP.GeomAbs import (
     GeomAbs_Plane,
     GeomAbs_Sphere,
     GeomAbs_SurfaceOfRevolution,
-    GeomAbs_SurfaceType,
     GeomAbs_Torus,
 )
 from OCP.GeomAdaptor import GeomAdaptor_Surface
@@ -87,6 +86,8 @@ _AnalyticSurface: TypeAlias = "gp_Pln | gp_Cylinder | gp_Cone | gp_Torus | gp_Sp
 # Tolerances for recognising analytic surfaces inside B-spline faces (kernel units, mm).
 _ANALYTIC_TOL_MM = 1e-4
 _CIRCLE_STEP = np.pi / 18.0  # boundary sampling of circular edges
+#: curve types by their kernel number (`GeomAbs_CurveType.value`)
+_LINE, _CIRCLE = int(GeomAbs_Line.value), int(GeomAbs_Circle.value)
 
 
 @dataclass
@@ -157,6 +158,22 @@ class BrepRecords:
     bbox: np.ndarray  # (2, 3) min, max (m)
     integrals: np.ndarray = field(default_factory=lambda: np.zeros((0, N_TERMS)))
     reference: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: every face's boundary points one after the other, faces in order (k, 3), m
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    #: each face's box of its boundary points (n_faces, 2, 3): min, max (m); +inf, -inf for none
+    boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)))
+
+    @cached_property
+    def neighbours(self) -> list[set[int]]:
+        """For each face, the other faces it shares an edge with (computed once, for every recogniser
+        that asks)."""
+        out: list[set[int]] = [set() for _ in self.faces]
+        for e in self.edges:
+            for a in e.faces:
+                out[a].update(e.faces)
+        for i, n in enumerate(out):
+            n.discard(i)
+        return out
 
 
 T = TypeVar("T")
@@ -198,14 +215,17 @@ class _EdgeSampler:
         self.poles: dict[int, Vec3] = {}
         self.walkable: set[int] = set()  # the keys of lines, circles and poles
         self._arcs: list[tuple[EdgeRec, int]] = []  # circles whose points are still to sample, and how many
+        self._segments: list[EdgeRec] = []  # lines whose points and direction are still to set
         self.loops: list[tuple[LoopRec, list[bool]]] = []  # loops whose points are to fill, edge senses
 
-    def fill_loops(self) -> None:
+    def fill_loops(self) -> np.ndarray:
         """Sample the circles and fill every loop's points (edge points in travel order, each edge's
-        last point left out as the next one's first), in one pass over all of them."""
+        last point left out as the next one's first), in one pass over all of them; all the points,
+        (k, 3), each loop's a slice of them in the order the loops were added."""
+        self._set_lines()
         self._sample_arcs()
         if not self.loops:
-            return
+            return np.zeros((0, 3))
         counts = {i: len(r.points) for i, r in self.records.items()}
         keys = list(counts)
         offsets = dict(zip(keys, np.cumsum([0] + [counts[i] for i in keys[:-1]]).tolist(), strict=True))
@@ -234,12 +254,32 @@ class _EdgeSampler:
         for (loop, _), pts in zip(self.loops, np.split(points, np.cumsum(per_loop)[:-1]), strict=True):
             loop.points = pts
         self.loops = []
+        return points
+
+    def _set_lines(self) -> None:
+        """The ends (m) and unit direction of all the lines recorded so far, in one pass."""
+        if not self._segments:
+            return
+        ends = np.array([self.lines[rec.index] for rec in self._segments])  # (n, 2, 3), kernel units
+        d = ends[:, 1] - ends[:, 0]
+        length = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+        direction = d / np.where(length > 0, length, 1.0)[:, None]
+        points = ends * MM
+        for k, rec in enumerate(self._segments):
+            rec.points = points[k]
+            rec.direction = direction[k] if length[k] > 0 else None
+        self._segments = []
 
     def _sample_arcs(self) -> None:
-        """Points on all the circles recorded so far, every _CIRCLE_STEP at most, ends included (m)."""
+        """Points on all the circles recorded so far, every _CIRCLE_STEP at most, ends included (m),
+        and their centres (m) and axes."""
         if not self._arcs:
             return
-        rows = np.array([self.circles[rec.index][:3] for rec, _ in self._arcs]).reshape(-1, 9)
+        frames = np.array([self.circles[rec.index][:4] for rec, _ in self._arcs])  # (n, 4, 3): c, x, y, axis
+        centres = frames[:, 0] * MM
+        for k, (rec, _) in enumerate(self._arcs):
+            rec.center, rec.axis = centres[k], frames[k, 3]
+        rows = frames[:, :3].reshape(-1, 9)
         params = np.array([self.circles[rec.index][4:] for rec, _ in self._arcs])  # r, t0, t1
         ks = np.array([k for _, k in self._arcs])
         owner = np.repeat(np.arange(len(ks)), ks)
@@ -252,11 +292,8 @@ class _EdgeSampler:
             rec.points = p
         self._arcs = []
 
-    def record(self, edge: TopoDS_Edge) -> EdgeRec:
-        idx = self.map.Add(edge)  # the edge's index, new or not
-        rec = self.records.get(idx)
-        if rec is not None:
-            return rec
+    def record(self, edge: TopoDS_Edge, idx: int) -> EdgeRec:
+        """The record of a new edge, `idx` its index in `map`."""
         if BRep_Tool.Degenerated_s(edge):
             rec = EdgeRec(idx, "degenerate", np.zeros((0, 3)))
             self.records[idx] = rec
@@ -265,24 +302,21 @@ class _EdgeSampler:
             return rec
         curve = BRepAdaptor_Curve(edge)
         t0, t1 = curve.FirstParameter(), curve.LastParameter()
-        ctype = curve.GetType()
-        if ctype == GeomAbs_Line:
-            a, b = curve.Value(t0).Coord(), curve.Value(t1).Coord()
-            pts = np.array([a, b]) * MM
-            d = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
-            n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            rec = EdgeRec(idx, "line", pts, direction=np.array(d) / n if n > 0 else None)
-            self.lines[idx] = (a, b)
+        ctype = curve.GetType().value
+        if ctype == _LINE:
+            rec = EdgeRec(idx, "line", _NO_POINTS)  # its points and direction: `_set_lines`
+            self.lines[idx] = (curve.Value(t0).Coord(), curve.Value(t1).Coord())
+            self._segments.append(rec)
             self.walkable.add(idx)
-        elif ctype == GeomAbs_Circle:
+        elif ctype == _CIRCLE:
             circ = curve.Circle()
             k = max(2, math.ceil((t1 - t0) / _CIRCLE_STEP) + 1)
             pos = circ.Position()
             c, xd, yd = pos.Location().Coord(), pos.XDirection().Coord(), pos.YDirection().Coord()
             axis = pos.Direction().Coord()
             r = circ.Radius()
-            rec = EdgeRec(idx, "circle", _NO_POINTS, center=np.array(c) * MM, axis=np.array(axis), radius=r * MM)
-            self._arcs.append((rec, k))  # sampled with the others (`_sample_arcs`)
+            rec = EdgeRec(idx, "circle", _NO_POINTS, radius=r * MM)
+            self._arcs.append((rec, k))  # sampled, its centre and axis set, with the others (`_sample_arcs`)
             self.circles[idx] = (c, xd, yd, axis, r, t0, t1)
             self.walkable.add(idx)
         else:
@@ -545,7 +579,8 @@ def _bspline_nodes(
     def evaluate(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return bspline_curve(knots, degree, poles, t, weights)
 
-    bounds = np.unique(np.concatenate([[t0], knots[(knots > t0) & (knots < t1)], [t1]]))
+    bounds = np.concatenate([[t0], knots[(knots > t0) & (knots < t1)], [t1]])  # sorted: the knots are
+    bounds = bounds[np.concatenate([[True], bounds[1:] != bounds[:-1]])]  # without repeats (np.unique)
     if len(breaks[0]) or len(breaks[1]):
         bounds = np.unique(np.concatenate([bounds, _crossings(lambda t: evaluate(t)[0], bounds, breaks)]))
     if len(bounds) > 8:  # short pieces: fewer nodes on each keep the same precision
@@ -563,30 +598,29 @@ def _crossings(
     steps = np.linspace(0.0, 1.0, 9)
     grid = np.unique((bounds[:-1, None] + np.diff(bounds)[:, None] * steps[None, :]).ravel())
     values = points(grid)
-    lo_t: list[float] = []
-    hi_t: list[float] = []
-    axis: list[int] = []
-    level: list[float] = []
+    at: list[np.ndarray] = []  # grid indices where the curve crosses a break, before the crossing
+    axis: list[np.ndarray] = []
+    level: list[np.ndarray] = []
     for k in (0, 1):
-        for b in breaks[k]:
-            side = values[:, k] > b
-            change = np.flatnonzero(side[1:] != side[:-1])
-            lo_t.extend(grid[change])
-            hi_t.extend(grid[change + 1])
-            axis.extend([k] * len(change))
-            level.extend([b] * len(change))
-    if not lo_t:
+        if len(breaks[k]):  # every break of this parameter at once: (grid, breaks) sides
+            side = values[:, k, None] > breaks[k][None, :]
+            before, which = np.nonzero(side[1:] != side[:-1])
+            at.append(before)
+            axis.append(np.full(len(before), k))
+            level.append(breaks[k][which])
+    before = np.concatenate(at) if at else np.zeros(0, dtype=np.int64)
+    if not len(before):
         return np.zeros(0)
-    lo, hi = np.array(lo_t), np.array(hi_t)
-    ax, lv = np.array(axis), np.array(level)
+    lo, hi = grid[before], grid[before + 1]
+    ax, lv = np.concatenate(axis), np.concatenate(level)
     rows = np.arange(len(lo))
-    f_lo = points(lo)[rows, ax] - lv
-    f_hi = points(hi)[rows, ax] - lv
+    f_lo = values[before, ax] - lv  # the bracket's ends, as sampled on the grid
+    f_hi = values[before + 1, ax] - lv
     t = 0.5 * (lo + hi)
     for _ in range(60):  # regula falsi, Illinois variant: the curve is smooth inside each bracket
         denom = f_hi - f_lo
         t = np.where(denom != 0, hi - f_hi * (hi - lo) / np.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
-        t = np.clip(t, np.minimum(lo, hi), np.maximum(lo, hi))
+        t = np.minimum(np.maximum(t, np.minimum(lo, hi)), np.maximum(lo, hi))  # into the bracket
         f_t = points(t)[rows, ax] - lv
         if np.all(np.abs(f_t) <= 1e-14 * (1.0 + np.abs(lv))):
             break
@@ -601,6 +635,7 @@ def _crossings(
 def _wire_loop(
     wire: TopoDS_Wire,
     face: TopoDS_Face,
+    face_reversed: bool,
     sampler: _EdgeSampler,
     outer: bool,
     uses: list[tuple[int, bool, TopoDS_Edge]],
@@ -611,17 +646,19 @@ def _wire_loop(
     later, for all loops at once (`_EdgeSampler.fill_loops`)."""
     edges: list[int] = []
     travel: list[bool] = []
-    face_reversed = face.Orientation() == TopAbs_REVERSED
+    add, records, record = sampler.map.Add, sampler.records, sampler.record
     exp = BRepTools_WireExplorer(wire, face)
     while exp.More():
         edge = exp.Current()
-        rec = sampler.record(edge)
-        edges.append(rec.index)
-        travel.append(exp.Orientation() == TopAbs_REVERSED)
-        uses.append((rec.index, (edge.Orientation() == TopAbs_REVERSED) != face_reversed, edge))
+        index = add(edge)  # the edge's index, new or not
+        if index not in records:
+            record(edge, index)
+        edges.append(index)
+        travel.append(exp.Orientation().value == _REVERSED)
+        uses.append((index, (edge.Orientation().value == _REVERSED) != face_reversed, edge))
         exp.Next()
     loop = LoopRec(outer, edges, _NO_POINTS)
-    sampler.loops.append((loop, travel))
+    sampler.loops.append((loop, travel))  # `_face_record` puts the face's outer loop first
     return loop
 
 
@@ -689,9 +726,6 @@ def _walk_loop(
     def at(p: Vec3) -> tuple[float, float]:
         return math.atan2(_sub_dot(p, loc, ey), _sub_dot(p, loc, ex)), _sub_dot(p, loc, ez) / axial
 
-    def radial(p: Vec3) -> float:
-        return math.hypot(_sub_dot(p, loc, ex), _sub_dot(p, loc, ey))
-
     degenerate = [index in sampler.poles for index, _, _ in loop]
     if all(degenerate) or sum(degenerate) > 1:
         return None
@@ -707,13 +741,15 @@ def _walk_loop(
         if index in sampler.lines:
             a, b = sampler.lines[index]
             start, end = (b, a) if reverse else (a, b)
-            su = at(start if radial(start) >= radial(end) else end)[0]
-            sv = at(start)[1]
+            xs, ys = _sub_dot(start, loc, ex), _sub_dot(start, loc, ey)
+            xe, ye = _sub_dot(end, loc, ex), _sub_dot(end, loc, ey)
+            su = math.atan2(ys, xs) if math.hypot(xs, ys) >= math.hypot(xe, ye) else math.atan2(ye, xe)
+            sv = _sub_dot(start, loc, ez) / axial
             if k == 0:
                 u, v = u0, v0 = su, sv
             elif abs(_wrap(su - u)) > 1e-9 or abs(sv - v) > 1e-7:
                 return None
-            v_end = at(end)[1]
+            v_end = _sub_dot(end, loc, ez) / axial
             out.append((u, v, u, v_end))
             v = v_end
             continue
@@ -765,7 +801,7 @@ def _walk_boundary(
         return False
     lines: list[tuple[float, float, float, float]] = []
     arcs: list[tuple[float, float, float, float, float, float, float, float, float, bool]] = []
-    loc, ex, ey, ez = (tuple(x.tolist()) for x in (frame.loc, frame.x, frame.y, frame.z))
+    loc, ex, ey, ez = (tuple(x) for x in np.array([frame.loc, frame.x, frame.y, frame.z]).tolist())
     if kind == "plane":
         for loop in uses:
             for index, reverse, _ in loop:
@@ -796,7 +832,13 @@ def _walk_boundary(
                     return False
     else:
         axial = 1.0 if kind == "cylinder" else math.cos(frame.angle)  # v per unit of height
-        turn = math.copysign(1.0, float(cross(frame.x, frame.y) @ frame.z))  # u turns about +z or -z
+        # u turns about +z or -z: the sign of (x cross y) . z
+        turn = math.copysign(
+            1.0,
+            (ex[1] * ey[2] - ex[2] * ey[1]) * ez[0]
+            + (ex[2] * ey[0] - ex[0] * ey[2]) * ez[1]
+            + (ex[0] * ey[1] - ex[1] * ey[0]) * ez[2],
+        )
 
         for loop in _in_travel_order(uses, sampler):
             walked = _walk_loop(loop, sampler, loc, ex, ey, ez, axial, turn)
@@ -835,13 +877,17 @@ def _as_analytic(surface: Geom_Surface) -> tuple[FaceKind, _AnalyticSurface] | N
 
 
 def _frame(position: gp_Ax3, **extra: float) -> Frame:
-    return Frame(
-        _pnt(position.Location()),
-        _dir(position.XDirection()),
-        _dir(position.YDirection()),
-        _dir(position.Direction()),
-        **extra,
+    """The frame of a kernel position: its origin and axes read once, as one (4, 3) table whose
+    rows the frame holds."""
+    rows = np.array(
+        (
+            position.Location().Coord(),
+            position.XDirection().Coord(),
+            position.YDirection().Coord(),
+            position.Direction().Coord(),
+        )
     )
+    return Frame(rows[0], rows[1], rows[2], rows[3], **extra)
 
 
 def _node_rule(kind: SurfaceKind, geometry: Frame | BSplineSurface | SurfaceEvaluator) -> str:
@@ -849,34 +895,6 @@ def _node_rule(kind: SurfaceKind, geometry: Frame | BSplineSurface | SurfaceEval
     if isinstance(geometry, BSplineSurface) and geometry.rational:
         return "rational"
     return kind
-
-
-def _integration_surface(
-    adaptor: BRepAdaptor_Surface, stype: GeomAbs_SurfaceType
-) -> tuple[SurfaceKind, Frame | BSplineSurface | SurfaceEvaluator, np.ndarray, np.ndarray]:
-    """The face's surface as `cad.integrals` evaluates it (in its own parametrisation), with its knots
-    in u and v (where it is only piecewise smooth)."""
-    none = np.zeros(0)
-    if stype == GeomAbs_Plane:
-        return "plane", _frame(adaptor.Plane().Position()), none, none
-    if stype == GeomAbs_Cylinder:
-        g = adaptor.Cylinder()
-        return "cylinder", _frame(g.Position(), radius=g.Radius()), none, none
-    if stype == GeomAbs_Cone:
-        g = adaptor.Cone()
-        return "cone", _frame(g.Position(), radius=g.RefRadius(), angle=g.SemiAngle()), none, none
-    if stype == GeomAbs_Sphere:
-        g = adaptor.Sphere()
-        return "sphere", _frame(g.Position(), radius=g.Radius()), none, none
-    if stype == GeomAbs_Torus:
-        g = adaptor.Torus()
-        return "torus", _frame(g.Position(), radius=g.MajorRadius(), minor=g.MinorRadius()), none, none
-    if stype == GeomAbs_BSplineSurface:
-        b = adaptor.BSpline()
-        if not (b.IsUPeriodic() or b.IsVPeriodic()):
-            surface = _bspline_surface(b)
-            return "bspline", surface, _inner_knots(surface.tu), _inner_knots(surface.tv)
-    return "kernel", _KernelSurface(adaptor), _intervals(adaptor, True), _intervals(adaptor, False)
 
 
 def _inner_knots(knots: np.ndarray) -> np.ndarray:
@@ -931,96 +949,154 @@ def _bspline_surface(b: Geom_BSplineSurface) -> BSplineSurface:
 _STRAIGHT_ON = {"plane": ("line",), "cylinder": ("line", "circle"), "cone": ("line", "circle")}
 
 
+#: the surface types by their kernel number (`GeomAbs_SurfaceType.value`): one dispatch per face
+_PLANE, _CYLINDER, _CONE, _SPHERE, _TORUS = (
+    int(t.value) for t in (GeomAbs_Plane, GeomAbs_Cylinder, GeomAbs_Cone, GeomAbs_Sphere, GeomAbs_Torus)
+)
+_BSPLINE_SURFACE = int(GeomAbs_BSplineSurface.value)
+_FREE_FORM_SURFACES = {int(t.value) for t in (GeomAbs_BSplineSurface, GeomAbs_BezierSurface, GeomAbs_OffsetSurface)}
+_REVOLUTION_SURFACE = int(GeomAbs_SurfaceOfRevolution.value)
+_REVERSED = int(TopAbs_REVERSED.value)
+
+
 def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[FaceRec, FaceBoundary | None]:
     adaptor = BRepAdaptor_Surface(face, False)
-    stype = adaptor.GetType()
-    reversed_face = face.Orientation() == TopAbs_REVERSED
-    if stype == GeomAbs_Plane:
-        # S_u x S_v is the frame's z for a right-handed frame, -z for a left-handed one
+    stype = adaptor.GetType().value
+    reversed_face = face.Orientation().value == _REVERSED
+    # The surface, read once: its frame for the integrals (`cad.integrals`) and what the record
+    # keeps of it (axis, radii).
+    none = np.zeros(0)
+    breaks_u = breaks_v = none
+    geometry: Frame | BSplineSurface | SurfaceEvaluator
+    analytic: tuple[FaceKind, _AnalyticSurface] | None = None
+    if stype == _PLANE:
         position = adaptor.Plane().Position()
-        sample = _pnt(position.Location()) * MM
-        z = _dir(position.Direction())
-        normal = z if position.Direct() != reversed_face else -z
-    else:  # the normal at the middle of the face's parameter box
+        kind: SurfaceKind = "plane"
+        geometry = frame = _frame(position)
+        # S_u x S_v is the frame's z for a right-handed frame, -z for a left-handed one
+        sample = frame.loc * MM
+        normal = frame.z if position.Direct() != reversed_face else -frame.z
+    else:
+        if stype == _CYLINDER:
+            g = adaptor.Cylinder()
+            kind, geometry = "cylinder", _frame(g.Position(), radius=g.Radius())
+        elif stype == _CONE:
+            g = adaptor.Cone()
+            kind, geometry = "cone", _frame(g.Position(), radius=g.RefRadius(), angle=g.SemiAngle())
+        elif stype == _SPHERE:
+            g = adaptor.Sphere()
+            kind, geometry = "sphere", _frame(g.Position(), radius=g.Radius())
+        elif stype == _TORUS:
+            g = adaptor.Torus()
+            kind, geometry = "torus", _frame(g.Position(), radius=g.MajorRadius(), minor=g.MinorRadius())
+        else:
+            kind, geometry = "kernel", _KernelSurface(adaptor)
+            if stype == _BSPLINE_SURFACE:
+                b = adaptor.BSpline()
+                if not (b.IsUPeriodic() or b.IsVPeriodic()):
+                    geometry = _bspline_surface(b)
+                    kind = "bspline"
+                    breaks_u, breaks_v = _inner_knots(geometry.tu), _inner_knots(geometry.tv)
+            if kind == "kernel":
+                breaks_u, breaks_v = _intervals(adaptor, True), _intervals(adaptor, False)
+            if stype in _FREE_FORM_SURFACES:
+                analytic = _as_analytic(BRep_Tool.Surface_s(face))
+        # the normal at the middle of the face's parameter box
         u0, u1, v0, v1 = BRepTools.UVBounds_s(face)
         props = BRepLProp_SLProps(adaptor, 0.5 * (u0 + u1), 0.5 * (v0 + v1), 1, 1e-9)
         sample = _pnt(props.Value()) * MM
         normal = _dir(props.Normal()) if props.IsNormalDefined() else np.zeros(3)
         if reversed_face:
             normal = -normal
-    surface = _integration_surface(adaptor, stype)
-    uv = _UVBoundary(_node_rule(surface[0], surface[1]), surface[2], surface[3]) if surface is not None else None
-    outer_wire = BRepTools.OuterWire_s(face)
-    loops: list[LoopRec] = []
-    uses: list[list[tuple[int, bool, TopoDS_Edge]]] = []
+    uv = _UVBoundary(_node_rule(kind, geometry), breaks_u, breaks_v)
+    wires = []
     exp = TopExp_Explorer(face, TopAbs_WIRE)
     while exp.More():
-        wire = TopoDS.Wire_s(exp.Current())
-        uses.append([])
-        loops.append(_wire_loop(wire, face, sampler, wire.IsSame(outer_wire), uses[-1]))
+        wires.append(TopoDS.Wire_s(exp.Current()))
         exp.Next()
-    if uv is not None and surface is not None and not _walk_boundary(uv, surface[0], surface[1], uses, sampler):
+    # the kernel's outer wire is the only one where there is one (`BRepTools::OuterWire`)
+    outer_wire = BRepTools.OuterWire_s(face) if len(wires) > 1 else None
+    loops: list[LoopRec] = []
+    uses: list[list[tuple[int, bool, TopoDS_Edge]]] = []
+    for wire in wires:
+        uses.append([])
+        outer = outer_wire is None or wire.IsSame(outer_wire)
+        loops.append(_wire_loop(wire, face, reversed_face, sampler, outer, uses[-1]))
+    if not _walk_boundary(uv, kind, geometry, uses, sampler):
         # The pcurves, as the forward face sees them: an edge's own orientation, turned once more
         # when the face is reversed.
         forward = TopoDS.Face_s(face.Oriented(TopAbs_FORWARD))
         for loop in uses:
             for edge_index, backwards, edge in loop:
                 on_forward = TopoDS.Edge_s(edge.Reversed()) if reversed_face else edge
-                analytic = edge_index in sampler.lines or edge_index in sampler.circles
-                straight = analytic and sampler.records[edge_index].kind in uv.straight_kinds
+                is_analytic = edge_index in sampler.lines or edge_index in sampler.circles
+                straight = is_analytic and sampler.records[edge_index].kind in uv.straight_kinds
                 uv.add(on_forward, forward, backwards, straight)
-    loops.sort(key=lambda lp: not lp.outer)
+    if len(loops) > 1:
+        loops.sort(key=lambda lp: not lp.outer)
+        # the face's loops in the same order in the sampler's list (the last ones): its boundary is
+        # then one slice of all the points (`brep_records`)
+        order = {id(lp): k for k, lp in enumerate(loops)}
+        mine = sampler.loops[-len(loops) :]
+        mine.sort(key=lambda x: order[id(x[0])])
+        sampler.loops[-len(loops) :] = mine
+    records = sampler.records
     for lp in loops:
         for e in lp.edges:
-            faces = sampler.records[e].faces
+            faces = records[e].faces
             if not faces or faces[-1] != index:
                 faces.append(index)
-    boundary = None
-    if surface is not None and uv is not None:
-        kind, geometry, breaks_u, breaks_v = surface
-        angular = kind in ("cylinder", "cone", "sphere", "torus"), kind in ("sphere", "torus")
-        inner_v = len(breaks_v) < len(breaks_u)  # the inner rule restarts at each knot: the fewer, the cheaper
-        u, v, du, dv = uv.arrays(*angular, inner_v and kind != "plane")
-        boundary = FaceBoundary(
-            kind,
-            geometry,
-            -1.0 if reversed_face else 1.0,
-            u,
-            v,
-            du,
-            dv,
-            "v" if inner_v else "u",
-            breaks_v if inner_v else breaks_u,
-        )
+    angular = kind in ("cylinder", "cone", "sphere", "torus"), kind in ("sphere", "torus")
+    inner_v = len(breaks_v) < len(breaks_u)  # the inner rule restarts at each knot: the fewer, the cheaper
+    u, v, du, dv = uv.arrays(*angular, inner_v and kind != "plane")
+    boundary = FaceBoundary(
+        kind,
+        geometry,
+        -1.0 if reversed_face else 1.0,
+        u,
+        v,
+        du,
+        dv,
+        "v" if inner_v else "u",
+        breaks_v if inner_v else breaks_u,
+    )
 
     rec = FaceRec(index, "other", 0.0, np.zeros(3), sample, normal, loops)
-    geom: tuple[FaceKind, _AnalyticSurface] | None = None
-    if stype == GeomAbs_Plane:
-        geom = ("plane", adaptor.Plane())
-    elif stype == GeomAbs_Cylinder:
-        geom = ("cylinder", adaptor.Cylinder())
-    elif stype == GeomAbs_Cone:
-        geom = ("cone", adaptor.Cone())
-    elif stype == GeomAbs_Torus:
-        geom = ("torus", adaptor.Torus())
-    elif stype == GeomAbs_Sphere:
-        geom = ("sphere", adaptor.Sphere())
-    elif stype in (GeomAbs_BSplineSurface, GeomAbs_BezierSurface, GeomAbs_OffsetSurface):
-        geom = _as_analytic(BRep_Tool.Surface_s(face))
-    elif stype == GeomAbs_SurfaceOfRevolution:
+    if kind == "plane":
+        # The plane's outward normal: the sign of the sampled face normal (it accounts for the
+        # face's orientation and a left-handed plane frame alike); here the sampled normal is the
+        # frame's z or its opposite already.
+        rec.kind = "plane"
+        rec.axis_point = sample
+        return rec, boundary
+    if isinstance(geometry, Frame):  # cylinder, cone, sphere, torus: the record takes the frame's axis
+        rec.kind = kind  # type: ignore[assignment]
+        rec.axis_point = geometry.loc * MM
+        rec.radius = geometry.radius * MM
+        if kind == "sphere":
+            return rec, boundary
+        rec.axis_dir = geometry.z.copy()
+        if kind == "cone":
+            rec.half_angle = abs(geometry.angle)
+            rec.apex = _pnt(adaptor.Cone().Apex()) * MM
+        if kind != "torus":
+            radial = sample - rec.axis_point
+            radial -= (radial @ rec.axis_dir) * rec.axis_dir
+            rec.concave = bool(normal @ radial < 0)
+        return rec, boundary
+    if stype == _REVOLUTION_SURFACE:
         ax = adaptor.AxeOfRevolution()
         rec.kind = "revolution"
         rec.axis_point = _pnt(ax.Location()) * MM
         rec.axis_dir = _dir(ax.Direction())
         return rec, boundary
-    if geom is None:
+    if analytic is None:
         return rec, boundary
-    rec.kind, g = geom
+    rec.kind, g = analytic
     face_kind = rec.kind
     if face_kind == "plane":
         n = _dir(g.Axis().Direction())
-        # The plane's outward normal: the sign of the sampled face normal (it accounts for the
-        # face's orientation and a left-handed plane frame alike).
+        # The plane's outward normal: the sign of the sampled face normal.
         if normal @ n < 0:
             n = -n
         rec.normal = n
@@ -1067,7 +1143,21 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
         shapes.append(face)
         boundaries.append(boundary)
         exp.Next()
-    sampler.fill_loops()
+    points = sampler.fill_loops()
+    counts = np.zeros(len(faces), dtype=np.int64)
+    at = 0
+    for k, f in enumerate(faces):  # each face's boundary: its loops' points, one after the other
+        n = sum(len(lp.points) for lp in f.loops)
+        f.__dict__["boundary"] = points[at : at + n]  # `FaceRec.boundary`, set
+        counts[k] = n
+        at += n
+    boxes = np.empty((len(faces), 2, 3))
+    boxes[:, 0], boxes[:, 1] = np.inf, -np.inf
+    some = counts > 0
+    if some.any():
+        starts = (np.cumsum(counts) - counts)[some]
+        boxes[some, 0] = np.minimum.reduceat(points, starts, axis=0)
+        boxes[some, 1] = np.maximum.reduceat(points, starts, axis=0)
     todo = [i for i, b in enumerate(boundaries) if b is not None]
     integrals = np.full((len(faces), N_TERMS), np.nan)
     if todo:
@@ -1084,7 +1174,7 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
         f.centroid = c
     edges = [sampler.records[i] for i in sorted(sampler.records)]
     bb = bb * MM
-    return BrepRecords(faces, edges, float(np.linalg.norm(bb[1] - bb[0])), bb, integrals, reference)
+    return BrepRecords(faces, edges, float(np.linalg.norm(bb[1] - bb[0])), bb, integrals, reference, points, boxes)
 
 
 def _inside_loops(xy: np.ndarray, edges: np.ndarray) -> bool:
@@ -1118,10 +1208,10 @@ class SegmentProbe:
         while exp.More():
             self._faces.append(TopoDS.Face_s(exp.Current()))
             exp.Next()
-        bounds = [f.boundary for f in rec.faces]
         pad = 1e-6
-        self._lo = np.array([b.min(axis=0) if len(b) else np.full(3, np.inf) for b in bounds]) - pad
-        self._hi = np.array([b.max(axis=0) if len(b) else np.full(3, -np.inf) for b in bounds]) + pad
+        lo, hi = rec.boxes[:, 0] - pad, rec.boxes[:, 1] + pad
+        # the faces' boxes by axis, (3, n): the test of a segment's box against them is 6 comparisons
+        self._box_lo, self._box_hi = np.ascontiguousarray(lo.T), np.ascontiguousarray(hi.T)
         self._planar_loops: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._intersectors: dict[int, IntCurvesFace_Intersector] = {}
 
@@ -1157,8 +1247,12 @@ class SegmentProbe:
 
     def crosses(self, start: np.ndarray, end: np.ndarray) -> bool:
         """True when the segment from `start` to `end` crosses the boundary an odd number of times."""
-        lo, hi = np.minimum(start, end), np.maximum(start, end)
-        hit = np.flatnonzero(np.all((self._lo <= hi) & (self._hi >= lo), axis=1))
+        lo, hi = np.minimum(start, end).tolist(), np.maximum(start, end).tolist()
+        box_lo, box_hi = self._box_lo, self._box_hi
+        near = (box_lo[0] <= hi[0]) & (box_hi[0] >= lo[0])
+        near &= (box_lo[1] <= hi[1]) & (box_hi[1] >= lo[1])
+        near &= (box_lo[2] <= hi[2]) & (box_hi[2] >= lo[2])
+        hit = np.flatnonzero(near)
         seg = end - start
         seg_len = float(np.linalg.norm(seg))
         seg_dir = seg / seg_len
