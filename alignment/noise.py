@@ -98,8 +98,9 @@ class NoiseModel:
         return self.position_log_density(p_obs, p_hyp) + self.rotation_log_density(errors)
 
     def rotation_log_density(self, errors: FloatArray) -> FloatArray:
-        """The rotation factor of `log_density`, given the errors E as quaternions (n, 4)."""
-        return _euler_log_density(Rotation.from_quat(errors), self.angle_pairs, self.permute)
+        """The rotation factor of `log_density`, given the errors E as quaternions (n, 4): the factorised
+        sum of `_euler_log_density`, with every axis, pair and wrap in one broadcast."""
+        return _euler_log_density_quats(floats(errors).reshape(-1, 4), _constants(self.angle_pairs, self.permute))
 
     def log_density_direct(self, r_obs: Rotation, p_obs: FloatArray, r_hyp: Rotation, p_hyp: FloatArray) -> FloatArray:
         """`log_density` summed term by term over the 54 Euler solutions and the 6 assignments (the
@@ -139,6 +140,83 @@ def _euler_log_density(err: Rotation, pairs: FloatArray, permute: bool) -> Float
     terms = np.stack([w[0, a] + w[1, b] + w[2, c] for a, b, c in perms], -1).reshape(n, -1)  # (n, 2 k)
     top = terms.max(1)
     total = top + np.log(np.exp(terms - top[:, None]).sum(1)) - np.log(len(perms)) - 1.5 * _LOG_2PI
+    jac = np.maximum(np.abs(np.cos(e[:, 1])), 1e-9)
+    return floats(total - np.log(jac))
+
+
+_GIMBAL_EPS = 1e-7  # rad: scipy's tolerance for a middle angle of 0 or pi in its quaternion algorithm
+
+
+def _euler_xyz_quats(q: FloatArray) -> FloatArray:
+    """xyz (extrinsic) Euler angles (n, 3) in rad of quaternions (n, 4), as `Rotation.as_euler("xyz")`
+    computes them (Bernardes and Viollet's direct quaternion method, the quaternions normalised first; at
+    gimbal lock the third angle is 0), without building a Rotation. Equal to scipy's to a few ulps."""
+    q = q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    a, b, c, d = w - y, x + z, y + w, z - x
+    mid = 2 * np.arctan2(np.hypot(c, d), np.hypot(a, b))
+    half_sum, half_diff = np.arctan2(b, a), np.arctan2(d, c)
+    lock0, lock_pi = np.abs(mid) <= _GIMBAL_EPS, np.abs(mid - np.pi) <= _GIMBAL_EPS
+    lock = lock0 | lock_pi
+    first = np.where(lock0, 2 * half_sum, np.where(lock_pi, -2 * half_diff, half_sum - half_diff))
+    third = np.where(lock, 0.0, half_sum + half_diff)
+    e = np.stack([first, mid - np.pi / 2, third], 1)
+    return floats(np.where(e < -np.pi, e + _TWO_PI, np.where(e > np.pi, e - _TWO_PI, e)))
+
+
+@dataclass(frozen=True)
+class _Constants:
+    """What `_euler_log_density_quats` needs of a model, computed once: the pairs' means, 1 / std and
+    log std shaped to broadcast over (axis, pair, wrap, n, solution), the assignments, and the constant."""
+
+    mean: FloatArray
+    inv: FloatArray
+    log_std: FloatArray
+    perms: IntArray
+    offset: float
+
+
+_CONSTANTS: dict[tuple[bytes, bool], _Constants] = {}
+_WRAP3: FloatArray = np.array([0.0, -_TWO_PI, _TWO_PI]).reshape(1, 1, 3, 1, 1)
+
+
+def _constants(pairs: FloatArray, permute: bool) -> _Constants:
+    key = (pairs.tobytes(), permute)
+    c = _CONSTANTS.get(key)
+    if c is None:
+        perms = _PERMS if permute else _PERMS[:1]
+        c = _CONSTANTS[key] = _Constants(
+            pairs[:, 0].reshape(1, 3, 1, 1, 1).copy(),
+            (1.0 / pairs[:, 1]).reshape(1, 3, 1, 1, 1),
+            np.log(pairs[:, 1]).reshape(1, 3, 1, 1),
+            perms,
+            float(np.log(len(perms)) + 1.5 * _LOG_2PI),
+        )
+    return c
+
+
+def _euler_log_density_quats(q: FloatArray, c: _Constants) -> FloatArray:
+    """`_euler_log_density` of the rotations q (n, 4), vectorised over axes, pairs and wraps: W[i, j] is
+    the wrapped normal of pair j at axis i's angle (both Euler solutions), and the assignments of the
+    pairs to the axes sum to the permanent of exp(W)."""
+    n = len(q)
+    if n == 0:
+        return np.zeros(0)
+    e = _euler_xyz_quats(q)
+    alt = np.empty((3, n, 2))  # per axis: both solutions
+    alt[:, :, 0] = e.T
+    alt[0, :, 1] = (e[:, 0] + _TWO_PI) % _TWO_PI - np.pi
+    alt[1, :, 1] = (_TWO_PI - e[:, 1]) % _TWO_PI - np.pi
+    alt[2, :, 1] = (e[:, 2] + _TWO_PI) % _TWO_PI - np.pi
+    d = alt[:, None, None] - c.mean + _WRAP3  # (3 axes, 3 pairs, 3 wraps, n, 2)
+    qd = -0.5 * (d * c.inv) ** 2
+    top = qd.max(2)
+    w = top + np.log(np.exp(qd - top[:, :, None]).sum(2)) - c.log_std  # (3, 3, n, 2)
+    p = c.perms
+    terms = w[0, p[:, 0]] + w[1, p[:, 1]] + w[2, p[:, 2]]  # (k, n, 2)
+    terms = terms.transpose(1, 2, 0).reshape(n, -1)
+    tt = terms.max(1)
+    total = tt + np.log(np.exp(terms - tt[:, None]).sum(1)) - c.offset
     jac = np.maximum(np.abs(np.cos(e[:, 1])), 1e-9)
     return floats(total - np.log(jac))
 

@@ -53,35 +53,108 @@ def log_likelihoods(
 
     Under a noise model whose rotation and position errors are independent (the Euler models), the
     rotation density depends on the orientation alone: hypotheses that differ only in position (a pin
-    in one hole or another, at one height or another) share it, and it is computed once for them."""
+    in one hole or another, at one height or another) share it, and it is computed once for them; and
+    a twin that is another twin turned about the free line by a whole number of grid steps (a square
+    peg's quarter turns) has the same rotations on the grid, shifted (`_spin_classes`). Every rotation
+    density left is computed in one vectorised call."""
     n = len(lines)
     if n == 0:
         return np.zeros(0)
-    qh = floats(quats).reshape(n, 1, 4)
+    quats = floats(quats).reshape(n, 4)
+    qh = quats.reshape(n, 1, 4)
     qs = floats(sym_rotations.as_quat()).reshape(1, -1, 4)
+    j = qs.shape[1]
     c = floats(sym_center)
     reps = quat.mul(qh, qs)  # (n, j, 4)
     pos = floats(positions).reshape(n, 1, 3) + quat.rotate(qh, c) - quat.rotate(reps, c)  # (n, j, 3)
     q_obs = floats(r_obs.as_quat())
     spinning = np.array([ln is not None for ln in lines])
-    out = np.empty(n)
     fixed = np.nonzero(~spinning)[0]
-    if len(fixed):
-        r_all = reps[fixed]  # (f, j, 4)
-        p_all = pos[fixed]
-        out[fixed] = _marginal(noise, q_obs, p_obs, r_all, p_all, _groups(quats[fixed]))
     free = np.nonzero(spinning)[0]
+    out = np.empty(n)
+    if isinstance(noise, GaussianNoise):
+        if len(fixed):
+            out[fixed] = _gaussian_marginal(noise, q_obs, p_obs, reps[fixed], pos[fixed])
+        if len(free):
+            r_all, p_all, _, _ = _spun(lines, free, reps, pos, n_spin)
+            out[free] = _gaussian_marginal(noise, q_obs, p_obs, r_all.reshape(len(free), -1, 4), p_all)
+        return out
+    wanted: list[FloatArray] = []  # the rotations whose density is computed, in blocks
+    if len(fixed):
+        group = _groups(quats[fixed])
+        lead = np.unique(group)
+        wanted.append(reps[fixed][lead].reshape(-1, 4))
     if len(free):
-        th = np.linspace(0, 2 * np.pi, n_spin, endpoint=False)
-        free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
-        q = np.array([ln[0] for ln in free_lines])[:, None, None, :]
-        u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
-        s = quat.about(u, th[None, :, None])  # (f, k, 1, 4): spin-major, then twin, as the reference
-        r_all = quat.mul(s, reps[free][:, None]).reshape(len(free), -1, 4)  # (f, k j, 4)
-        p_all = (q + quat.rotate(s, pos[free][:, None] - q)).reshape(len(free), -1, 3)
-        key = np.hstack([quats[free], u[:, 0, 0]])
-        out[free] = _marginal(noise, q_obs, p_obs, r_all, p_all, _groups(key))
+        r_all, p_free, u, th = _spun(lines, free, reps, pos, n_spin)  # (f, k, j, 4), (f, k j, 3)
+        fgroup = _groups(np.hstack([quats[free], u]))
+        flead = np.unique(fgroup)
+        rep, shift = _spin_classes(reps[free][flead], u[flead], th)  # (l, j) twin of each class, steps
+        cls = np.unique(rep)  # the twins some lead's class is represented by
+        wanted.append(r_all[flead][:, :, cls].reshape(-1, 4))
+    err = quat.mul(q_obs, quat.conj(np.concatenate(wanted)))
+    dens = noise.rotation_log_density(err)
+    at = 0
+    if len(fixed):
+        m = len(lead) * j
+        rot = np.empty((len(fixed), j))
+        rot[lead] = dens[:m].reshape(len(lead), j)
+        out[fixed] = _log_mean_exp(
+            noise.position_log_density(p_obs, pos[fixed].reshape(-1, 3)).reshape(-1, j) + rot[group]
+        )
+        at = m
+    if len(free):
+        k = len(th)
+        d = dens[at:].reshape(len(flead), k, len(cls))  # the class twins' densities on the grid
+        col = np.searchsorted(cls, rep)  # (l, j): column of each twin's class in d
+        spins = (np.arange(k)[None, :, None] + shift[:, None, :]) % k  # (l, k, j)
+        rl = d[np.arange(len(flead))[:, None, None], spins, col[:, None, :]]  # (l, k, j)
+        rot = np.empty((len(free), k, j))
+        rot[flead] = rl
+        rot = rot[fgroup].reshape(len(free), -1)
+        ld = noise.position_log_density(p_obs, p_free.reshape(-1, 3)).reshape(len(free), -1) + rot
+        out[free] = _log_mean_exp(ld)
     return out
+
+
+SPIN_CLASS_TOL = 1e-9  # quaternion units and grid steps: a twin is another turned by whole grid steps
+
+
+def _spun(
+    lines: Sequence[Line | None], free: IntArray, reps: FloatArray, pos: FloatArray, n_spin: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The free hypotheses' twins on the spin grid: rotations (f, k, j, 4) (spin-major, then twin, as the
+    reference), positions (f, k j, 3), the lines' directions (f, 3) and the grid angles (k,) in rad."""
+    th = np.linspace(0, 2 * np.pi, n_spin, endpoint=False)
+    free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
+    q = np.array([ln[0] for ln in free_lines])[:, None, None, :]
+    u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
+    s = quat.about(u, th[None, :, None])  # (f, k, 1, 4)
+    r_all = quat.mul(s, reps[free][:, None])  # (f, k, j, 4)
+    p_all = (q + quat.rotate(s, pos[free][:, None] - q)).reshape(len(free), -1, 3)
+    return r_all, p_all, floats(u[:, 0, 0]), floats(th)
+
+
+def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntArray, IntArray]:
+    """For each hypothesis (l) and twin j (reps (l, j, 4), world; free line directions u (l, 3); grid th):
+    the first twin j0 it equals turned about u by a whole number m of grid steps, and m, so that on the
+    grid spin k of twin j is spin (k + m) mod K of twin j0 (the same rotation: S(a) S(b) = S(a + b) about
+    one line). A twin no earlier twin turns into is its own class (j0 = j, m = 0)."""
+    n_l, j = reps.shape[:2]
+    k = len(th)
+    if j == 1 or k == 0:
+        return np.tile(np.arange(j), (n_l, 1)), np.zeros((n_l, j), dtype=np.int64)
+    # g = reps[j] reps[j0]^-1: a turn about u by m steps iff its vector part lies along u
+    g = quat.mul(reps[:, :, None], quat.conj(reps[:, None, :]))  # (l, j, j0, 4)
+    g = g * np.where(g[..., 3:4] < 0, -1.0, 1.0)
+    along = np.einsum("ljmi,li->ljm", g[..., :3], u)
+    across = g[..., :3] - along[..., None] * u[:, None, None, :]
+    steps = 2 * np.arctan2(along, g[..., 3]) / (2 * np.pi / k)
+    whole = np.round(steps)
+    same = (np.abs(across).max(-1) <= SPIN_CLASS_TOL) & (np.abs(steps - whole) <= SPIN_CLASS_TOL)
+    same |= np.eye(j, dtype=bool)  # every twin is itself turned by 0
+    rep = same.argmax(2)  # the first twin it turns into
+    shift = np.take_along_axis(whole, rep[..., None], 2)[..., 0].astype(np.int64) % k
+    return rep, shift
 
 
 def _groups(keys: FloatArray) -> IntArray:
@@ -93,21 +166,13 @@ def _groups(keys: FloatArray) -> IntArray:
     return np.asarray(first[inverse.ravel()], dtype=np.int64)
 
 
-def _marginal(
-    noise: Noise, q_obs: FloatArray, p_obs: FloatArray, r_all: FloatArray, p_all: FloatArray, group: IntArray
+def _gaussian_marginal(
+    noise: GaussianNoise, q_obs: FloatArray, p_obs: FloatArray, r_all: FloatArray, p_all: FloatArray
 ) -> FloatArray:
-    """Per hypothesis h: log mean over m of p(obs | r_all[h, m], p_all[h, m]); the rotation density of
-    h taken from its group's first member (for noise models that factor into position and rotation)."""
+    """Per hypothesis h: log mean over m of p(obs | r_all[h, m], p_all[h, m]) under a Gaussian model."""
     h, m = r_all.shape[:2]
-    if isinstance(noise, GaussianNoise):
-        err = quat.mul(q_obs, quat.conj(r_all)).reshape(-1, 4)
-        return _log_mean_exp(noise.log_density_errors(err, p_obs, p_all.reshape(-1, 3)).reshape(h, m))
-    lead = np.unique(group)
-    err = quat.mul(q_obs, quat.conj(r_all[lead])).reshape(-1, 4)
-    rot = np.empty((h, m))
-    rot[lead] = noise.rotation_log_density(err).reshape(len(lead), m)
-    rot = rot[group]
-    return _log_mean_exp(noise.position_log_density(p_obs, p_all.reshape(-1, 3)).reshape(h, m) + rot)
+    err = quat.mul(q_obs, quat.conj(r_all)).reshape(-1, 4)
+    return _log_mean_exp(noise.log_density_errors(err, p_obs, p_all.reshape(-1, 3)).reshape(h, m))
 
 
 def _log_mean_exp(ld: FloatArray) -> FloatArray:
