@@ -212,6 +212,9 @@ class CollisionShape:
             c, u = self.axis[0].tolist(), self.axis[1].tolist()
             self.spin = ((c[0], c[1], c[2]), (u[0], u[1], u[2]))
         self.support_normals, self.support_offsets = _supporting_planes(geom, self.vertices, self.lo, self.hi)
+        self.com_t: _V = tuple(self.com.tolist())  # the same, as plain floats
+        self.center_t: _V = tuple(self.center.tolist())
+        self.half_t: _V = tuple(self.half.tolist())
         self._grid: tuple[FloatArray, float, FloatArray] | None = None
 
     def signed(self, local: FloatArray) -> FloatArray:
@@ -239,25 +242,34 @@ class CollisionShape:
         dist = floats(scene.compute_distance(t).numpy())
         return floats(np.where(occ, -dist, dist))
 
+    def classify_t(self, local: FloatArray, penetration: float) -> tuple[bool, FloatArray]:
+        """`classify` for points as (3, n) coordinate rows (the points that may be deeper likewise)."""
+        if len(self.support_offsets):
+            height = self.support_normals @ local - self.support_offsets[:, None]  # (k, n)
+            local = local.compress(height.max(0) < -penetration, axis=1)
+            if not local.shape[1]:
+                return False, local
+        origin, cell, sd = self.bound()
+        n0, n1, n2 = sd.shape
+        o0, o1, o2 = origin.tolist()
+        i0 = np.floor((local[0] - o0) / cell).astype(np.int64)
+        i1 = np.floor((local[1] - o1) / cell).astype(np.int64)
+        i2 = np.floor((local[2] - o2) / cell).astype(np.int64)
+        inside = (i0 >= 0) & (i0 < n0) & (i1 >= 0) & (i1 < n1) & (i2 >= 0) & (i2 < n2)
+        d = np.full(local.shape[1], np.inf)
+        d[inside] = sd[i0[inside], i1[inside], i2[inside]]
+        h = cell * np.sqrt(3) / 2  # a point is at most this far from its cell's centre
+        if bool((d + h < -penetration).any()):
+            return True, local
+        return False, floats(local.compress(d - h < -penetration, axis=1))
+
     def classify(self, local: FloatArray, penetration: float) -> tuple[bool, FloatArray]:
         """For part-frame points: whether one is surely deeper inside than `penetration`, and the
         points that may be (the others surely are not). A point within `penetration` of the outer side of a
         supporting plane (the part lies wholly on its inner side) cannot be deeper than that; the
         others are bounded by the distance grid."""
-        if len(self.support_offsets):
-            height = (local @ self.support_normals.T - self.support_offsets).max(1)
-            local = local[height < -penetration]
-            if not len(local):
-                return False, local
-        origin, cell, sd = self.bound()
-        idx = np.floor((local - origin) / cell).astype(np.int64)
-        inside = ((idx >= 0) & (idx < np.array(sd.shape))).all(1)
-        d = np.full(len(local), np.inf)
-        ii = idx[inside]
-        d[inside] = sd[ii[:, 0], ii[:, 1], ii[:, 2]]
-        h = cell * np.sqrt(3) / 2  # a point is at most this far from its cell's centre
-        deep = bool((d + h < -penetration).any())
-        return deep, floats(local[d - h < -penetration])
+        deep, maybe = self.classify_t(np.ascontiguousarray(local.T), penetration)
+        return deep, floats(np.ascontiguousarray(maybe.T))
 
 
 @dataclass(frozen=True)
@@ -269,6 +281,16 @@ class Clusters:
     start: IntArray
     centre: FloatArray
     radius: FloatArray
+
+
+_COUNTS: dict[str, IntArray] = {}  # per process: the samples in each cluster, by shape key
+
+
+def _counts(s: CollisionShape) -> IntArray:
+    c = _COUNTS.get(s.key)
+    if c is None:
+        c = _COUNTS[s.key] = np.diff(s.clusters.start)
+    return c
 
 
 def _clustered(samples: FloatArray, lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, Clusters]:
@@ -306,24 +328,65 @@ def _supporting_planes(
     return floats(np.vstack([box_n, geom.normals[behind]])), floats(np.concatenate([box_d, off[behind]]))
 
 
-def _obb_separated(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> bool:
-    """Whether the parts' oriented bounding boxes are disjoint (separating axis test, 15 axes)."""
-    r = a.matrix.T @ b.matrix  # b's box axes in a's frame
-    t = a.matrix.T @ (b.position + b.matrix @ sb.center - a.position) - sa.center
-    ar = np.abs(r) + 1e-12
-    ha, hb = sa.half, sb.half
-    if (np.abs(t) > ha + ar @ hb).any() or (np.abs(t @ r) > ha @ ar + hb).any():
-        return True
-    i1, i2 = _NEXT, _NEXT2  # the edge-edge axes a_i x b_j
-    lhs = np.abs(t[i2][:, None] * r[i1] - t[i1][:, None] * r[i2])
-    rhs = (
-        ha[i1][:, None] * ar[i2] + ha[i2][:, None] * ar[i1] + hb[i1][None, :] * ar[:, i2] + hb[i2][None, :] * ar[:, i1]
+def _all3(b: np.ndarray) -> np.ndarray:
+    """`b.all(1)` for (n, 3) booleans, column by column (numpy's reduction along a short axis is slow)."""
+    return np.asarray(b[:, 0] & b[:, 1] & b[:, 2])
+
+
+def _sq3(d: FloatArray) -> FloatArray:
+    """`(d**2).sum(1)` for (n, 3) vectors, column by column: the same sums in the same order."""
+    return floats(d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2)
+
+
+def _world_point(p: Placed, x: _V) -> _V:
+    """p's part-frame point x in the world, in plain floats."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = _rows(p)
+    x0, x1, x2 = x
+    q0, q1, q2 = p.position.tolist()
+    return (
+        m00 * x0 + m01 * x1 + m02 * x2 + q0,
+        m10 * x0 + m11 * x1 + m12 * x2 + q1,
+        m20 * x0 + m21 * x1 + m22 * x2 + q2,
     )
-    return bool((lhs > rhs).any())
 
 
-_NEXT = np.array([1, 2, 0])
-_NEXT2 = np.array([2, 0, 1])
+def _rows(p: Placed) -> list[list[float]]:
+    """p's rotation matrix as rows of plain floats."""
+    return p.matrix.tolist()  # type: ignore[no-any-return]
+
+
+def _obb_separated(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> bool:
+    """Whether the parts' oriented bounding boxes are disjoint (separating axis test, 15 axes), in plain
+    floats: r = A^T B holds b's box axes in a's frame, t the centres' offset in a's frame."""
+    am, bm = _rows(a), _rows(b)
+    r = [[am[0][i] * bm[0][j] + am[1][i] * bm[1][j] + am[2][i] * bm[2][j] for j in range(3)] for i in range(3)]
+    bc = _world_point(b, sb.center_t)
+    pa = a.position.tolist()
+    d = (bc[0] - pa[0], bc[1] - pa[1], bc[2] - pa[2])
+    ca = sa.center_t
+    t = [am[0][i] * d[0] + am[1][i] * d[1] + am[2][i] * d[2] - ca[i] for i in range(3)]
+    ar = [[abs(v) + 1e-12 for v in row] for row in r]
+    ha, hb = sa.half_t, sb.half_t
+    for i in range(3):
+        if abs(t[i]) > ha[i] + ar[i][0] * hb[0] + ar[i][1] * hb[1] + ar[i][2] * hb[2]:
+            return True
+    for j in range(3):
+        s = t[0] * r[0][j] + t[1] * r[1][j] + t[2] * r[2][j]
+        if abs(s) > ha[0] * ar[0][j] + ha[1] * ar[1][j] + ha[2] * ar[2][j] + hb[j]:
+            return True
+    for i in range(3):  # the edge-edge axes a_i x b_j
+        i1, i2 = _NEXT_I[i], _NEXT2_I[i]
+        for j in range(3):
+            j1, j2 = _NEXT_I[j], _NEXT2_I[j]
+            lhs = abs(t[i2] * r[i1][j] - t[i1] * r[i2][j])
+            rhs = ha[i1] * ar[i2][j] + ha[i2] * ar[i1][j] + hb[j1] * ar[i][j2] + hb[j2] * ar[i][j1]
+            if lhs > rhs:
+                return True
+    return False
+
+
+_NEXT_I = (1, 2, 0)
+_NEXT2_I = (2, 0, 1)
 
 
 # Single poses in plain floats: numpy's per-call cost is larger than the arithmetic on 4 numbers.
@@ -440,30 +503,38 @@ class Collisions:
     def _apart(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> bool:
         if not sa.has_mesh or not sb.has_mesh:
             return True
-        ca, cb = a.to_world(sa.com), b.to_world(sb.com)
-        return bool(np.linalg.norm(ca - cb) > sa.radius + sb.radius) or _obb_separated(a, sa, b, sb)
+        (a0, a1, a2), (b0, b1, b2) = _world_point(a, sa.com_t), _world_point(b, sb.com_t)
+        if math.sqrt((a0 - b0) ** 2 + (a1 - b1) ** 2 + (a2 - b2) ** 2) > sa.radius + sb.radius:
+            return True
+        return _obb_separated(a, sa, b, sb)
 
     @staticmethod
     def _near(x: Placed, sx: CollisionShape, y: Placed, sy: CollisionShape) -> FloatArray:
         """x's samples in y's frame that lie inside y's box and sphere (only those can be inside y):
         only the clusters of samples whose bounding spheres reach y's box and sphere are moved."""
+        return floats(np.ascontiguousarray(Collisions._near_t(x, sx, y, sy).T))
+
+    @staticmethod
+    def _near_t(x: Placed, sx: CollisionShape, y: Placed, sy: CollisionShape) -> FloatArray:
+        """`_near` as (3, n) coordinate rows: each test then runs on whole rows, not on 3-wide ones."""
         m = y.matrix.T @ x.matrix  # x's frame to y's
         t = y.matrix.T @ (x.position - y.position)
         cl = sx.clusters
         cc = cl.centre @ m.T + t
-        reach = (np.abs(cc - sy.center) <= sy.half + cl.radius[:, None] + 1e-9).all(1)
-        reach &= ((cc - sy.com) ** 2).sum(1) <= (sy.radius + cl.radius) ** 2
-        ks = np.flatnonzero(reach)
-        if not len(ks):
-            return np.zeros((0, 3))
-        if len(ks) == len(reach):
+        reach = _all3(np.abs(cc - sy.center) <= sy.half + cl.radius[:, None] + 1e-9)
+        reach &= _sq3(cc - sy.com) <= (sy.radius + cl.radius) ** 2
+        if not reach.any():
+            return np.zeros((3, 0))
+        if reach.all():
             local = sx.samples
-        else:
-            local = sx.samples[np.concatenate([np.arange(cl.start[k], cl.start[k + 1]) for k in ks.tolist()])]
-        pts = local @ m.T + t
-        near = (np.abs(pts - sy.center) <= sy.half + 1e-9).all(1)
-        pts = pts[near]
-        return floats(pts[((pts - sy.com) ** 2).sum(1) <= sy.radius**2])
+        else:  # the reaching clusters' samples, in cluster order (the samples are sorted by cluster)
+            local = sx.samples.compress(np.repeat(reach, _counts(sx)), axis=0)
+        pts = m @ local.T + t[:, None]
+        (c0, c1, c2), (h0, h1, h2), (o0, o1, o2) = sy.center.tolist(), (sy.half + 1e-9).tolist(), sy.com.tolist()
+        x0, x1, x2 = pts[0], pts[1], pts[2]
+        keep = (np.abs(x0 - c0) <= h0) & (np.abs(x1 - c1) <= h1) & (np.abs(x2 - c2) <= h2)
+        keep &= (x0 - o0) ** 2 + (x1 - o1) ** 2 + (x2 - o2) ** 2 <= sy.radius**2
+        return floats(pts.compress(keep, axis=1))
 
     def penetrates(self, a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape, penetration: float) -> bool:
         """Whether either part reaches deeper than `penetration` (m) into the other."""
@@ -480,19 +551,19 @@ class Collisions:
         unsure: list[tuple[CollisionShape, FloatArray]] = []
         verdict = False
         for x, sx, y, sy in ((a, sa, b, sb), (b, sb, a, sa)):
-            pts = self._near(x, sx, y, sy)
-            if not len(pts):
+            pts = self._near_t(x, sx, y, sy)
+            if not pts.shape[1]:
                 continue
-            deep, maybe = sy.classify(pts, penetration)
+            deep, maybe = sy.classify_t(pts, penetration)
             if deep:
                 verdict = True
                 break
-            if len(maybe):
+            if maybe.shape[1]:
                 unsure.append((sy, maybe))
         if not verdict:
             for sy, pts in unsure:
                 self.tests += 1
-                if float(-min(0.0, sy.signed(pts).min())) > penetration:
+                if float(-min(0.0, sy.signed(np.ascontiguousarray(pts.T)).min())) > penetration:
                     verdict = True
                     break
         self._remember(self._verdicts, key, verdict)

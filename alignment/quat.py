@@ -24,7 +24,7 @@ def mul(a: FloatArray, b: FloatArray) -> FloatArray:
         )
     ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = np.empty(np.broadcast(a, b).shape)  # (numpy.broadcast_shapes costs ten times more)
     out[..., 0] = aw * bx + ax * bw + ay * bz - az * by
     out[..., 1] = aw * by - ax * bz + ay * bw + az * bx
     out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
@@ -38,7 +38,7 @@ def cross(a: FloatArray, b: FloatArray) -> FloatArray:
         a0, a1, a2 = a.tolist()
         b0, b1, b2 = b.tolist()
         return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = np.empty(np.broadcast(a, b).shape)  # (numpy.broadcast_shapes costs ten times more)
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
     out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
@@ -68,7 +68,10 @@ def about(axis: FloatArray, angle: FloatArray | float) -> FloatArray:
     """Rotations by `angle` (rad) about unit `axis` (broadcasting)."""
     half = 0.5 * np.asarray(angle, dtype=np.float64)[..., None]
     v = np.sin(half) * axis
-    return floats(np.concatenate([v, np.broadcast_to(np.cos(half), (*v.shape[:-1], 1))], -1))
+    out = np.empty((*v.shape[:-1], 4))
+    out[..., :3] = v
+    out[..., 3:] = np.cos(half)
+    return out
 
 
 def twist(q: FloatArray, axis: FloatArray) -> FloatArray:
@@ -79,4 +82,5 @@ def twist(q: FloatArray, axis: FloatArray) -> FloatArray:
 
 def angle(q: FloatArray) -> FloatArray:
     """The rotation angle (rad) of each quaternion, in [0, pi]."""
-    return floats(2 * np.arctan2(np.linalg.norm(q[..., :3], axis=-1), np.abs(q[..., 3])))
+    norm = np.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2 + q[..., 2] ** 2)  # numpy.linalg.norm's sum, in its order
+    return floats(2 * np.arctan2(norm, np.abs(q[..., 3])))
