@@ -210,13 +210,13 @@ def _euler_log_density_quats(q: FloatArray, c: _Constants) -> FloatArray:
     alt[2, :, 1] = (e[:, 2] + _TWO_PI) % _TWO_PI - np.pi
     d = alt[:, None, None] - c.mean + _WRAP3  # (3 axes, 3 pairs, 3 wraps, n, 2)
     qd = -0.5 * (d * c.inv) ** 2
-    top = qd.max(2)
-    w = top + np.log(np.exp(qd - top[:, :, None]).sum(2)) - c.log_std  # (3, 3, n, 2)
+    q0, qm, qp = qd[:, :, 0], qd[:, :, 1], qd[:, :, 2]  # (reductions along a 3-long axis are slow)
+    top = np.maximum(np.maximum(q0, qm), qp)
+    w = top + np.log(np.exp(q0 - top) + np.exp(qm - top) + np.exp(qp - top)) - c.log_std  # (3, 3, n, 2)
     p = c.perms
-    terms = w[0, p[:, 0]] + w[1, p[:, 1]] + w[2, p[:, 2]]  # (k, n, 2)
-    terms = terms.transpose(1, 2, 0).reshape(n, -1)
-    tt = terms.max(1)
-    total = tt + np.log(np.exp(terms - tt[:, None]).sum(1)) - c.offset
+    terms = (w[0, p[:, 0]] + w[1, p[:, 1]] + w[2, p[:, 2]]).transpose(0, 2, 1).reshape(-1, n)  # (2 k, n)
+    tt = terms.max(0)
+    total = tt + np.log(np.exp(terms - tt).sum(0)) - c.offset
     jac = np.maximum(np.abs(np.cos(e[:, 1])), 1e-9)
     return floats(total - np.log(jac))
 

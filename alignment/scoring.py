@@ -82,12 +82,12 @@ def log_likelihoods(
     wanted: list[FloatArray] = []  # the rotations whose density is computed, in blocks
     if len(fixed):
         group = _groups(quats[fixed])
-        lead = np.unique(group)
+        lead = _leads(group)
         wanted.append(reps[fixed][lead].reshape(-1, 4))
     if len(free):
         r_all, p_free, u, th = _spun(lines, free, reps, pos, n_spin)  # (f, k, j, 4), (f, k j, 3)
         fgroup = _groups(np.hstack([quats[free], u]))
-        flead = np.unique(fgroup)
+        flead = _leads(fgroup)
         rep, shift = _spin_classes(reps[free][flead], u[flead], th)  # (l, j) twin of each class, steps
         cls = np.unique(rep)  # the twins some lead's class is represented by
         wanted.append(r_all[flead][:, :, cls].reshape(-1, 4))
@@ -161,9 +161,16 @@ def _groups(keys: FloatArray) -> IntArray:
     """For each row, the first row equal to it (to ROTATION_KEY), with q and -q the same rotation."""
     k = floats(keys).copy()
     k[:, :4] *= np.where(k[:, 3:4] < 0, -1.0, 1.0)
-    rounded = np.round(k / ROTATION_KEY)
-    _, first, inverse = np.unique(rounded, axis=0, return_index=True, return_inverse=True)
-    return np.asarray(first[inverse.ravel()], dtype=np.int64)
+    if len(k) == 1:
+        return np.zeros(1, dtype=np.int64)
+    first: dict[tuple[float, ...], int] = {}
+    rows = np.round(k / ROTATION_KEY).tolist()
+    return np.array([first.setdefault(tuple(row), i) for i, row in enumerate(rows)], dtype=np.int64)
+
+
+def _leads(group: IntArray) -> IntArray:
+    """The rows that are their group's first (`_groups`), in order."""
+    return np.flatnonzero(group == np.arange(len(group)))
 
 
 def _gaussian_marginal(
