@@ -283,14 +283,16 @@ class Clusters:
     radius: FloatArray
 
 
-_COUNTS: dict[str, IntArray] = {}  # per process: the samples in each cluster, by shape key
+_CLUSTER_ROWS: dict[str, tuple[FloatArray, FloatArray, IntArray]] = {}  # per process, by shape key
 
 
-def _counts(s: CollisionShape) -> IntArray:
-    c = _COUNTS.get(s.key)
-    if c is None:
-        c = _COUNTS[s.key] = np.diff(s.clusters.start)
-    return c
+def _cluster_rows(s: CollisionShape) -> tuple[FloatArray, FloatArray, IntArray]:
+    """A shape's cluster centres as (3, k) coordinate rows, their radii (k,) and sample counts (k,)."""
+    found = _CLUSTER_ROWS.get(s.key)
+    if found is None:
+        cl = s.clusters
+        found = _CLUSTER_ROWS[s.key] = (floats(np.ascontiguousarray(cl.centre.T)), cl.radius, np.diff(cl.start))
+    return found
 
 
 def _clustered(samples: FloatArray, lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, Clusters]:
@@ -326,16 +328,6 @@ def _supporting_planes(
     off = np.einsum("ij,ij->i", geom.normals, geom.points)
     behind = (vertices @ geom.normals.T - off).max(0) <= 1e-9
     return floats(np.vstack([box_n, geom.normals[behind]])), floats(np.concatenate([box_d, off[behind]]))
-
-
-def _all3(b: np.ndarray) -> np.ndarray:
-    """`b.all(1)` for (n, 3) booleans, column by column (numpy's reduction along a short axis is slow)."""
-    return np.asarray(b[:, 0] & b[:, 1] & b[:, 2])
-
-
-def _sq3(d: FloatArray) -> FloatArray:
-    """`(d**2).sum(1)` for (n, 3) vectors, column by column: the same sums in the same order."""
-    return floats(d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2)
 
 
 def _world_point(p: Placed, x: _V) -> _V:
@@ -519,18 +511,21 @@ class Collisions:
         """`_near` as (3, n) coordinate rows: each test then runs on whole rows, not on 3-wide ones."""
         m = y.matrix.T @ x.matrix  # x's frame to y's
         t = y.matrix.T @ (x.position - y.position)
-        cl = sx.clusters
-        cc = cl.centre @ m.T + t
-        reach = _all3(np.abs(cc - sy.center) <= sy.half + cl.radius[:, None] + 1e-9)
-        reach &= _sq3(cc - sy.com) <= (sy.radius + cl.radius) ** 2
+        centres, radius, counts = _cluster_rows(sx)
+        cc = m @ centres + t[:, None]  # (3, k): the clusters' centres in y's frame
+        (c0, c1, c2), (h0, h1, h2), (o0, o1, o2) = sy.center_t, sy.half_t, sy.com_t
+        x0, x1, x2 = cc[0], cc[1], cc[2]
+        reach = (np.abs(x0 - c0) <= h0 + radius + 1e-9) & (np.abs(x1 - c1) <= h1 + radius + 1e-9)
+        reach &= np.abs(x2 - c2) <= h2 + radius + 1e-9
+        reach &= (x0 - o0) ** 2 + (x1 - o1) ** 2 + (x2 - o2) ** 2 <= (sy.radius + radius) ** 2
         if not reach.any():
             return np.zeros((3, 0))
         if reach.all():
             local = sx.samples
         else:  # the reaching clusters' samples, in cluster order (the samples are sorted by cluster)
-            local = sx.samples.compress(np.repeat(reach, _counts(sx)), axis=0)
+            local = sx.samples.compress(np.repeat(reach, counts), axis=0)
         pts = m @ local.T + t[:, None]
-        (c0, c1, c2), (h0, h1, h2), (o0, o1, o2) = sy.center.tolist(), (sy.half + 1e-9).tolist(), sy.com.tolist()
+        h0, h1, h2 = h0 + 1e-9, h1 + 1e-9, h2 + 1e-9
         x0, x1, x2 = pts[0], pts[1], pts[2]
         keep = (np.abs(x0 - c0) <= h0) & (np.abs(x1 - c1) <= h1) & (np.abs(x2 - c2) <= h2)
         keep &= (x0 - o0) ** 2 + (x1 - o1) ** 2 + (x2 - o2) ** 2 <= sy.radius**2
