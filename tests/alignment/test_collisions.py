@@ -1,0 +1,71 @@
+"""The fast collision test against the reference's: the same verdict at poses from apart to deep in,
+and the plain-float box test against the separating axis test in numpy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from cadloc.alignment.feasibility import Collider, Collisions, CollisionShape, _obb_separated
+from cadloc.alignment.mates import Placed
+from cadloc.alignment.options import CorrectionOptions
+from cadloc.alignment.parts import PartGeometry
+
+
+def _sat_numpy(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> bool:
+    """The 15-axis separating axis test, vectorised (the form the plain-float one replaced)."""
+    r = a.matrix.T @ b.matrix
+    t = a.matrix.T @ (b.position + b.matrix @ sb.center - a.position) - sa.center
+    ar = np.abs(r) + 1e-12
+    ha, hb = sa.half, sb.half
+    if (np.abs(t) > ha + ar @ hb).any() or (np.abs(t @ r) > ha @ ar + hb).any():
+        return True
+    i1, i2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+    lhs = np.abs(t[i2][:, None] * r[i1] - t[i1][:, None] * r[i2])
+    rhs = (
+        ha[i1][:, None] * ar[i2] + ha[i2][:, None] * ar[i1] + hb[i1][None, :] * ar[:, i2] + hb[i2][None, :] * ar[:, i1]
+    )
+    return bool((lhs > rhs).any())
+
+
+@pytest.mark.parametrize(
+    "pair", [("face_plate", "shaft"), ("face_plate", "round_peg"), ("pendulum", "separator"), ("square_peg", "shaft")]
+)
+def test_fast_verdicts_are_the_reference_depths(cranfield_features, pair):
+    pen = CorrectionOptions().penetration
+    ga, gb = PartGeometry(cranfield_features[pair[0]]), PartGeometry(cranfield_features[pair[1]])
+    sa, sb = CollisionShape(ga), CollisionShape(gb)
+    fast, ref = Collisions(), Collider()
+    rng = np.random.default_rng(11)
+    b = Placed("b", gb, Rotation.identity(), np.zeros(3))
+    verdicts = []
+    for k in range(60):
+        # upright or tumbled, from the other's centre out past its bounding sphere
+        rot = (
+            Rotation.from_rotvec([0.0, 0.0, rng.uniform(0, 2 * np.pi)]) if k % 2 else Rotation.random(random_state=rng)
+        )
+        pos = sb.com + rng.normal(0, 1, 3) * (sa.radius + sb.radius) * rng.uniform(0.05, 0.7)
+        a = Placed("a", ga, rot, pos)
+        want = ref.depth(a, b) > pen
+        assert fast.penetrates(a, sa, b, sb, pen) == want, k
+        assert fast.penetrates(a, sa, b, sb, pen) == want, k  # the cached verdict
+        verdicts.append(want)
+    assert any(verdicts) and not all(verdicts)  # the poses reach both verdicts
+    assert fast.tests > 0 and fast.hits == len(verdicts)  # some needed the mesh; the repeats were cached
+
+
+def test_plain_float_boxes_are_the_numpy_separating_axis_test(cranfield_features):
+    geoms = {n: PartGeometry(cranfield_features[n]) for n in ("face_plate", "shaft", "pendulum", "square_peg")}
+    shapes = {n: CollisionShape(g) for n, g in geoms.items()}
+    rng = np.random.default_rng(4)
+    names = sorted(geoms)
+    separated = 0
+    for _ in range(400):
+        na, nb = rng.choice(names, 2)
+        a = Placed("a", geoms[na], Rotation.random(random_state=rng), rng.normal(0, 0.15, 3))
+        b = Placed("b", geoms[nb], Rotation.random(random_state=rng), rng.normal(0, 0.15, 3))
+        got = _obb_separated(a, shapes[na], b, shapes[nb])
+        assert got == _sat_numpy(a, shapes[na], b, shapes[nb])
+        separated += got
+    assert 0 < separated < 400
