@@ -85,13 +85,21 @@ def log_likelihoods(
         lead = _leads(group)
         wanted.append(reps[fixed][lead].reshape(-1, 4))
     if len(free):
-        r_all, p_free, u, th = _spun(lines, free, reps, pos, n_spin)  # (f, k, j, 4), (f, k j, 3)
+        p_free, u, th = _spun_positions(lines, free, pos, n_spin)  # (f, k j, 3), (f, 3), (k,)
         fgroup = _groups(np.hstack([quats[free], u]))
         flead = _leads(fgroup)
-        rep, shift = _spin_classes(reps[free][flead], u[flead], th)  # (l, j) twin of each class, steps
+        lead_reps = reps[free][flead]
+        rep, shift = _spin_classes(lead_reps, u[flead], th)  # (l, j) twin of each class, steps
         cls = np.unique(rep)  # the twins some lead's class is represented by
-        wanted.append(r_all[flead][:, :, cls].reshape(-1, 4))
-    err = quat.mul(q_obs, quat.conj(np.concatenate(wanted)))
+        # E = R_obs (S_k R)^-1 = (R_obs R^-1) S_k^-1, and S_k^-1 is the turn by -theta_k
+        e0 = quat.mul(q_obs, quat.conj(lead_reps[:, cls]))[:, None]  # (l, 1, c, 4)
+        back = quat.about(u[flead][:, None, None, :], -th[None, :, None])  # (l, k, 1, 4)
+    if len(fixed):
+        err = quat.mul(q_obs, quat.conj(wanted[0]))
+        if len(free):
+            err = np.concatenate([err, quat.mul(e0, back).reshape(-1, 4)])
+    else:
+        err = quat.mul(e0, back).reshape(-1, 4)
     dens = noise.rotation_log_density(err)
     at = 0
     if len(fixed):
@@ -132,6 +140,24 @@ def _spun(
     r_all = quat.mul(s, reps[free][:, None])  # (f, k, j, 4)
     p_all = (q + quat.rotate(s, pos[free][:, None] - q)).reshape(len(free), -1, 3)
     return r_all, p_all, floats(u[:, 0, 0]), floats(th)
+
+
+def _spun_positions(
+    lines: Sequence[Line | None], free: IntArray, pos: FloatArray, n_spin: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The free hypotheses' twin positions on the spin grid (f, k j, 3) (spin-major, then twin, as the
+    reference), the lines' directions (f, 3) and the grid angles (k,) in rad: each position turned about
+    its line as v_along + cos(theta) v_across + sin(theta) u x v."""
+    th = np.linspace(0, 2 * np.pi, n_spin, endpoint=False)
+    free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
+    q = np.array([ln[0] for ln in free_lines])[:, None, None, :]  # (f, 1, 1, 3)
+    u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
+    v = pos[free][:, None] - q  # (f, 1, j, 3)
+    along = (v[..., 0] * u[..., 0] + v[..., 1] * u[..., 1] + v[..., 2] * u[..., 2])[..., None] * u
+    across, w = v - along, quat.cross(u, v)
+    cos, sin = np.cos(th)[None, :, None, None], np.sin(th)[None, :, None, None]
+    p_all = (q + along) + cos * across + sin * w  # (f, k, j, 3)
+    return floats(p_all.reshape(len(free), -1, 3)), floats(u[:, 0, 0]), floats(th)
 
 
 def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntArray, IntArray]:
