@@ -210,14 +210,18 @@ def _check_pose(
 def target_hit(
     run: Run, h: Hypothesis, geom: PartGeometry, inst: str, targets: list[Placed], penetration: float
 ) -> str | None:
-    """The first target the part at h's pose penetrates (gripped targets turned to the grip), if any:
-    such a hypothesis is infeasible whatever its support, and its spin is not pushed off a target."""
+    """A target the part at h's pose penetrates (gripped targets turned to the grip), if any: such a
+    hypothesis is infeasible whatever its support, and its spin is not pushed off a target. Only the
+    verdict is read (`check`'s verdict_only), so the targets whose verdicts are cached by relative pose
+    are tested first: those that do not spin, or are round about their spin (a spinning part that is not
+    round meets a new relative pose at each observed spin)."""
+    plan = run.plan
     part = Placed(inst, geom, h.rotation, floats(h.position))
-    shape = run.plan.shape(inst)
+    shape = plan.shape(inst)
     gripped = turn_coupled(part, h.mates, {t.name: t for t in targets})
-    for t in targets:
-        o = gripped.get(t.name, t)
-        if COLLISIONS.penetrates(part, shape, o, run.plan.shape(o.name), penetration):
+    tested = [gripped.get(t.name, t) for t in targets]
+    for o in sorted(tested, key=lambda o: o.spin_axis is not None and plan.shape(o.name).axis is None):
+        if COLLISIONS.penetrates(part, shape, o, plan.shape(o.name), penetration):
             return o.name
     return None
 
