@@ -595,7 +595,7 @@ class BroadPhase:
 
     @staticmethod
     def world_box(p: Placed, s: CollisionShape) -> tuple[FloatArray, FloatArray]:
-        r = floats(p.rotation.as_matrix())
+        r = p.matrix  # (the same floats as rotation.as_matrix(), kept on the Placed)
         c = p.position + r @ s.center
         e = np.abs(r) @ s.half
         return floats(c - e), floats(c + e)
