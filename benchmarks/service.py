@@ -81,6 +81,40 @@ class Server:
         self.proc.wait(timeout=60)
 
 
+def _cpu(pid: int) -> float:
+    """CPU seconds (user + system) a live process has used so far; 0 if it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _descendants(pid: int) -> list[int]:
+    """The live descendants of `pid` (the correction workers and the forkserver under the server)."""
+    children: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+            children.setdefault(ppid, []).append(int(d))
+    out, todo = [], [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.append(c)
+            todo.append(c)
+    return out
+
+
+def cpu_split(pid: int) -> tuple[float, float]:
+    """CPU seconds so far of the server process itself, and of its live descendants (the workers)."""
+    return _cpu(pid), sum(_cpu(c) for c in _descendants(pid))
+
+
 def pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.array(xs) * 1e3, q)) if xs else float("nan")
 
@@ -96,11 +130,12 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
     features = cranfield_features()
     asm = cranfield_assembly_doc(instances, sequence)
     correct(asm, features, draws[0])
-    t0, n = time.perf_counter(), 0
+    t0, c0, n = time.perf_counter(), time.process_time(), 0
     while time.perf_counter() - t0 < min(seconds, 10.0):
         correct(asm, features, draws[n % len(draws)])
         n += 1
     inproc = n / (time.perf_counter() - t0)
+    inproc_cpu = (time.process_time() - c0) / n
 
     server = Server(tempfile.mkdtemp(prefix="cadloc-bench-"), preload=True)
     try:
@@ -139,6 +174,7 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
                     time.sleep(0.05)
 
         start = time.perf_counter()
+        cpu0 = cpu_split(server.proc.pid)
         threads = [threading.Thread(target=client, args=(k,)) for k in range(clients)]
         threads.append(threading.Thread(target=probe))
         for t in threads:
@@ -146,19 +182,38 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
         for t in threads:
             t.join()
         elapsed = time.perf_counter() - start
+        cpu1 = cpu_split(server.proc.pid)
     finally:
         server.stop()
     rate = len(latencies) / elapsed
+    done = max(1, len(latencies) + errors[0])
+    server_cpu = (cpu1[0] - cpu0[0]) / done
+    worker_cpu = (cpu1[1] - cpu0[1]) / done
     print(f"Cranfield corrections, {clients} closed-loop clients for {seconds:g} s on loopback")
     print(
         f"  service     {rate:8.2f} corrections/s   p50 {pct(latencies, 50):9.1f} ms   p99 {pct(latencies, 99):9.1f} ms"
         f"   errors {errors[0]}"
     )
-    print(f"  in-process  {inproc:8.2f} corrections/s (one thread)")
+    print(f"  in-process  {inproc:8.2f} corrections/s (one thread), {inproc_cpu * 1e3:.1f} ms CPU each")
+    print(
+        f"  service CPU per correction: server process {server_cpu * 1e3:.1f} ms, workers {worker_cpu * 1e3:.1f} ms;"
+        f" overhead over in-process {(server_cpu + worker_cpu - inproc_cpu) * 1e3:.1f} ms"
+    )
     print(
         f"  /health under that load: p50 {pct(health, 50):.1f} ms, p99 {pct(health, 99):.1f} ms ({len(health)} probes)"
     )
-    return {"rate": rate, "inproc": inproc, "health_p50": pct(health, 50), "health_p99": pct(health, 99)}
+    return {
+        "rate": rate,
+        "inproc": inproc,
+        "p50": pct(latencies, 50),
+        "p99": pct(latencies, 99),
+        "health_p50": pct(health, 50),
+        "health_p99": pct(health, 99),
+        "server_cpu_ms": server_cpu * 1e3,
+        "worker_cpu_ms": worker_cpu * 1e3,
+        "inproc_cpu_ms": inproc_cpu * 1e3,
+        "overhead_cpu_ms": (server_cpu + worker_cpu - inproc_cpu) * 1e3,
+    }
 
 
 def upload() -> None:
@@ -306,8 +361,14 @@ def main() -> None:
                 "unit": "corrections/s",
                 "ratio": got["rate"] / got["inproc"],
                 "target": 1.0,
+                "p50_ms": got["p50"],
+                "p99_ms": got["p99"],
                 "health_p50_ms": got["health_p50"],
                 "health_p99_ms": got["health_p99"],
+                "server_cpu_ms": got["server_cpu_ms"],
+                "worker_cpu_ms": got["worker_cpu_ms"],
+                "inproc_cpu_ms": got["inproc_cpu_ms"],
+                "overhead_cpu_ms": got["overhead_cpu_ms"],
             }
         )
     )

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -88,6 +89,14 @@ def validation_sentence(errs: list[Any]) -> str:
     return f"{line}{where}: {first.get('msg', 'invalid')}{more}"
 
 
+def _start_pool(pool: CorrectionPool, warm: tuple[str, ...]) -> None:
+    try:
+        pids = pool.start(warm)
+        log.info("correction workers started (pids %s), the plans of %s read", pids, ", ".join(warm))
+    except Exception:  # the pool starts again on first use
+        log.exception("the correction workers could not be started ahead of use")
+
+
 def _error(status: int, detail: str, headers: dict[str, str] | None = None, **extra: Any) -> JSONResponse:
     return JSONResponse({"detail": detail, **extra}, status_code=status, headers=headers)
 
@@ -160,6 +169,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        cranfield = getattr(app.state, "cranfield", None)
+        if cranfield is not None:  # the demo's workers start with the server, its plan read (in the background)
+            threading.Thread(
+                target=_start_pool, args=(corrections, (cranfield["id"],)), name="cadloc-pool-start", daemon=True
+            ).start()
         yield
         jobs.shutdown()
         corrections.shutdown()

@@ -1,5 +1,6 @@
 """FastAPI dependencies: the running app's store and pools, and the API key scheme (documented here,
-checked by the edge middleware)."""
+checked by the edge middleware). All are `async def`: none blocks, and FastAPI would otherwise run each
+in its thread pool, a thread hop per dependency per request."""
 
 from __future__ import annotations
 
@@ -17,27 +18,27 @@ from .settings import Settings
 from .storage import Store, Unprocessable
 
 
-def get_store(request: Request) -> Store:
+async def get_store(request: Request) -> Store:
     return cast(Store, request.app.state.store)
 
 
-def get_kernel(request: Request) -> KernelPool:
+async def get_kernel(request: Request) -> KernelPool:
     return cast(KernelPool, request.app.state.kernel)
 
 
-def get_corrections(request: Request) -> CorrectionPool:
+async def get_corrections(request: Request) -> CorrectionPool:
     return cast(CorrectionPool, request.app.state.corrections)
 
 
-def get_jobs(request: Request) -> JobRunner:
+async def get_jobs(request: Request) -> JobRunner:
     return cast(JobRunner, request.app.state.jobs)
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     return cast(Settings, request.app.state.store.settings)
 
 
-def api_key(credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]) -> None:
+async def api_key(credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]) -> None:
     """The Bearer key (see the edge middleware for the check)."""
 
 
@@ -48,7 +49,7 @@ def _query_names(d: Dependant) -> set[str]:
     return names
 
 
-def known_query(request: Request) -> None:
+async def known_query(request: Request) -> None:
     """A query parameter the endpoint does not take is refused (a typo would otherwise be ignored)."""
     route = request.scope.get("route")
     if not isinstance(route, APIRoute) or not request.query_params:
@@ -65,7 +66,7 @@ def known_query(request: Request) -> None:
         raise Unprocessable(f"Query parameter '{repeated[0]}' is given {n} times; give it once.")
 
 
-def edge(credentials: Annotated[None, Depends(api_key)], query: Annotated[None, Depends(known_query)]) -> None:
+async def edge(credentials: Annotated[None, Depends(api_key)], query: Annotated[None, Depends(known_query)]) -> None:
     """What every /v1 route shares."""
 
 

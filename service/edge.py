@@ -65,7 +65,11 @@ class EdgeMiddleware:
         method = scope["method"]
         if scope["path"].startswith("/v1/") or scope["path"] == "/v1":
             need = "read" if method in READ_METHODS else "write"
-            refusal = await run_in_threadpool(self.keys.check, headers.get("authorization"), need)
+            auth = headers.get("authorization")
+            if self.keys.fresh():  # the keys are in memory: a hash and a compare, no thread hop
+                refusal = self.keys.check(auth, need)
+            else:
+                refusal = await run_in_threadpool(self.keys.check, auth, need)
             if refusal is not None:
                 status, detail = refusal
                 extra = {"WWW-Authenticate": "Bearer"} if status == 401 else {}

@@ -78,6 +78,10 @@ class KeyRing:
                 self._read_at = time.monotonic()
             return self._keys
 
+    def fresh(self) -> bool:
+        """Whether `keys()` (and so `check`) would answer from memory, without the database."""
+        return time.monotonic() - self._read_at <= CACHE_SECONDS
+
     def check(self, authorization: str | None, scope: str) -> tuple[int, str] | None:
         """None when the request may go on, else (status, sentence)."""
         keys = self.keys()

@@ -23,7 +23,7 @@ from cadloc.cad.sandbox import extract_sandboxed
 from cadloc.cad.step_import import sniff
 
 from .storage.errors import Busy
-from .workers import correct_job, init_worker
+from .workers import correct_and_store, init_worker, ping
 
 log = logging.getLogger("cadloc.service.pools")
 
@@ -100,14 +100,18 @@ class KernelPool(Admission):
 
 
 class CorrectionPool(Admission):
-    """Corrections in worker processes (off the event loop's process and its GIL), started on first use."""
+    """Corrections in worker processes (off the event loop's process and its GIL). `start(warm)` starts
+    every worker at once, each reading the plans of the `warm` assemblies before its first job; without
+    it the pool starts on first use (a worker then at each job that finds the others busy)."""
 
     def __init__(self, database_url: str, workers: int, queue: int, nice: int = 5) -> None:
         super().__init__("correction pool", workers, queue, retry_after=2)
         self.database_url = database_url
         self.nice = nice
+        self.warm: tuple[str, ...] = ()
         self._executor: ProcessPoolExecutor | None = None
         self._create_lock = threading.Lock()
+        self.started: list[int] = []  # the pids of the workers `start` started
 
     def _pool(self) -> ProcessPoolExecutor:
         with self._create_lock:
@@ -115,16 +119,47 @@ class CorrectionPool(Admission):
                 ctx = multiprocessing.get_context("forkserver")
                 ctx.set_forkserver_preload(["cadloc.service.workers"])
                 self._executor = ProcessPoolExecutor(
-                    self.workers, mp_context=ctx, initializer=init_worker, initargs=(self.nice,)
+                    self.workers,
+                    mp_context=ctx,
+                    initializer=init_worker,
+                    initargs=(self.nice, self.database_url, self.warm),
                 )
             return self._executor
 
-    async def correct(self, assembly_id: str, poses: list[dict[str, Any]]) -> list[dict[str, Any]]:
-        """Correction documents for each Poses document (already validated against the assembly)."""
+    def start(self, warm: tuple[str, ...] = (), timeout: float = 300.0) -> list[int]:
+        """Start every worker now, blocking until each has read the `warm` plans (its initializer) and
+        answered a no-op job: the first corrections then wait for no process start, import or plan read.
+        Returns the workers' pids. A pool that breaks later starts again on first use, warmed the same."""
+        self.warm = tuple(warm)
+        pool = self._pool()
+        seen: set[int] = set()
+        deadline = time.monotonic() + timeout
+        while len(seen) < self.workers and time.monotonic() < deadline:
+            # the executor starts a process for each job submitted while none is idle; a worker runs its
+            # initializer before its first job, so a pid seen is a worker ready
+            seen |= {f.result() for f in [pool.submit(ping) for _ in range(self.workers)]}
+            if len(seen) < self.workers:
+                time.sleep(0.05)
+        self.started = sorted(seen)
+        return self.started
+
+    def processes(self) -> int:
+        """The worker processes alive now (0 before the pool starts)."""
+        with self._create_lock:
+            executor = self._executor
+        procs = (getattr(executor, "_processes", None) or {}) if executor is not None else {}
+        return sum(1 for p in list(procs.values()) if p.is_alive())
+
+    def state(self) -> dict[str, int]:
+        return {**super().state(), "processes": self.processes()}
+
+    async def correct(self, assembly_id: str, poses: list[dict[str, Any]]) -> tuple[list[str], list[bytes]]:
+        """Correct each Poses document (already checked against the assembly) and store the results (in
+        the worker); the correction ids and each Correction's JSON body, in order."""
         with self.admit():
             pool = self._pool()
             try:
-                fut = pool.submit(correct_job, self.database_url, assembly_id, poses)
+                fut = pool.submit(correct_and_store, self.database_url, assembly_id, poses)
                 return await asyncio.wrap_future(fut)
             except BrokenProcessPool:
                 log.error("a correction worker died; starting a new pool")

@@ -6,7 +6,12 @@ assembly, and keeps it: the plan carries the assembly, its parts' geometry and c
 hypothesis tables, and fills in the tables of the configurations it meets. Without a stored plan of
 this code (a race with an upgrade) the worker compiles one from the assembly and its parts' features.
 The job is `correct_job(database_url, assembly_id, poses)`: all the Poses documents of a request in one
-call, corrected with one plan.
+call, corrected with one plan. The service's own job is `correct_and_store(...)`: the same corrections,
+stored in the database by the worker (one transaction, committed before it returns) and answered as the
+response body's JSON bytes, so that the server process neither validates, encodes nor writes them.
+
+A worker started with `init_worker(nice, database_url, warm)` reads the plans of the `warm` assemblies
+before its first job (the preloaded demo), so that no request waits for a plan to be read.
 """
 
 from __future__ import annotations
@@ -14,39 +19,59 @@ from __future__ import annotations
 import json
 import logging
 import os
+import uuid
 from collections import OrderedDict
 from typing import Any
 
-from sqlalchemy import select
+from pydantic import TypeAdapter
+from sqlalchemy import insert, select
 
 from cadloc.alignment.errors import InvalidAssembly
 from cadloc.alignment.model import Assembly, parse_poses
 from cadloc.alignment.plan import CODE_VERSION, AssemblyPlan, compile_plan, correct_planned_many
 from cadloc.cad.model import PartFeatures
 
-from .db import AssemblyRow, PartRow, PlanRow, Sessions, make_sessionmaker
+from .db import AssemblyRow, CorrectionRow, PartRow, PlanRow, Sessions, make_sessionmaker
+from .schemas.assemblies import Correction as CorrectionModel
 from .storage.assemblies import SERVICE_OPTIONS
 
 log = logging.getLogger("cadloc.service.workers")
 
-_SESSIONS: dict[str, Sessions] = {}
+_SESSIONS: dict[str, tuple[Sessions, Sessions]] = {}
 _PLANS: OrderedDict[str, AssemblyPlan] = OrderedDict()
 MAX_CACHED_PLANS = 32
+_CORRECTION = TypeAdapter(CorrectionModel)
 
 
-def init_worker(nice: int) -> None:
-    """Run below the server's priority: the event loop answers first when both want a core."""
+def init_worker(nice: int, database_url: str | None = None, warm: tuple[str, ...] = ()) -> None:
+    """Run below the server's priority (the event loop answers first when both want a core), load the
+    collision kernel, and read the plans of the `warm` assemblies, all before the first job."""
     if nice:
         os.nice(nice)
     import open3d  # noqa: F401  - the collision tests' kernel: loaded before the first job, not in it
 
+    for aid in warm if database_url else ():
+        try:
+            load_plan(database_url, aid)  # type: ignore[arg-type]
+        except Exception as e:  # noqa: BLE001 - a warm-up failure only costs the first job its plan read
+            log.warning("could not read the plan of assembly %s at start (%s): read at its first job", aid, e)
 
-def _session(url: str) -> Sessions:
+
+def ping() -> int:
+    """A no-op job (its worker's pid): submitted once per worker at start, so that all are started."""
+    return os.getpid()
+
+
+def _sessions(url: str) -> tuple[Sessions, Sessions]:
     s = _SESSIONS.get(url)
     if s is None:
-        _, s, _ = make_sessionmaker(url, migrate_schema=False)
-        _SESSIONS[url] = s
+        _, read, write = make_sessionmaker(url, migrate_schema=False)
+        s = _SESSIONS[url] = (read, write)
     return s
+
+
+def _session(url: str) -> Sessions:
+    return _sessions(url)[0]
 
 
 def load_problem(url: str, assembly_id: str) -> tuple[Assembly, dict[str, PartFeatures]]:
@@ -91,3 +116,23 @@ def correct_job(database_url: str, assembly_id: str, poses: list[dict[str, Any]]
     plan = load_plan(database_url, assembly_id)
     observations = [parse_poses(p, plan.assembly) for p in poses]
     return [c.to_dict() for c in correct_planned_many(plan, observations)]
+
+
+def correct_and_store(
+    database_url: str, assembly_id: str, poses: list[dict[str, Any]]
+) -> tuple[list[str], list[bytes]]:
+    """Correct each Poses document (all parsed before any is corrected: a refusal stores nothing), store
+    every (request, result) pair in one committed transaction, and return the new correction ids with
+    each Correction's JSON body (the response model's, validated here; `id` included)."""
+    results = correct_job(database_url, assembly_id, poses)
+    ids = [uuid.uuid4().hex for _ in results]
+    bodies = [
+        _CORRECTION.dump_json(_CORRECTION.validate_python({"id": i, **r})) for i, r in zip(ids, results, strict=True)
+    ]
+    rows = [
+        {"public_id": i, "assembly_id": assembly_id, "request": json.dumps(q), "result": json.dumps(r)}
+        for i, q, r in zip(ids, poses, results, strict=True)
+    ]
+    with _sessions(database_url)[1].begin() as s:
+        s.execute(insert(CorrectionRow), rows)
+    return ids, bodies

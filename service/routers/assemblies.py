@@ -151,18 +151,23 @@ def get_assembly(assembly_id: AssemblyId, store: StoreDep) -> dict[str, Any]:
     summary="Correct observed Poses (or a list of them); returns a Correction (or a list)",
 )
 async def create_correction(
-    assembly_id: AssemblyId, poses: PosesBody, store: StoreDep, pool: CorrectionsDep, response: Response
-) -> Any:
+    assembly_id: AssemblyId, poses: PosesBody, store: StoreDep, pool: CorrectionsDep
+) -> Response:
     """Runs in the correction pool's worker processes (503 with Retry-After when it is full). Each
-    correction is stored; its id is in the answer, and `Location` names it (for a single one)."""
+    correction is stored before the answer; its id is in the answer, and `Location` names it (for a
+    single one)."""
     docs = [_dump(p) for p in poses] if isinstance(poses, list) else [_dump(poses)]
-    await run_in_threadpool(store.assemblies.check_poses, assembly_id, docs)
-    results = await pool.correct(assembly_id, docs)
-    stored = await run_in_threadpool(store.assemblies.record, assembly_id, docs, results)
+    if store.assemblies.checks_inline(assembly_id):
+        store.assemblies.check_request(assembly_id, docs)
+    else:
+        await run_in_threadpool(store.assemblies.check_request, assembly_id, docs)
+    # the worker parses the poses (a refusal is a 422 from there, nothing stored), corrects, stores and
+    # encodes each Correction: the bodies come back as the response model's JSON
+    ids, bodies = await pool.correct(assembly_id, docs)
     if isinstance(poses, list):
-        return stored
-    response.headers["Location"] = f"/v1/assemblies/{assembly_id}/corrections/{stored[0]['id']}"
-    return stored[0]
+        return Response(b"[" + b",".join(bodies) + b"]", media_type="application/json")
+    headers = {"Location": f"/v1/assemblies/{assembly_id}/corrections/{ids[0]}"}
+    return Response(bodies[0], media_type="application/json", headers=headers)
 
 
 @router.get(

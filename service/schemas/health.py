@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Literal
 
+from pydantic import Field
+
 from .common import Response
 
 
@@ -22,6 +24,9 @@ class PoolState(Response):
     workers: int
     capacity: int
     admitted: int
+    processes: int | None = Field(
+        default=None, description="the correction pool's worker processes alive now (started with the demo)"
+    )
 
 
 class Readiness(Response):

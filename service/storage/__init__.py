@@ -9,6 +9,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from cadloc.alignment.model import Observation
 from cadloc.cad.model import PartFeatures
 
 from ..db import make_sessionmaker
@@ -37,10 +38,16 @@ class Store:
         self.keys = KeyRing(self.session, settings.api_keys, self.write_session)
 
     def preload_cranfield(self, extract: Callable[[bytes, str], list[PartFeatures]]) -> dict[str, Any]:
-        """The Cranfield benchmark assembly `cranfield`, stored once (its parts from generated STEP)."""
+        """The Cranfield benchmark assembly `cranfield`, stored once (its parts from generated STEP). It has
+        no designed poses: its plan is warmed (`AssemblyStore.warm_up`) with the layout's exact poses and
+        Table-1 draws around them, so that the stored plan carries the hypothesis tables of the
+        configurations the demo's observations reach (checked again at each start)."""
+        warm = cranfield_warm_up()
         found = self.assemblies.find("cranfield")
         if found:
+            self.assemblies.warm_up(found["id"], warm)
             return found
+
         from cadloc.cad.cranfield import cranfield_layout, cranfield_step_files
 
         files = {k: v for k, v in cranfield_step_files().items() if k != "assembly"}
@@ -54,4 +61,19 @@ class Store:
             "base": "plate_bottom",
             "sequence": [{"part": p, "onto": list(o)} for p, o in sequence],
         }
-        return self.assemblies.create(doc)
+        return self.assemblies.create(doc, warm)
+
+
+WARM_DRAWS = 32
+"""Table-1 draws in the preloaded Cranfield assembly's warm-up, beside its exact layout."""
+
+
+def cranfield_warm_up() -> list[dict[str, Observation]]:
+    """Warm-up observations of the Cranfield layout (world poses by instance): the exact layout, then
+    `WARM_DRAWS` observations under the paper's Table-1 noise (a fixed seed)."""
+    from cadloc.alignment.experiment import draw_observations
+    from cadloc.cad.cranfield import cranfield_layout
+
+    instances, _ = cranfield_layout()
+    exact = {name: Observation(pose) for name, _, pose in instances}
+    return [exact, *draw_observations(instances, "plate_bottom", "table1", 1, WARM_DRAWS)]

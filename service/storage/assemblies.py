@@ -4,7 +4,12 @@
 An assembly's plan (`alignment.plan.compile_plan` with the service's options) is compiled when the
 assembly is created and stored beside it with the code version that made it; the correction workers
 read it from there once per assembly. A plan missing or made by other code (an upgrade) is compiled
-again before the first correction that needs it, and stored, so a restart does not rebuild it."""
+again before the first correction that needs it, and stored, so a restart does not rebuild it.
+
+A plan holds the hypothesis tables of the configurations it has met. An assembly with designed poses
+gets those of its design at compilation; one without (the preloaded Cranfield demo) may be given warm-up
+observations (`warm`): they are corrected once at compilation, so that the stored plan carries the
+tables of the configurations they reach and no worker compiles them at its first request."""
 
 from __future__ import annotations
 
@@ -12,6 +17,7 @@ import json
 import logging
 import threading
 import uuid
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from sqlalchemy import func, select
@@ -19,9 +25,9 @@ from sqlalchemy.exc import IntegrityError
 
 from cadloc.alignment.errors import UnknownPart
 from cadloc.alignment.graph import placement_order
-from cadloc.alignment.model import Assembly, parse_poses
+from cadloc.alignment.model import Assembly, Observation
 from cadloc.alignment.options import CorrectionOptions
-from cadloc.alignment.plan import CODE_VERSION, AssemblyPlan, compile_plan
+from cadloc.alignment.plan import CODE_VERSION, AssemblyPlan, compile_plan, correct_planned
 
 from ..db import AssemblyRow, CorrectionRow, PlanRow, Sessions
 from ..settings import Settings
@@ -44,11 +50,37 @@ class AssemblyStore:
         self._assemblies: dict[str, Assembly] = {}  # parsed documents (an assembly never changes)
         self._planned: set[str] = set()  # assemblies whose plan of this code is known to be stored
         self._plan_lock = threading.Lock()  # one compilation at a time in this process
+        self.warm: dict[str, list[Mapping[str, Observation]]] = {}  # warm-up observations by assembly id
 
-    def compile(self, asm: Assembly) -> AssemblyPlan:
-        """The assembly's plan, compiled from its parts' stored features."""
+    def compile(self, asm: Assembly, warm: Sequence[Mapping[str, Observation]] = ()) -> AssemblyPlan:
+        """The assembly's plan, compiled from its parts' stored features, its tables filled for the
+        configurations the `warm` observations (world poses by instance) reach."""
         refs = sorted(set(asm.parts.values()))
-        return compile_plan(asm, {r: self.parts.features(r) for r in refs}, SERVICE_OPTIONS)
+        plan = compile_plan(asm, {r: self.parts.features(r) for r in refs}, SERVICE_OPTIONS)
+        for obs in warm:
+            correct_planned(plan, obs)
+        return plan
+
+    def warm_up(self, aid: str, warm: Sequence[Mapping[str, Observation]]) -> None:
+        """Keep `warm` as the assembly's warm-up observations, and make sure its stored plan is of this
+        code and holds the tables they reach: compiled again if stale or missing; a current plan made
+        without them (by an older service) is corrected with the first one, then with all of them if that
+        one met a configuration the plan did not hold, and stored again."""
+        self.warm[aid] = list(warm)
+        self._planned.discard(aid)
+        self.ensure_plan(aid)
+        data = self.plan_bytes(aid)
+        if data is None or not warm:
+            return
+        plan = AssemblyPlan.from_bytes(data)
+        before = len(plan.tables)
+        correct_planned(plan, warm[0])
+        if len(plan.tables) == before:
+            return
+        for obs in warm[1:]:
+            correct_planned(plan, obs)
+        log.info("assembly %s: %d hypothesis tables added to its stored plan", aid, len(plan.tables) - before)
+        self._store_plan(aid, plan)
 
     def assembly(self, aid: str) -> Assembly:
         """The stored assembly, parsed (NotFound if there is none)."""
@@ -87,7 +119,7 @@ class AssemblyStore:
                 return
             asm = self.assembly(aid)
             log.info("compiling the plan of assembly %s (%s)", aid, "stale" if version else "missing")
-            self._store_plan(aid, self.compile(asm))
+            self._store_plan(aid, self.compile(asm, self.warm.get(aid, ())))
 
     def plan_bytes(self, aid: str) -> bytes | None:
         """The stored plan's bytes, if one of this code is stored."""
@@ -95,8 +127,9 @@ class AssemblyStore:
             row = s.get(PlanRow, aid)
             return row.plan if row is not None and row.code_version == CODE_VERSION else None
 
-    def create(self, doc: dict[str, Any]) -> dict[str, Any]:
-        """Check (the sequence graph, the parts named) and store an Assembly document."""
+    def create(self, doc: dict[str, Any], warm: Sequence[Mapping[str, Observation]] = ()) -> dict[str, Any]:
+        """Check (the sequence graph, the parts named) and store an Assembly document, with its plan
+        (its tables warmed by `warm`, see the module docstring)."""
         if isinstance(doc.get("parts"), dict):
             check_count(len(doc["parts"]), "instances", self.settings.max_instances)
         asm = Assembly.from_dict(doc)
@@ -105,8 +138,10 @@ class AssemblyStore:
         for inst, ref in asm.parts.items():
             if ref not in stored_ids:
                 raise UnknownPart(f"Instance '{inst}' names part '{ref}', which has not been uploaded.")
-        plan = self.compile(asm)  # here, so that the first correction finds it
+        plan = self.compile(asm, warm)  # here, so that the first correction finds it
         aid = str(uuid.uuid4())
+        if warm:
+            self.warm[aid] = list(warm)
         stored = asm.to_dict()
         with self.writes.begin() as s:
             row = AssemblyRow(id=aid, name=asm.name[:256], document=json.dumps(stored))
@@ -140,25 +175,21 @@ class AssemblyStore:
                 for r in rows
             ], nxt
 
-    def check_poses(self, aid: str, poses: list[dict[str, Any]]) -> None:
-        """Raise what a correction of these Poses documents would refuse (unknown assembly, instances,
-        bad poses, too many), before any work is queued; and make sure its plan is stored for the workers."""
-        asm = self.assembly(aid)
+    def checks_inline(self, aid: str) -> bool:
+        """Whether `check_request` for this assembly needs no database (its document and its stored
+        plan are known to this process): then it may run in the event loop."""
+        return aid in self._assemblies and aid in self._planned
+
+    def check_request(self, aid: str, poses: list[dict[str, Any]]) -> None:
+        """Raise what a correction request would be refused for before any work is queued (an unknown
+        assembly, too many observations or poses), and make sure its plan is stored for the workers.
+        The poses themselves are parsed by the worker (`alignment.model.parse_poses`: unknown instances,
+        bad quaternions or covariances are 422 from there, and nothing is stored)."""
+        self.assembly(aid)
         check_count(len(poses), "observations", self.settings.max_observations)
         for doc in poses:
             check_count(len(doc["poses"]), "poses", self.settings.max_instances)
-            parse_poses(doc, asm)
         self.ensure_plan(aid)
-
-    def record(self, aid: str, requests: list[dict[str, Any]], results: list[dict[str, Any]]) -> list[dict[str, Any]]:
-        """Store each (request, result) pair; the results come back with their correction ids."""
-        out = []
-        with self.writes.begin() as s:
-            for req, res in zip(requests, results, strict=True):
-                cid = uuid.uuid4().hex
-                s.add(CorrectionRow(public_id=cid, assembly_id=aid, request=json.dumps(req), result=json.dumps(res)))
-                out.append({"id": cid, **res})
-        return out
 
     @staticmethod
     def _record(r: CorrectionRow) -> dict[str, Any]:

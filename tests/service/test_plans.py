@@ -91,7 +91,7 @@ def test_a_restart_reads_the_plan_instead_of_compiling_it(stored, monkeypatch):
     settings, _, aid = stored
     again = Store(settings)  # a new process's store on the same database
     monkeypatch.setattr(again.assemblies, "compile", _refuse)
-    again.assemblies.check_poses(aid, [POSES])  # a correction request: the plan must be there
+    again.assemblies.check_request(aid, [POSES])  # a correction request: the plan must be there
     assert aid in again.assemblies._planned
 
 
@@ -109,7 +109,7 @@ def test_a_plan_of_other_code_is_compiled_again_never_misused(stored):
     assert got[0]["parts"]["a"]["status"] == "corrected"
     # the next request's check stores a fresh one
     again = Store(settings)
-    again.assemblies.check_poses(aid, [POSES])
+    again.assemblies.check_request(aid, [POSES])
     row = _row(again, aid)
     assert row.code_version == CODE_VERSION
     assert AssemblyPlan.from_bytes(row.plan).key == row.key
