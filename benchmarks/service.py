@@ -47,6 +47,7 @@ def _port() -> int:
 
 class Server:
     def __init__(self, data: str, preload: bool = False, **env: Any) -> None:
+        self.data = data
         self.port = _port()
         self.url = f"http://127.0.0.1:{self.port}"
         e = {
@@ -115,6 +116,32 @@ def cpu_split(pid: int) -> tuple[float, float]:
     return _cpu(pid), sum(_cpu(c) for c in _descendants(pid))
 
 
+def worker_overhead(data: str, aid: str, bodies: list[dict[str, Any]], rounds: int = 3) -> dict[str, float]:
+    """CPU ms per correction in this process, on the server's database after it stopped: the bare
+    correction with the worker's plan (`correct_planned` on parsed poses) against the worker's whole job
+    (`correct_and_store`: parse, correct, validate and encode, store), alternated draw by draw."""
+    from cadloc.alignment.model import parse_poses
+    from cadloc.alignment.plan import correct_planned
+    from cadloc.service import workers
+
+    url = f"sqlite:///{data}/cadloc.sqlite3"
+    plan = workers.load_plan(url, aid)
+    job = getattr(workers, "correct_and_store", None) or workers.correct_job  # the older service: no store
+    for b in bodies:  # the tables this worker would meet, compiled before the timing
+        correct_planned(plan, parse_poses(b, plan.assembly))
+    bare = whole = 0.0
+    for _ in range(rounds):
+        for b in bodies:
+            t = time.process_time()
+            correct_planned(plan, parse_poses(b, plan.assembly))
+            bare += time.process_time() - t
+            t = time.process_time()
+            job(url, aid, [b])
+            whole += time.process_time() - t
+    n = rounds * len(bodies)
+    return {"bare_ms": bare / n * 1e3, "job_ms": whole / n * 1e3}
+
+
 def pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.array(xs) * 1e3, q)) if xs else float("nan")
 
@@ -138,11 +165,18 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
     inproc_cpu = (time.process_time() - c0) / n
 
     server = Server(tempfile.mkdtemp(prefix="cadloc-bench-"), preload=True)
+    aid = ""
     try:
         aid = httpx.get(f"{server.url}/v1/assemblies", params={"name": "cranfield"}, headers=AUTH).json()["items"][0][
             "id"
         ]
         url = f"{server.url}/v1/assemblies/{aid}/corrections"
+        deadline = time.perf_counter() + 120
+        while time.perf_counter() < deadline:  # a server that starts its workers ahead: until they are up
+            pool = httpx.get(f"{server.url}/ready", timeout=10).json()["correction_pool"]
+            if pool.get("processes", pool["workers"]) >= pool["workers"]:
+                break
+            time.sleep(0.25)
         httpx.post(url, json=bodies[0], headers=AUTH, timeout=120)  # the workers read the assembly once
         latencies: list[float] = []
         health: list[float] = []
@@ -185,6 +219,7 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
         cpu1 = cpu_split(server.proc.pid)
     finally:
         server.stop()
+    worker = worker_overhead(server.data, aid, bodies)
     rate = len(latencies) / elapsed
     done = max(1, len(latencies) + errors[0])
     server_cpu = (cpu1[0] - cpu0[0]) / done
@@ -200,6 +235,10 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
         f" overhead over in-process {(server_cpu + worker_cpu - inproc_cpu) * 1e3:.1f} ms"
     )
     print(
+        f"  in a worker, per correction (CPU, this process): correction {worker['bare_ms']:.1f} ms, the whole job"
+        f" {worker['job_ms']:.1f} ms (parse, encode, store: {worker['job_ms'] - worker['bare_ms']:.2f} ms)"
+    )
+    print(
         f"  /health under that load: p50 {pct(health, 50):.1f} ms, p99 {pct(health, 99):.1f} ms ({len(health)} probes)"
     )
     return {
@@ -213,6 +252,7 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
         "worker_cpu_ms": worker_cpu * 1e3,
         "inproc_cpu_ms": inproc_cpu * 1e3,
         "overhead_cpu_ms": (server_cpu + worker_cpu - inproc_cpu) * 1e3,
+        "worker_job_overhead_ms": worker["job_ms"] - worker["bare_ms"],
     }
 
 
@@ -369,6 +409,7 @@ def main() -> None:
                 "worker_cpu_ms": got["worker_cpu_ms"],
                 "inproc_cpu_ms": got["inproc_cpu_ms"],
                 "overhead_cpu_ms": got["overhead_cpu_ms"],
+                "worker_job_overhead_ms": got["worker_job_overhead_ms"],
             }
         )
     )

@@ -126,12 +126,13 @@ def correct_and_store(
     each Correction's JSON body (the response model's, validated here; `id` included)."""
     results = correct_job(database_url, assembly_id, poses)
     ids = [uuid.uuid4().hex for _ in results]
-    bodies = [
-        _CORRECTION.dump_json(_CORRECTION.validate_python({"id": i, **r})) for i, r in zip(ids, results, strict=True)
-    ]
+    # the response model's JSON without its id (`id` is its first field): stored as the result, and with the
+    # id spliced in front, the answer; one validation and one encoding per correction
+    stored = [_CORRECTION.dump_json(_CORRECTION.validate_python(r), exclude={"id"}) for r in results]
+    bodies = [b'{"id":"' + i.encode() + b'",' + r[1:] for i, r in zip(ids, stored, strict=True)]
     rows = [
-        {"public_id": i, "assembly_id": assembly_id, "request": json.dumps(q), "result": json.dumps(r)}
-        for i, q, r in zip(ids, poses, results, strict=True)
+        {"public_id": i, "assembly_id": assembly_id, "request": json.dumps(q), "result": r.decode()}
+        for i, q, r in zip(ids, poses, stored, strict=True)
     ]
     with _sessions(database_url)[1].begin() as s:
         s.execute(insert(CorrectionRow), rows)
