@@ -10,7 +10,9 @@ call, corrected with one plan. The service's own job is `correct_and_store(...)`
 stored in the database by the worker (one transaction, committed before it returns) and answered as the
 response body's JSON bytes, so that the server process neither validates, encodes nor writes them.
 
-A worker started with `init_worker(nice, database_url, warm)` reads the plans of the `warm` assemblies
+Tables a worker compiles for configurations its plan had not met are stored back with the plan
+(`store_tables`), so a restart or a worker started later reads them instead of compiling them. A worker started with
+`init_worker(nice, database_url, warm)` reads the plans of the `warm` assemblies
 before its first job (the preloaded demo), so that no request waits for a plan to be read.
 """
 
@@ -111,6 +113,25 @@ def load_plan(url: str, assembly_id: str) -> AssemblyPlan:
     return plan
 
 
+def store_tables(url: str, assembly_id: str, plan: AssemblyPlan) -> None:
+    """Store the plan back after it compiled tables for configurations it had not met, merged with those
+    another worker stored meanwhile (and they are kept here too): a restart or a new worker reads them
+    instead of compiling them again. Only over a stored plan of this code and content; a failure is
+    logged, never the request's."""
+    try:
+        with _sessions(url)[1].begin() as s:  # BEGIN IMMEDIATE on SQLite, a row lock elsewhere
+            row = s.get(PlanRow, assembly_id, with_for_update=True)
+            if row is None or row.code_version != CODE_VERSION or row.key != plan.key:
+                return
+            stored = AssemblyPlan.from_bytes(row.plan)
+            for k, table in stored.tables.items():
+                plan.tables.setdefault(k, table)
+            if len(plan.tables) > len(stored.tables):
+                row.plan = plan.to_bytes()
+    except Exception as e:  # noqa: BLE001 - the correction stands; the tables are compiled again elsewhere
+        log.warning("could not store the new tables of assembly %s (%s)", assembly_id, e)
+
+
 def correct_job(database_url: str, assembly_id: str, poses: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Correction documents for each Poses document, in order, with the assembly's plan."""
     plan = load_plan(database_url, assembly_id)
@@ -124,7 +145,11 @@ def correct_and_store(
     """Correct each Poses document (all parsed before any is corrected: a refusal stores nothing), store
     every (request, result) pair in one committed transaction, and return the new correction ids with
     each Correction's JSON body (the response model's, validated here; `id` included)."""
+    plan = load_plan(database_url, assembly_id)
+    held = len(plan.tables)
     results = correct_job(database_url, assembly_id, poses)
+    if len(plan.tables) > held:
+        store_tables(database_url, assembly_id, plan)
     ids = [uuid.uuid4().hex for _ in results]
     # the response model's JSON without its id (`id` is its first field): stored as the result, and with the
     # id spliced in front, the answer; one validation and one encoding per correction

@@ -63,6 +63,28 @@ def test_a_current_plan_without_tables_is_warmed_at_the_next_start(cranfield):
     assert len(_plan(again, aid).tables) == len(_plan(store, aid).tables) > 0
 
 
+def test_tables_a_worker_compiles_are_stored_back_for_the_next_one(cranfield):
+    settings, store, aid = cranfield
+    bare = store.assemblies.compile(store.assemblies.assembly(aid))  # a plan that met no configuration
+    with store.write_session.begin() as s:
+        s.execute(sa.update(PlanRow).where(PlanRow.assembly_id == aid).values(plan=bare.to_bytes()))
+    body = {"poses": {n: o.pose.to_dict() for n, o in cranfield_warm_up()[0].items()}}
+    workers._PLANS.clear()
+    workers.correct_and_store(settings.url(), aid, [body])
+    held = workers.load_plan(settings.url(), aid).tables
+    assert held and set(_plan(store, aid).tables) == set(held)
+    workers._PLANS.clear()  # a worker started later
+    ids, _ = workers.correct_and_store(settings.url(), aid, [body])
+    assert set(workers.load_plan(settings.url(), aid).tables) == set(held)  # read, none compiled
+    assert len(ids) == 1
+    # a stored plan of other content is never overwritten
+    with store.write_session.begin() as s:
+        s.execute(sa.update(PlanRow).where(PlanRow.assembly_id == aid).values(key="other", plan=bare.to_bytes()))
+    workers.store_tables(settings.url(), aid, workers.load_plan(settings.url(), aid))
+    assert not _plan(store, aid).tables
+    store.assemblies.warm_up(aid, cranfield_warm_up())  # as the next start would
+
+
 def test_a_worker_reads_the_warm_plans_in_its_initializer(cranfield, monkeypatch):
     settings, _, aid = cranfield
     workers._PLANS.clear()
