@@ -112,32 +112,47 @@ class CorrectionPool(Admission):
         self._executor: ProcessPoolExecutor | None = None
         self._create_lock = threading.Lock()
         self.started: list[int] = []  # the pids of the workers `start` started
+        self._closed = False  # shut down: `start` starts nothing more
 
     def _pool(self) -> ProcessPoolExecutor:
         with self._create_lock:
-            if self._executor is None:
-                ctx = multiprocessing.get_context("forkserver")
-                ctx.set_forkserver_preload(["cadloc.service.workers"])
-                self._executor = ProcessPoolExecutor(
-                    self.workers,
-                    mp_context=ctx,
-                    initializer=init_worker,
-                    initargs=(self.nice, self.database_url, self.warm),
-                )
-            return self._executor
+            return self._make()
+
+    def _make(self) -> ProcessPoolExecutor:
+        """The executor, created if there is none (call with `_create_lock` held)."""
+        if self._executor is None:
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload(["cadloc.service.workers"])
+            self._executor = ProcessPoolExecutor(
+                self.workers,
+                mp_context=ctx,
+                initializer=init_worker,
+                initargs=(self.nice, self.database_url, self.warm),
+            )
+        return self._executor
 
     def start(self, warm: tuple[str, ...] = (), timeout: float = 300.0) -> list[int]:
         """Start every worker now, blocking until each has read the `warm` plans (its initializer) and
         answered a no-op job: the first corrections then wait for no process start, import or plan read.
         Returns the workers' pids. A pool that breaks later starts again on first use, warmed the same."""
         self.warm = tuple(warm)
-        pool = self._pool()
         seen: set[int] = set()
         deadline = time.monotonic() + timeout
         while len(seen) < self.workers and time.monotonic() < deadline:
             # the executor starts a process for each job submitted while none is idle; a worker runs its
-            # initializer before its first job, so a pid seen is a worker ready
-            seen |= {f.result() for f in [pool.submit(ping) for _ in range(self.workers)]}
+            # initializer before its first job, so a pid seen is a worker ready. Submitted under the lock
+            # `shutdown` takes, so that no worker is started behind a shutdown's back.
+            with self._create_lock:
+                if self._closed:
+                    break
+                pool = self._make()
+                futures = [pool.submit(ping) for _ in range(self.workers)]
+            try:
+                seen |= {f.result() for f in futures}
+            except Exception:
+                if self._closed:  # shut down meanwhile: its jobs were cancelled
+                    break
+                raise
             if len(seen) < self.workers:
                 time.sleep(0.05)
         self.started = sorted(seen)
@@ -173,13 +188,14 @@ class CorrectionPool(Admission):
         """Stop the workers, so that none outlives the server: waiting corrections are cancelled, running
         ones get `grace` seconds, then their processes are terminated."""
         with self._create_lock:
+            self._closed = True
             executor, self._executor = self._executor, None
-        if executor is None:
-            return
-        # ProcessPoolExecutor does not expose its processes; without joining them here a server stopped by
-        # SIGTERM exits before the executor's manager thread has told them to stop, and they stay behind.
-        procs = list((getattr(executor, "_processes", None) or {}).values())
-        executor.shutdown(wait=False, cancel_futures=True)
+            if executor is None:
+                return
+            # ProcessPoolExecutor does not expose its processes; without joining them here a server stopped
+            # by SIGTERM exits before the executor's manager thread has told them to stop, and they stay.
+            procs = list((getattr(executor, "_processes", None) or {}).values())
+            executor.shutdown(wait=False, cancel_futures=True)
         deadline = time.monotonic() + grace
         for proc in procs:
             proc.join(max(0.0, deadline - time.monotonic()))

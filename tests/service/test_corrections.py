@@ -15,6 +15,7 @@ from cadloc.alignment.plan import AssemblyPlan, correct_planned
 from cadloc.cad.features import ExtractOptions, extract_step_bytes
 from cadloc.service import workers
 from cadloc.service.db import CorrectionRow, PlanRow
+from cadloc.service.pools import CorrectionPool
 from cadloc.service.schemas.assemblies import Correction
 from cadloc.service.settings import Settings
 from cadloc.service.storage import Store, cranfield_warm_up
@@ -93,6 +94,22 @@ def test_a_worker_reads_the_warm_plans_in_its_initializer(cranfield, monkeypatch
     monkeypatch.setattr(workers, "load_plan", _refuse)
     workers.init_worker(0, settings.url(), ())  # nothing to read
     workers.init_worker(0, None, (aid,))  # no database: nothing read
+
+
+def test_a_pool_starts_its_workers_and_none_outlives_its_shutdown(cranfield):
+    settings, _, aid = cranfield
+    pool = CorrectionPool(settings.url(), workers=2, queue=0, nice=0)
+    pids = pool.start((aid,))
+    assert len(pids) == 2 and pool.processes() == 2 and pool.state()["processes"] == 2
+    pool.shutdown()
+    assert pool.processes() == 0 and not any(os.path.exists(f"/proc/{p}/stat") and _alive(p) for p in pids)
+    assert pool.start((aid,)) == []  # a start after (or racing) a shutdown starts nothing
+    assert pool.processes() == 0
+
+
+def _alive(pid: int) -> bool:
+    with open(f"/proc/{pid}/stat") as fh:
+        return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def _refuse(*args, **kwargs):
