@@ -47,6 +47,7 @@ def _port() -> int:
 
 class Server:
     def __init__(self, data: str, preload: bool = False, **env: Any) -> None:
+        self.data = data
         self.port = _port()
         self.url = f"http://127.0.0.1:{self.port}"
         e = {
@@ -81,6 +82,66 @@ class Server:
         self.proc.wait(timeout=60)
 
 
+def _cpu(pid: int) -> float:
+    """CPU seconds (user + system) a live process has used so far; 0 if it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _descendants(pid: int) -> list[int]:
+    """The live descendants of `pid` (the correction workers and the forkserver under the server)."""
+    children: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+            children.setdefault(ppid, []).append(int(d))
+    out, todo = [], [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.append(c)
+            todo.append(c)
+    return out
+
+
+def cpu_split(pid: int) -> tuple[float, float]:
+    """CPU seconds so far of the server process itself, and of its live descendants (the workers)."""
+    return _cpu(pid), sum(_cpu(c) for c in _descendants(pid))
+
+
+def worker_overhead(data: str, aid: str, bodies: list[dict[str, Any]], rounds: int = 3) -> dict[str, float]:
+    """CPU ms per correction in this process, on the server's database after it stopped: the bare
+    correction with the worker's plan (`correct_planned` on parsed poses) against the worker's whole job
+    (`correct_and_store`: parse, correct, validate and encode, store), alternated draw by draw."""
+    from cadloc.alignment.model import parse_poses
+    from cadloc.alignment.plan import correct_planned
+    from cadloc.service import workers
+
+    url = f"sqlite:///{data}/cadloc.sqlite3"
+    plan = workers.load_plan(url, aid)
+    job = getattr(workers, "correct_and_store", None) or workers.correct_job  # the older service: no store
+    for b in bodies:  # the tables this worker would meet, compiled before the timing
+        correct_planned(plan, parse_poses(b, plan.assembly))
+    bare = whole = 0.0
+    for _ in range(rounds):
+        for b in bodies:
+            t = time.process_time()
+            correct_planned(plan, parse_poses(b, plan.assembly))
+            bare += time.process_time() - t
+            t = time.process_time()
+            job(url, aid, [b])
+            whole += time.process_time() - t
+    n = rounds * len(bodies)
+    return {"bare_ms": bare / n * 1e3, "job_ms": whole / n * 1e3}
+
+
 def pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.array(xs) * 1e3, q)) if xs else float("nan")
 
@@ -96,18 +157,26 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
     features = cranfield_features()
     asm = cranfield_assembly_doc(instances, sequence)
     correct(asm, features, draws[0])
-    t0, n = time.perf_counter(), 0
+    t0, c0, n = time.perf_counter(), time.process_time(), 0
     while time.perf_counter() - t0 < min(seconds, 10.0):
         correct(asm, features, draws[n % len(draws)])
         n += 1
     inproc = n / (time.perf_counter() - t0)
+    inproc_cpu = (time.process_time() - c0) / n
 
     server = Server(tempfile.mkdtemp(prefix="cadloc-bench-"), preload=True)
+    aid = ""
     try:
         aid = httpx.get(f"{server.url}/v1/assemblies", params={"name": "cranfield"}, headers=AUTH).json()["items"][0][
             "id"
         ]
         url = f"{server.url}/v1/assemblies/{aid}/corrections"
+        deadline = time.perf_counter() + 120
+        while time.perf_counter() < deadline:  # a server that starts its workers ahead: until they are up
+            pool = httpx.get(f"{server.url}/ready", timeout=10).json()["correction_pool"]
+            if pool.get("processes", pool["workers"]) >= pool["workers"]:
+                break
+            time.sleep(0.25)
         httpx.post(url, json=bodies[0], headers=AUTH, timeout=120)  # the workers read the assembly once
         latencies: list[float] = []
         health: list[float] = []
@@ -139,6 +208,7 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
                     time.sleep(0.05)
 
         start = time.perf_counter()
+        cpu0 = cpu_split(server.proc.pid)
         threads = [threading.Thread(target=client, args=(k,)) for k in range(clients)]
         threads.append(threading.Thread(target=probe))
         for t in threads:
@@ -146,19 +216,44 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
         for t in threads:
             t.join()
         elapsed = time.perf_counter() - start
+        cpu1 = cpu_split(server.proc.pid)
     finally:
         server.stop()
+    worker = worker_overhead(server.data, aid, bodies)
     rate = len(latencies) / elapsed
+    done = max(1, len(latencies) + errors[0])
+    server_cpu = (cpu1[0] - cpu0[0]) / done
+    worker_cpu = (cpu1[1] - cpu0[1]) / done
     print(f"Cranfield corrections, {clients} closed-loop clients for {seconds:g} s on loopback")
     print(
         f"  service     {rate:8.2f} corrections/s   p50 {pct(latencies, 50):9.1f} ms   p99 {pct(latencies, 99):9.1f} ms"
         f"   errors {errors[0]}"
     )
-    print(f"  in-process  {inproc:8.2f} corrections/s (one thread)")
+    print(f"  in-process  {inproc:8.2f} corrections/s (one thread), {inproc_cpu * 1e3:.1f} ms CPU each")
+    print(
+        f"  service CPU per correction: server process {server_cpu * 1e3:.1f} ms, workers {worker_cpu * 1e3:.1f} ms;"
+        f" overhead over in-process {(server_cpu + worker_cpu - inproc_cpu) * 1e3:.1f} ms"
+    )
+    print(
+        f"  in a worker, per correction (CPU, this process): correction {worker['bare_ms']:.1f} ms, the whole job"
+        f" {worker['job_ms']:.1f} ms (parse, encode, store: {worker['job_ms'] - worker['bare_ms']:.2f} ms)"
+    )
     print(
         f"  /health under that load: p50 {pct(health, 50):.1f} ms, p99 {pct(health, 99):.1f} ms ({len(health)} probes)"
     )
-    return {"rate": rate, "inproc": inproc, "health_p50": pct(health, 50), "health_p99": pct(health, 99)}
+    return {
+        "rate": rate,
+        "inproc": inproc,
+        "p50": pct(latencies, 50),
+        "p99": pct(latencies, 99),
+        "health_p50": pct(health, 50),
+        "health_p99": pct(health, 99),
+        "server_cpu_ms": server_cpu * 1e3,
+        "worker_cpu_ms": worker_cpu * 1e3,
+        "inproc_cpu_ms": inproc_cpu * 1e3,
+        "overhead_cpu_ms": (server_cpu + worker_cpu - inproc_cpu) * 1e3,
+        "worker_job_overhead_ms": worker["job_ms"] - worker["bare_ms"],
+    }
 
 
 def upload() -> None:
@@ -306,8 +401,15 @@ def main() -> None:
                 "unit": "corrections/s",
                 "ratio": got["rate"] / got["inproc"],
                 "target": 1.0,
+                "p50_ms": got["p50"],
+                "p99_ms": got["p99"],
                 "health_p50_ms": got["health_p50"],
                 "health_p99_ms": got["health_p99"],
+                "server_cpu_ms": got["server_cpu_ms"],
+                "worker_cpu_ms": got["worker_cpu_ms"],
+                "inproc_cpu_ms": got["inproc_cpu_ms"],
+                "overhead_cpu_ms": got["overhead_cpu_ms"],
+                "worker_job_overhead_ms": got["worker_job_overhead_ms"],
             }
         )
     )
