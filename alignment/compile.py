@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -232,8 +233,9 @@ class PartTable:
         """The hypotheses whose position may lie within `radius` (m) of `point` (anchor frame) once placed:
         a free spin moves a position about its line, so its reach is added; hypotheses in a target's own
         frame are always included. Sorted, as the table is."""
-        anchored = np.nonzero(self.frame == ANCHOR_FRAME)[0]
-        if self._tree is None:
+        if self._tree is None and self._always is None:
+            anchored = np.nonzero(self.frame == ANCHOR_FRAME)[0]
+            self._anchored = anchored
             self.has_members = np.array([m is not None for m in self.members], dtype=bool)
             self._tree = cKDTree(self.pos[anchored]) if len(anchored) else None
             reach = [
@@ -242,14 +244,44 @@ class PartTable:
                 if ln is not None
             ]
             self._reach = max(reach, default=0.0)
-        found = np.zeros(0, dtype=np.int64)
-        if self._tree is not None:
-            found = anchored[np.asarray(self._tree.query_ball_point(point, radius + self._reach), dtype=np.int64)]
-        always = np.nonzero((self.frame != ANCHOR_FRAME) | self.has_members)[0]  # snapped again at each correction
-        return np.unique(np.concatenate([found, always])).astype(np.int64)
+            # snapped again at each correction, or placed by a target's own frame: always included
+            self._always = np.nonzero((self.frame != ANCHOR_FRAME) | self.has_members)[0].astype(np.int64)
+        assert self._always is not None
+        if self._tree is None:
+            return self._always
+        found = self._anchored[np.asarray(self._tree.query_ball_point(point, radius + self._reach), dtype=np.int64)]
+        if not len(self._always):
+            return np.sort(found).astype(np.int64)
+        return np.unique(np.concatenate([found, self._always])).astype(np.int64)
 
     _reach = 0.0
     has_members: BoolArray = np.zeros(0, dtype=bool)
+    _always: IntArray | None = None
+    _anchored: IntArray = np.zeros(0, dtype=np.int64)
+
+    @property
+    def has_line(self) -> BoolArray:
+        """(n,): which hypotheses have a free spin line (`lines`)."""
+        return self._line_arrays[0]
+
+    @property
+    def line_points(self) -> FloatArray:
+        """(n, 3): the spin lines' points in each hypothesis's frame (zero where there is none)."""
+        return self._line_arrays[1]
+
+    @property
+    def line_directions(self) -> FloatArray:
+        """(n, 3): the spin lines' directions in each hypothesis's frame (zero where there is none)."""
+        return self._line_arrays[2]
+
+    @cached_property
+    def _line_arrays(self) -> tuple[BoolArray, FloatArray, FloatArray]:
+        has = np.array([ln is not None for ln in self.lines], dtype=bool)
+        pts, dirs = np.zeros((self.n, 3)), np.zeros((self.n, 3))
+        for h, ln in enumerate(self.lines):
+            if ln is not None:
+                pts[h], dirs[h] = ln
+        return has, pts, dirs
 
     def plane_mates(self, i: int) -> list[TableMate]:
         """The plane contacts and flush pairs of hypothesis i, in its frame."""

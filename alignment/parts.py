@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import PartFeatures, Plane
 
-from .frames import in_plane_basis, unit
+from .frames import in_plane_basis, right_matrix, unit
 from .polygon import contains
 from .types import FloatArray, Role, Shape, floats
 
@@ -143,6 +143,24 @@ class PartGeometry:
         """For each discrete symmetry rotation, the feature each plane and axis feature maps onto
         (by id; None if some feature has no image, when the symmetry is only approximate)."""
         return [_feature_map(self, self.sym_rotations[j]) for j in range(len(self.sym_rotations))]
+
+    @cached_property
+    def sym_quats(self) -> FloatArray:
+        """(s, 4): the discrete symmetry rotations as quaternions (x, y, z, w), part frame."""
+        return floats(self.sym_rotations.as_quat()).reshape(-1, 4)
+
+    @cached_property
+    def sym_right(self) -> FloatArray:
+        """(4, 4 s): q @ sym_right, reshaped to (..., s, 4), is every symmetric twin q * s_j of the
+        quaternions q (`frames.right_matrix` of each symmetry, side by side)."""
+        return floats(np.hstack([right_matrix(q) for q in self.sym_quats]))
+
+    @cached_property
+    def sym_offsets(self) -> FloatArray:
+        """(s, 3) m, part frame: c - s_j c for the symmetry centre c, so that the twin q * s_j of a pose
+        (q, p) stands at p + R(q) (c - s_j c)."""
+        c = self.sym_center
+        return floats(c - self.sym_rotations.apply(c)).reshape(-1, 3)
 
     @cached_property
     def radius(self) -> float:

@@ -30,7 +30,7 @@ class Placements:
     def __init__(self, index: IntArray) -> None:
         n = len(index)
         self.index = index
-        self.row = {int(i): r for r, i in enumerate(index)}
+        self.row = {i: r for r, i in enumerate(index.tolist())}
         self.quat = np.zeros((n, 4))
         self.pos = np.zeros((n, 3))
         self.lines: list[Line | None] = [None] * n
@@ -52,8 +52,13 @@ def place(
     by their target's, turned to face the observation where the hypothesis turns it; a free spin taken
     from the observation is turned to its observed value (zero twist from the observed rotation)."""
     out = Placements(index)
-    anchor = (floats(config.rotation.as_quat()), floats(config.rotation.as_matrix()), config.position)
-    frames = [anchor] * len(index)
+    n = len(index)
+    aq, am = floats(config.rotation.as_quat()), floats(config.rotation.as_matrix())
+    anchor = (aq, am, config.position)
+    frames = [anchor] * n
+    fq = np.broadcast_to(aq, (n, 4)).copy()
+    fm = np.broadcast_to(am, (n, 3, 3)).copy()
+    fp = np.broadcast_to(config.position, (n, 3)).copy()
     frame = table.frame[index]
     for r in np.nonzero(frame != ANCHOR_FRAME)[0].tolist():
         i = int(index[r])
@@ -70,16 +75,17 @@ def place(
                 t = turned(t, ang)
                 out.turns[r] = (onto[k], ang)
         frames[r] = (t.quat, t.matrix, t.position)
+        fq[r], fm[r], fp[r] = t.quat, t.matrix, t.position
     out.frames = frames
-    fq = np.array([f[0] for f in frames]).reshape(-1, 4)
-    fm = np.array([f[1] for f in frames]).reshape(-1, 3, 3)
-    fp = np.array([f[2] for f in frames]).reshape(-1, 3)
     out.quat = quat.mul(fq, table.quat[index])
     out.pos = floats(np.einsum("nij,nj->ni", fm, table.pos[index]) + fp)
-    for r, ti in enumerate(index.tolist()):
-        line = table.lines[ti]
-        if line is not None:
-            out.lines[r] = (floats(fm[r] @ line[0] + fp[r]), floats(fm[r] @ line[1]))
+    has = table.has_line[index]
+    if has.any():
+        rows = np.nonzero(has)[0]
+        lp = np.matmul(fm[rows], table.line_points[index[rows], :, None])[..., 0] + fp[rows]
+        ld = np.matmul(fm[rows], table.line_directions[index[rows], :, None])[..., 0]
+        for j, r in enumerate(rows.tolist()):
+            out.lines[r] = (lp[j], ld[j])
     free = np.nonzero(table.from_obs[index])[0]
     if len(free):
         lines = [out.lines[r] for r in free]
@@ -116,9 +122,6 @@ def resolve(
     q_obs = floats(r_obs.as_quat())
     turn = where.turns[r]
     view = run.scene.view(onto, dict([turn]) if turn is not None else {})
-    stack = target_axes(view)
-    best: Hypothesis | None = None
-    twins: list[tuple[FloatArray, FloatArray]] = []
     placed: list[tuple[tuple[float, ...], FloatArray, FloatArray, Member]] = []
     for n, m in enumerate(members):
         q, p = quat.mul(fq, m.quat), floats(fm @ m.pos + fp)
@@ -140,19 +143,58 @@ def resolve(
             ((*k, member_turn(m, q, fm, r_obs)), q, p, m) if keys.count(k) > 1 else ((*k, 0.0), q, p, m)
             for k, q, p, m in placed
         ]
+    options = run.plan.options
+    stack: AxesStack | None = None
+    twins: list[tuple[FloatArray, FloatArray]] = []
+    best: tuple[int, Member, Rotation, FloatArray, Hypothesis | None] | None = None
     for _, q, p, m in sorted(placed, key=lambda x: x[0]):
         if np.linalg.norm(p_obs - p) > gate:
             continue
-        h = member_hypothesis(m, q, p, fm, fp, geom, inst, onto, view, perms, where.turns[r], run.plan.options, stack)
-        twins.append((floats(h.rotation.as_quat()), h.position))
-        if best is None or len(h.mates) > len(best.mates):
-            best = h
-    if best is None or not any(m.line is not None for m in best.mates):
+        rotation = Rotation.from_quat(q)
+        same = m.spin_free
+        if not same:
+            stack = stack if stack is not None else target_axes(view)
+            same = {(a, k, perms[k].get(g, g)) for a, k, g in m.close} == close_pairs(
+                Placed(inst, geom, rotation, p), view, options.max_clearance, stack
+            )
+        h: Hypothesis | None = None
+        if same and not any(t.kind == "polygon" for t in m.mates):
+            count = len(m.mates)  # its mates are the table's (made world ones below, for the best only)
+        else:
+            h = evaluate(geom, inst, Candidate(rotation, p, m.source, turn), view, options.max_clearance, planes=False)
+            rotation, p, count = h.rotation, h.position, len(h.mates)
+        twins.append((floats(rotation.as_quat()), p))
+        if best is None or count > best[0]:
+            best = (count, m, rotation, p, h)
+    if best is None:
         return None
-    best.twins = twins
-    best.index = i
-    where.quat[r], where.pos[r], where.lines[r] = floats(best.rotation.as_quat()), best.position, best.spin_line
-    return best
+    _, m, rotation, p, found = best
+    if found is None:
+        found = _member_hypothesis(m, rotation, p, fm, fp, onto, view, perms, turn)
+    if not any(mt.line is not None for mt in found.mates):
+        return None
+    found.twins = twins
+    found.index = i
+    where.quat[r], where.pos[r], where.lines[r] = floats(found.rotation.as_quat()), found.position, found.spin_line
+    return found
+
+
+def _member_hypothesis(
+    m: Member,
+    rotation: Rotation,
+    p: FloatArray,
+    fm: FloatArray,
+    fp: FloatArray,
+    onto: list[str],
+    view: list[Placed],
+    perms: list[dict[str, str]],
+    turn: tuple[str, float] | None,
+) -> Hypothesis:
+    """A member whose mates are the table's, at its world pose (rotation, p): its mates in the world."""
+    mates = [t.to_world(fm, fp, onto, perms) for t in m.mates]
+    coupled = {t.name for t in view if t.spin_axis is not None}
+    free, line = free_dofs(mates, coupled)
+    return Hypothesis(rotation, p, mates, free, line, turn, source=m.source)
 
 
 def member_hypothesis(
@@ -174,16 +216,13 @@ def member_hypothesis(
     the table when the same feature pairs are near coaxial as when it was compiled (the usual case: the
     spin does not bring another feature onto another axis), else found and snapped again. `stack`: the
     view's axes (`compile.target_axes`)."""
-    part = Placed(inst, geom, Rotation.from_quat(q), p)
+    rotation = Rotation.from_quat(q)
     same = m.spin_free or {(i, k, perms[k].get(g, g)) for i, k, g in m.close} == close_pairs(
-        part, view, options.max_clearance, stack
+        Placed(inst, geom, rotation, p), view, options.max_clearance, stack
     )
     if same and not any(t.kind == "polygon" for t in m.mates):
-        mates = [t.to_world(fm, fp, onto, perms) for t in m.mates]
-        coupled = {t.name for t in view if t.spin_axis is not None}
-        free, line = free_dofs(mates, coupled)
-        return Hypothesis(part.rotation, p, mates, free, line, turn, source=m.source)
-    return evaluate(geom, inst, Candidate(part.rotation, p, m.source, turn), view, options.max_clearance, planes=False)
+        return _member_hypothesis(m, rotation, p, fm, fp, onto, view, perms, turn)
+    return evaluate(geom, inst, Candidate(rotation, p, m.source, turn), view, options.max_clearance, planes=False)
 
 
 def generation_order(

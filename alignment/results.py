@@ -57,7 +57,7 @@ def output_pose(geom: PartGeometry, h: Hypothesis, r_obs: Rotation) -> tuple[Rot
     members = [(floats(h.rotation.as_quat()), h.position)] + ([] if h.spin_pushed else h.twins)
     qm = floats(np.array([q for q, _ in members])).reshape(-1, 1, 4)
     pm = floats(np.array([p for _, p in members])).reshape(-1, 1, 3)
-    qs = floats(geom.sym_rotations.as_quat()).reshape(1, -1, 4)
+    qs = geom.sym_quats.reshape(1, -1, 4)
     c = geom.sym_center
     reps = quat.mul(qm, qs).reshape(-1, 4)  # member-major, then twin: the reference's order
     pos = (pm + quat.rotate(qm, c) - quat.rotate(quat.mul(qm, qs), c)).reshape(-1, 3)
