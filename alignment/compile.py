@@ -259,6 +259,28 @@ class PartTable:
     _always: IntArray | None = None
     _anchored: IntArray = np.zeros(0, dtype=np.int64)
 
+    def member_arrays(self, i: int) -> tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray]:
+        """Hypothesis i's members stacked (its frame): quaternions (k, 4), positions (k, 3), which take
+        their spin from the observation (indices), and those ones' lines (points, directions (j, 3))."""
+        found = self._members.get(i)
+        if found is None:
+            ms = self.members[i]
+            assert ms is not None
+            spun = [n for n, m in enumerate(ms) if m.from_obs and m.origins]
+            found = (
+                floats(np.array([m.quat for m in ms])).reshape(-1, 4),
+                floats(np.array([m.pos for m in ms])).reshape(-1, 3),
+                np.array(spun, dtype=np.int64),
+                floats(np.array([ms[n].origins[0].line[0] for n in spun])).reshape(-1, 3),
+                floats(np.array([ms[n].origins[0].line[1] for n in spun])).reshape(-1, 3),
+            )
+            self._members[i] = found
+        return found
+
+    @cached_property
+    def _members(self) -> dict[int, tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray]]:
+        return {}
+
     @property
     def has_line(self) -> BoolArray:
         """(n,): which hypotheses have a free spin line (`lines`)."""

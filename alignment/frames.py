@@ -64,19 +64,6 @@ def angle_between(r1: Rotation, r2: Rotation) -> FloatArray:
     return floats(quat.angle(quat.mul(floats(r1.as_quat()), quat.conj(floats(r2.as_quat())))))
 
 
-def left_matrix(a: FloatArray) -> FloatArray:
-    """(4, 4) L with b @ L == quat.mul(a, b) for quaternions b (x, y, z, w) in rows: the product by a
-    fixed left factor as one matrix product (up to the order of the four terms of each sum)."""
-    ax, ay, az, aw = floats(a).tolist()
-    return np.array([[aw, az, -ay, -ax], [-az, aw, ax, -ay], [ay, -ax, aw, -az], [ax, ay, az, aw]])
-
-
-def right_matrix(b: FloatArray) -> FloatArray:
-    """(4, 4) R with a @ R == quat.mul(a, b) for quaternions a (x, y, z, w) in rows."""
-    bx, by, bz, bw = floats(b).tolist()
-    return np.array([[bw, -bz, by, -bx], [bz, bw, -bx, -by], [-by, bx, bw, -bz], [bx, by, bz, bw]])
-
-
 def in_plane_basis(normal: np.ndarray) -> np.ndarray:
     """(2, 3): two unit vectors spanning the plane normal to `normal`, right-handed with it."""
     n = unit(normal)

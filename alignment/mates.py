@@ -48,11 +48,19 @@ class Placed:
         """(3, 3): the rotation as a matrix (x_world = matrix @ x + position)."""
         return floats(self.rotation.as_matrix())
 
+    @cached_property
+    def _matrix_t(self) -> FloatArray:
+        return self.matrix.T
+
     def to_world(self, x: FloatArray) -> FloatArray:
-        return floats(np.asarray(x) @ self.matrix.T + self.position)
+        """Part-frame points (..., 3) in the world."""
+        out: FloatArray = np.asarray(x) @ self._matrix_t + self.position
+        return out
 
     def to_local(self, x: FloatArray) -> FloatArray:
-        return floats((np.asarray(x) - self.position) @ self.matrix)
+        """World points (..., 3) in the part's frame."""
+        out: FloatArray = (np.asarray(x) - self.position) @ self.matrix
+        return out
 
     @cached_property
     def world_normals(self) -> FloatArray:

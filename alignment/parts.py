@@ -16,9 +16,8 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import PartFeatures, Plane
 
-from .frames import in_plane_basis, right_matrix, unit
-from .polygon import contains
-from .types import FloatArray, Role, Shape, floats
+from .frames import in_plane_basis, unit
+from .types import FloatArray, IntArray, Role, Shape, floats
 
 REGION_SAMPLES = 400  # target number of samples over one plane's region
 SURFACE_SAMPLES = 1500  # mesh surface samples for penetration tests
@@ -86,13 +85,57 @@ class PlaneRegion:
             if box.any():
                 out[box] = self.contains(xy[box])
             return out
+        if not len(xy):
+            return np.zeros(0, bool)
+        a0, a1, b1, dx, dy, starts, faces = self._edges
+        if not len(starts):
+            return np.zeros(len(xy), bool)
+        x, y = xy[:, 0:1], xy[:, 1:2]  # (n, 1): broadcast against every loop's edges at once
+        crossed = ((a1 > y) != (b1 > y)) & (x < a0 + (y - a1) * dx / dy)  # as `polygon.contains`, per edge
+        odd = np.logical_xor.reduceat(crossed, starts, axis=1)  # (n, loops): the even-odd rule of each
         inside = np.zeros(len(xy), bool)
-        for outer, inners in self.faces:
-            hit = contains(outer, xy)
-            for inner in inners:
-                hit &= ~contains(inner, xy)
+        for outer, inners in faces:
+            if outer < 0:
+                continue
+            hit = odd[:, outer]
+            if inners:
+                hit = hit & ~odd[:, inners].any(1)
             inside |= hit
         return inside
+
+    @cached_property
+    def _edges(
+        self,
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, IntArray, list[tuple[int, list[int]]]]:
+        """Every loop's edges a -> b stacked, as `polygon.contains` computes them (a0, a1, b1, b0 - a0 and
+        the non-zero dy, each (k,)), where each loop's edges start, and each face's outer and inner
+        loops by index (-1: a loop of fewer than three points, which contains nothing)."""
+        cols: list[list[FloatArray]] = [[], [], [], [], []]
+        starts: list[int] = []
+        faces: list[tuple[int, list[int]]] = []
+        count = 0
+
+        def add(loop: FloatArray) -> int:
+            nonlocal count
+            v = np.asarray(loop, dtype=float).reshape(-1, 2)
+            if len(v) < 3:
+                return -1
+            b = np.roll(v, -1, axis=0)
+            for c, col in zip(cols, (v[:, 0], v[:, 1], b[:, 1], b[:, 0] - v[:, 0]), strict=False):
+                c.append(col)
+            cols[4].append(np.where(b[:, 1] == v[:, 1], 1.0, b[:, 1] - v[:, 1]))
+            starts.append(count)
+            count += len(v)
+            return len(starts) - 1
+
+        for outer, inners in self.faces:
+            o = add(outer)
+            faces.append((o, [k for k in (add(inner) for inner in inners) if k >= 0]))
+        if not starts:
+            e = np.zeros(0)
+            return e, e, e, e, e, np.zeros(0, dtype=np.int64), faces
+        a0, a1, b1, dx, dy = (floats(np.concatenate(c)) for c in cols)
+        return a0, a1, b1, dx, dy, np.array(starts, dtype=np.int64), faces
 
 
 class PartGeometry:
@@ -150,17 +193,9 @@ class PartGeometry:
         return floats(self.sym_rotations.as_quat()).reshape(-1, 4)
 
     @cached_property
-    def sym_right(self) -> FloatArray:
-        """(4, 4 s): q @ sym_right, reshaped to (..., s, 4), is every symmetric twin q * s_j of the
-        quaternions q (`frames.right_matrix` of each symmetry, side by side)."""
-        return floats(np.hstack([right_matrix(q) for q in self.sym_quats]))
-
-    @cached_property
-    def sym_offsets(self) -> FloatArray:
-        """(s, 3) m, part frame: c - s_j c for the symmetry centre c, so that the twin q * s_j of a pose
-        (q, p) stands at p + R(q) (c - s_j c)."""
-        c = self.sym_center
-        return floats(c - self.sym_rotations.apply(c)).reshape(-1, 3)
+    def sym_identity(self) -> bool:
+        """Whether the only symmetry rotation is exactly the identity (twins are the pose itself)."""
+        return len(self.sym_quats) == 1 and self.sym_quats[0].tolist() == [0.0, 0.0, 0.0, 1.0]
 
     @cached_property
     def radius(self) -> float:

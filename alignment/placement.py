@@ -122,14 +122,16 @@ def resolve(
     q_obs = floats(r_obs.as_quat())
     turn = where.turns[r]
     view = run.scene.view(onto, dict([turn]) if turn is not None else {})
+    mq, mp, spun, lp, ld = table.member_arrays(i)
+    qs = quat.mul(fq, mq)  # (k, 4): every member's world pose, as one product (the same operations)
+    ps = np.matmul(fm, mp[..., None])[..., 0] + fp
+    if len(spun):  # those whose spin is the observation's: turned to it about their line
+        lq, lu = np.matmul(fm, lp[..., None])[..., 0] + fp, np.matmul(fm, ld[..., None])[..., 0]
+        s = quat.about(lu, quat.twist(quat.mul(q_obs, quat.conj(qs[spun])), lu))
+        qs[spun], ps[spun] = quat.mul(s, qs[spun]), lq + quat.rotate(s, ps[spun] - lq)
     placed: list[tuple[tuple[float, ...], FloatArray, FloatArray, Member]] = []
     for n, m in enumerate(members):
-        q, p = quat.mul(fq, m.quat), floats(fm @ m.pos + fp)
-        if m.from_obs and m.origins:
-            line = m.origins[0].line
-            lq, lu = floats(fm @ line[0] + fp), floats(fm @ line[1])
-            s = quat.about(lu, float(quat.twist(quat.mul(q_obs, quat.conj(q)), lu)))
-            q, p = quat.mul(s, q), floats(lq + quat.rotate(s, p - lq))
+        q, p = qs[n], ps[n]
         memo = (i, n, config_key)
         key = table.orders.get(memo)  # where it is generated does not change with the spin
         if key is None:
@@ -253,10 +255,13 @@ def member_turn(m: Member, q: FloatArray, fm: FloatArray, r_obs: Rotation) -> fl
 def gate_distance(where: Placements, geom: PartGeometry, p_obs: FloatArray) -> FloatArray:
     """How far each placed hypothesis is from the observed position: the nearest of its symmetric twins'
     origins (the reference generates every twin and gates each; a placement is in if one of them is)."""
-    qs = floats(geom.sym_rotations.as_quat()).reshape(1, -1, 4)
     qh = where.quat[:, None]
     c = geom.sym_center
-    pos = where.pos[:, None] + quat.rotate(qh, c) - quat.rotate(quat.mul(qh, qs), c)
+    rc = quat.rotate(qh, c)
+    if geom.sym_identity:  # q * identity == q exactly: one rotation of the centre serves both terms
+        pos = where.pos[:, None] + rc - rc
+    else:
+        pos = where.pos[:, None] + rc - quat.rotate(quat.mul(qh, geom.sym_quats.reshape(1, -1, 4)), c)
     return floats(np.linalg.norm(p_obs - pos, axis=2).min(1)) if len(pos) else np.zeros(0)
 
 

@@ -57,10 +57,15 @@ def output_pose(geom: PartGeometry, h: Hypothesis, r_obs: Rotation) -> tuple[Rot
     members = [(floats(h.rotation.as_quat()), h.position)] + ([] if h.spin_pushed else h.twins)
     qm = floats(np.array([q for q, _ in members])).reshape(-1, 1, 4)
     pm = floats(np.array([p for _, p in members])).reshape(-1, 1, 3)
-    qs = geom.sym_quats.reshape(1, -1, 4)
     c = geom.sym_center
-    reps = quat.mul(qm, qs).reshape(-1, 4)  # member-major, then twin: the reference's order
-    pos = (pm + quat.rotate(qm, c) - quat.rotate(quat.mul(qm, qs), c)).reshape(-1, 3)
+    if geom.sym_identity:  # q * identity == q exactly: one rotation of the centre serves both terms
+        reps = qm.reshape(-1, 4)
+        rc = quat.rotate(qm, c)
+        pos = (pm + rc - rc).reshape(-1, 3)
+    else:
+        twins = quat.mul(qm, geom.sym_quats.reshape(1, -1, 4))
+        reps = twins.reshape(-1, 4)  # member-major, then twin: the reference's order
+        pos = (pm + quat.rotate(qm, c) - quat.rotate(twins, c)).reshape(-1, 3)
     q_obs = floats(r_obs.as_quat())
     if h.spin_line is not None and not h.spin_pushed:
         q, u = h.spin_line
