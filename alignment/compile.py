@@ -467,7 +467,6 @@ class Configuration:
     anchor: int
     rotation: Rotation
     position: FloatArray
-    view: list[Placed]
     groups: dict[str, list[str]]
     perms: list[dict[str, str]]
     key: tuple[object, ...] | None
@@ -476,6 +475,22 @@ class Configuration:
     exact: list[bool]
     """Target k's mesh stands exactly as in the view, or as a symmetric twin of it, or turned about an axis
     it is round about: a collision with it is the same in every correction of this configuration."""
+    canon: list[Placed]
+    """The targets (world), each replaced by its canonical twin where the key uses one."""
+    inverse: tuple[Rotation, FloatArray]
+    """The anchor's world pose inverted (rotation, position): world to anchor frame."""
+
+    @cached_property
+    def view(self) -> list[Placed]:
+        """The targets in the anchor's frame, named "#0", "#1", ... (built only to compile a table)."""
+        fr, fp = self.inverse
+        view: list[Placed] = []
+        for k, t in enumerate(self.canon):
+            line = None
+            if t.spin_axis is not None:
+                line = (floats(fr.apply(t.spin_axis[0]) + fp), floats(fr.apply(t.spin_axis[1])))
+            view.append(Placed(target_name(k), t.geom, fr * t.rotation, floats(fr.apply(t.position) + fp), line))
+        return view
 
 
 def _on_line(points: FloatArray, dirs: FloatArray, line: Line) -> bool:
@@ -505,8 +520,7 @@ def _canonical(t: Placed, reference: Rotation, despin: bool, base: Placed) -> tu
     """The symmetric twin of the target nearest the `reference` orientation (spin removed first when
     `despin`), and the map of feature ids from that twin to the placed one."""
     g = t.geom
-    usable = [j for j in range(len(g.sym_rotations)) if j == 0 or g.symmetry_maps[j] is not None]
-    qs = floats(g.sym_rotations.as_quat()).reshape(-1, 4)[usable]
+    usable, qs = g.mapped_symmetries
     c = g.sym_center
     q = quat.mul(t.quat, qs)  # (k, 4): every twin
     p = t.position + t.matrix @ c - quat.rotate(q, c)
@@ -525,7 +539,8 @@ def _canonical(t: Placed, reference: Rotation, despin: bool, base: Placed) -> tu
 
 
 def _rounded(x: FloatArray) -> list[int]:
-    return [int(v) for v in np.round(floats(x) / CONFIG_RESOLUTION)]
+    rounded: list[int] = np.round(floats(x) / CONFIG_RESOLUTION).astype(np.int64).tolist()
+    return rounded
 
 
 def configure(
@@ -560,20 +575,23 @@ def configure(
             if k == anchor:
                 reference = canon[k].rotation
     fr, fp = _inverse(canon[anchor].rotation, canon[anchor].position)
-    view: list[Placed] = []
     key: list[object] = [part_id, max_clearance]
     if designed is not None:
         key += ["designed", *_rounded(designed.position), *_rounded(_positive(designed.orientation))]
     names = {t.name: target_name(k) for k, t in enumerate(targets)}
     for k, t in enumerate(canon):
-        r = fr * t.rotation
-        p = floats(fr.apply(t.position) + fp)
-        line = None
-        if t.spin_axis is not None:
-            line = (floats(fr.apply(t.spin_axis[0]) + fp), floats(fr.apply(t.spin_axis[1])))
-        view.append(Placed(target_name(k), t.geom, r, p, line))
-        key += [t.geom.id, *_rounded(_positive(floats(r.as_quat()))), *_rounded(p)]
-        key += ["-"] if line is None else [*_rounded(line[0]), *_rounded(line[1])]
+        if k == anchor:  # fr * its rotation is the identity, with a vector part exactly zero, and p exactly 0
+            key += [t.geom.id, *_ANCHOR_KEY]
+        else:
+            key += [
+                t.geom.id,
+                *_rounded(_positive(floats((fr * t.rotation).as_quat()))),
+                *_rounded(fr.apply(t.position) + fp),
+            ]
+        if t.spin_axis is None:
+            key.append("-")
+        else:
+            key += [*_rounded(fr.apply(t.spin_axis[0]) + fp), *_rounded(fr.apply(t.spin_axis[1]))]
     local_groups: dict[str, list[str]] = {}
     for t in targets:
         members = [names[m] for m in groups.get(t.name, [t.name]) if m in names]
@@ -583,13 +601,17 @@ def configure(
         anchor,
         canon[anchor].rotation,
         canon[anchor].position,
-        view,
         local_groups,
         perms,
         None if dynamic else tuple(key),
         None if dynamic else tuple(tuple(sorted(p.items())) for p in perms),
         [not (multi and inv) or t.geom.sym_axis is not None for t, inv in zip(targets, invariant, strict=True)],
+        canon,
+        (fr, fp),
     )
+
+
+_ANCHOR_KEY = (0, 0, 0, round(1 / CONFIG_RESOLUTION), 0, 0, 0)
 
 
 def _positive(q: FloatArray) -> FloatArray:

@@ -126,23 +126,23 @@ def correct_planned(plan: AssemblyPlan, observations: Mapping[str, Observation])
     )
     for inst in plan.order[1:]:
         geom = plan.geometry(inst)
-        onto = [t for t in asm.targets(inst) if t in scene.placed]
+        onto = [t for t in plan.targets(inst) if t in scene.placed]
         obs = observations.get(inst)
         if not onto:
-            scene.record(inst, unplaced("infeasible", reason="none of its targets has a pose"), asm.targets)
+            scene.record(inst, unplaced("infeasible", reason="none of its targets has a pose"), plan.targets)
             continue
         if obs is None:
             pc = unobserved(scene.placed[onto[0]], asm.designed.get(inst))
-            scene.record(inst, pc, asm.targets)
+            scene.record(inst, pc, plan.targets)
             if pc.pose is not None:
                 run.put(inst, Placed(inst, geom, pc.pose.rotation, pc.pose.position))
             continue
         pc, hyp = _correct_part(run, inst, geom, obs, onto)
-        scene.record(inst, pc, asm.targets)
+        scene.record(inst, pc, plan.targets)
         assert pc.pose is not None
         run.put(inst, Placed(inst, geom, pc.pose.rotation, pc.pose.position))
         if hyp is not None:
-            scene.commit_spins(inst, hyp, pc, asm.targets)
+            scene.commit_spins(inst, hyp, pc, plan.targets)
     return Correction({n: scene.out[n] for n in plan.order if n in scene.out})
 
 

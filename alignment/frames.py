@@ -41,6 +41,11 @@ def spin(
 ) -> tuple[Rotation, FloatArray]:
     """Rotate the pose (R, p) about the world line (point, axis) by theta (scalar or (n,) array):
     (Rotation of length n, (n, 3) positions)."""
+    if np.ndim(theta) == 0:  # one angle: the single-pose paths of `quat` (the same operations, fewer calls)
+        s1 = quat.about(floats(axis), float(theta))
+        q1 = quat.mul(s1, floats(pose_r.as_quat()))
+        p1 = point + quat.rotate(s1, floats(pose_p) - point)
+        return Rotation.from_quat(q1[None]), floats(p1[None])
     theta = np.atleast_1d(np.asarray(theta, dtype=np.float64))
     s = quat.about(floats(axis), theta)  # (n, 4)
     r = Rotation.from_quat(quat.mul(s, floats(pose_r.as_quat())))

@@ -198,6 +198,13 @@ class PartGeometry:
         return len(self.sym_quats) == 1 and self.sym_quats[0].tolist() == [0.0, 0.0, 0.0, 1.0]
 
     @cached_property
+    def mapped_symmetries(self) -> tuple[list[int], FloatArray]:
+        """The symmetry rotations that map every feature onto a feature (the identity first): their
+        indices and quaternions (k, 4)."""
+        usable = [j for j in range(len(self.sym_rotations)) if j == 0 or self.symmetry_maps[j] is not None]
+        return usable, self.sym_quats[usable]
+
+    @cached_property
     def radius(self) -> float:
         """Radius of a sphere about the centre of mass holding the whole part (m)."""
         pts = self.features.mesh.vertices if self.features.mesh is not None else self.points

@@ -34,7 +34,7 @@ from .model import Assembly, Correction, Observation
 from .options import CorrectionOptions
 from .parts import PartGeometry
 
-PLAN_VERSION = "plan-1"  # changes whenever the plan's content or its meaning changes
+PLAN_VERSION = "plan-2"  # changes whenever the plan's content or its meaning changes
 
 
 def _code_version() -> str:
@@ -72,6 +72,9 @@ class AssemblyPlan:
     ) -> None:
         self.assembly = assembly
         self.order = placement_order(assembly)
+        self._targets: dict[str, tuple[str, ...]] = {}
+        for inst, onto in assembly.sequence:  # the first entry of an instance, as `Assembly.targets`
+            self._targets.setdefault(inst, tuple(onto))
         self.geometries = geometries
         self.shapes = shapes
         self.options = options
@@ -79,6 +82,11 @@ class AssemblyPlan:
         self.tables: dict[tuple[object, ...], PartTable] = {}
         diag = [float(np.linalg.norm(shapes[assembly.parts[i]].half)) * 2 for i in self.order]
         self.cell = float(np.median(diag)) if diag else 0.1
+
+    def targets(self, instance: str) -> tuple[str, ...]:
+        """`Assembly.targets` by a dict (the assembly's is a search of its sequence)."""
+        found = self._targets.get(instance)
+        return found if found is not None else self.assembly.targets(instance)
 
     def geometry(self, instance: str) -> PartGeometry:
         return self.geometries[self.assembly.parts[instance]]

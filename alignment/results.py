@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 from cadloc.cad.model import Pose
 
 from . import quat
-from .frames import angle_between, compose, inverse
+from .frames import angle_between, compose
 from .hypotheses import Hypothesis
 from .mates import Placed
 from .model import Constraint, Observation, PartCorrection
@@ -44,7 +44,9 @@ def unobserved(target: Placed, rel: Pose | None) -> PartCorrection:
 
 def relative(target: Placed, pose: Pose) -> Pose:
     """`pose` (world) in the target's frame."""
-    return compose(inverse(Pose(target.position, target.rotation.as_quat())), pose)
+    qi = quat.conj(floats(target.rotation.as_quat()))  # compose(inverse(target), pose), without the Poses between
+    pi = -quat.rotate(qi, floats(target.position))
+    return Pose(pi + quat.rotate(qi, floats(pose.position)), quat.mul(qi, floats(pose.orientation)))
 
 
 def constraints(h: Hypothesis) -> tuple[Constraint, ...]:

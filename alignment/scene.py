@@ -45,6 +45,9 @@ class Scene:
 
     def view(self, names: Iterable[str], turns: Mapping[str, float]) -> list[Placed]:
         """The named parts, with every member of a turned part's group turned by the same angle."""
+        if not turns:
+            placed = self.placed
+            return [placed[n] for n in names]
         angle = {}
         for t, a in turns.items():
             for m in self.groups.get(t, [t]):
