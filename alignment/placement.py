@@ -141,8 +141,9 @@ def resolve(
         placed.append((key, q, p, m))
     keys = [k for k, *_ in placed]
     if len(set(keys)) < len(keys):  # members of one pair, direction and position: ordered by their turn
+        frames: dict[tuple[bytes, bytes], FloatArray] = {}  # r1 by (feature direction, line): shared by repeats
         placed = [
-            ((*k, member_turn(m, q, fm, r_obs)), q, p, m) if keys.count(k) > 1 else ((*k, 0.0), q, p, m)
+            ((*k, member_turn(m, q, fm, r_obs, frames)), q, p, m) if keys.count(k) > 1 else ((*k, 0.0), q, p, m)
             for k, q, p, m in placed
         ]
     options = run.plan.options
@@ -241,14 +242,26 @@ def generation_order(
     return (o.feature, o.target, gi, sign, along)
 
 
-def member_turn(m: Member, q: FloatArray, fm: FloatArray, r_obs: Rotation) -> float:
+def member_turn(
+    m: Member,
+    q: FloatArray,
+    fm: FloatArray,
+    r_obs: Rotation,
+    memo: dict[tuple[bytes, bytes], FloatArray] | None = None,
+) -> float:
     """The member's turn about its line from the observation's (the order the reference generates its
-    turns in); 0 for a turn taken from the observation."""
+    turns in); 0 for a turn taken from the observation. `memo`: the observation tilted onto each line, by
+    (feature direction, line direction), for one observation and frame."""
     if m.from_obs or not m.origins:
         return 0.0
     o = m.origins[0]
     lu = floats(fm @ o.line[1])
-    r1 = floats((rotation_between(r_obs.apply(o.direction), lu) * r_obs).as_quat())
+    key = (o.direction.tobytes(), lu.tobytes())
+    r1 = memo.get(key) if memo is not None else None
+    if r1 is None:
+        r1 = floats((rotation_between(r_obs.apply(o.direction), lu) * r_obs).as_quat())
+        if memo is not None:
+            memo[key] = r1
     return round(float(quat.twist(quat.mul(q, quat.conj(r1)), lu)), 7)
 
 
