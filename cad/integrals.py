@@ -161,14 +161,6 @@ def _group_sums(values: np.ndarray, owner: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _pack(w: np.ndarray, x: np.ndarray, flux: np.ndarray) -> np.ndarray:
-    """The N_TERMS integrand values from area weights `w` (...), points `x` (..., 3) and flux
-    weights `flux` (...) = (x . n) times the area element."""
-    cols = [w, *(x[..., i] * w for i in range(3)), flux, *(x[..., i] * flux for i in range(3))]
-    cols += [x[..., i] * x[..., j] * flux for i, j in _PAIRS]
-    return np.stack(cols, axis=-1)
-
-
 def _frames(group: list[FaceBoundary]) -> list[Frame]:
     frames = [f.frame for f in group if isinstance(f.frame, Frame)]
     assert len(frames) == len(group), "a group of analytic faces holds only frames"
@@ -221,7 +213,9 @@ def _revolution_terms(
     def col(name: str) -> np.ndarray:
         return _column(fr, name, owner)
 
-    loc, ex, ey, ez = col("loc"), col("x"), col("y"), col("z")
+    ex_f, ey_f, ez_f = (np.array([getattr(x, name) for x in fr]) for name in ("x", "y", "z"))
+    hand = np.einsum("ij,ij->i", np.cross(ex_f, ey_f), ez_f)[owner]  # -1 for a left-handed frame
+    loc, ex, ey, ez = col("loc"), ex_f[owner], ey_f[owner], ez_f[owner]
     r = col("radius")
     if kind == "cylinder":
         rho, drho, z, dz = r, np.zeros_like(v), v, np.ones_like(v)
@@ -233,7 +227,6 @@ def _revolution_terms(
     else:  # torus
         m = col("minor")
         rho, drho, z, dz = r + m * np.cos(v), -m * np.sin(v), m * np.sin(v), m * np.cos(v)
-    hand = np.einsum("ij,ij->i", np.cross(ex, ey), ez)  # -1 for a left-handed frame
     sense = np.array([f.sense for f in group])[owner]
     a = loc - reference + z[:, None] * ez  # the axis point at height z, from the reference
     ax, ay, az = (np.einsum("ij,ij->i", a, e) for e in (ex, ey, ez))
@@ -243,12 +236,23 @@ def _revolution_terms(
     xs = [_trig(a[:, i], rho * ex[:, i], rho * ey[:, i]) for i in range(3)]
     zero = np.zeros_like(u)
     polys = [_trig(density, zero, zero), *(p * density for p in xs), flux]
-    polys += [_tmul(p, flux) for p in xs]
-    polys += [_tmul(_tmul(xs[i], xs[j]), flux) for i, j in _PAIRS]
-    u0 = mid[owner]
-    basis = _antiderivative_basis(u) - _antiderivative_basis(u0)  # (7, k)
-    terms = np.einsum("nck,ck->kn", np.stack(polys), basis)
-    return terms, u - u0
+    first = [_tmul(p, flux) for p in xs]  # x_i times the flux: degree 2
+    polys += first
+    polys += [_tmul(first[i], xs[j]) for i, j in _PAIRS]
+    basis = _antiderivative_basis(u) - _antiderivative_basis(mid)[:, owner]  # (7, k), from each face's start
+    return _apply_basis(polys, basis), u - mid[owner]
+
+
+def _apply_basis(polys: list[np.ndarray], basis: np.ndarray) -> np.ndarray:
+    """Each trigonometric polynomial (7, k) of `polys` against the basis values (7, k), summed over
+    the 7 functions in order: (k, len(polys)) (a stack and an einsum over it cost 3 to 4 times as
+    much)."""
+    out = np.empty((len(polys), basis.shape[1]))
+    for row, p in zip(out, polys, strict=True):
+        np.multiply(p[0], basis[0], out=row)
+        for c in range(1, 7):
+            row += p[c] * basis[c]
+    return out.T
 
 
 def _trig(c0: np.ndarray, c1: np.ndarray, s1: np.ndarray) -> np.ndarray:
@@ -276,9 +280,16 @@ def _tmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 def _antiderivative_basis(u: np.ndarray) -> np.ndarray:
     """The antiderivatives of 1, cos u, sin u, cos 2u, sin 2u, cos 3u, sin 3u at u, (7, k)."""
-    return np.stack(
-        [u, np.sin(u), -np.cos(u), np.sin(2 * u) / 2, -np.cos(2 * u) / 2, np.sin(3 * u) / 3, -np.cos(3 * u) / 3]
-    )
+    s, c = np.sin(u), np.cos(u)
+    out = np.empty((7, len(u)))
+    out[0], out[1], out[2] = u, s, -c
+    # the multiple angles from sin u and cos u (to rounding: every value is at most 1 in size)
+    ss = s * s
+    out[3] = s * c  # sin 2u / 2
+    out[4] = ss - 0.5  # -cos 2u / 2
+    out[5] = s * (1.0 - 4.0 / 3.0 * ss)  # sin 3u / 3
+    out[6] = -c * (4.0 / 3.0 * (c * c) - 1.0)  # -cos 3u / 3
+    return out
 
 
 def _curved_terms(
@@ -319,11 +330,25 @@ def _curved_terms(
     other = (u if along_v else v)[node]
     x, su, sv = _evaluate(group, owner[node], s, other, along_v)
     normal = np.cross(su, sv) * np.array([f.sense for f in group])[owner[node], None, None]
-    da = np.linalg.norm(normal, axis=-1)
+    da = np.sqrt(np.einsum("kmi,kmi->km", normal, normal))
     xr = x - reference
     flux = np.einsum("kmi,kmi->km", xr, normal)
-    per_piece = np.einsum("km,kmn->kn", weights, _pack(da, xr, flux))
-    return _group_sums(per_piece, node, len(t)), t - t0
+    return _group_sums(_weighted_terms(weights * da, weights * flux, xr), node, len(t)), t - t0
+
+
+#: the second moments' entries (x x_i x_j in `_PAIRS` order) in the (1, x) outer product
+_PAIR_ROWS = np.array([i + 1 for i, _ in _PAIRS])
+_PAIR_COLS = np.array([j + 1 for _, j in _PAIRS])
+
+
+def _weighted_terms(wa: np.ndarray, wf: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The N_TERMS sums over the last axis of points `x` (k, m, 3) with area weights `wa` (k, m)
+    and flux weights `wf` (k, m), (k, N_TERMS): `_pack` summed, as two batched products with the
+    points' (1, x)."""
+    x1 = np.concatenate([np.ones((*x.shape[:-1], 1)), x], axis=-1)  # (k, m, 4)
+    area = (wa[:, None, :] @ x1)[:, 0]  # (k, 4): area and first moments
+    flux = np.swapaxes(wf[..., None] * x1, 1, 2) @ x1  # (k, 4, 4): flux of 1, x_i and x_i x_j
+    return np.column_stack([area, flux[:, 0, :], flux[:, _PAIR_ROWS, _PAIR_COLS]])
 
 
 def _evaluate(
@@ -386,13 +411,20 @@ def _bspline(
     dq = np.einsum("kr,ikrd->kid", dn_out, ctrl)
     k, m = s.shape
     first_in, n_in, dn_in = basis(t_in, k_in, s.ravel())
-    idx = (first_in[:, None] + np.arange(k_in + 1)[None, :]).reshape(k, m, -1)
-    rows = np.arange(k)[:, None, None]
     n_in, dn_in = n_in.reshape(k, m, -1), dn_in.reshape(k, m, -1)
-    qi, dqi = q[rows, idx], dq[rows, idx]
-    h = np.einsum("kmr,kmrd->kmd", n_in, qi)
-    h_in = np.einsum("kmr,kmrd->kmd", dn_in, qi)
-    h_out = np.einsum("kmr,kmrd->kmd", n_in, dqi)
+    if len(q[0]) == k_in + 1:
+        # one polynomial piece along the inner parameter (a Bezier patch that way): every point
+        # takes the same poles, and the gather of a (k, m, p + 1, 4) table is not needed
+        # one batched product: [N; N'] (k, 2m, p + 1) times [Q, Q'] (k, p + 1, 8)
+        prod = np.concatenate([n_in, dn_in], axis=1) @ np.concatenate([q, dq], axis=2)
+        h, h_out, h_in = prod[:, :m, :4], prod[:, :m, 4:], prod[:, m:, :4]
+    else:
+        idx = (first_in[:, None] + np.arange(k_in + 1)[None, :]).reshape(k, m, -1)
+        rows = np.arange(k)[:, None, None]
+        qi, dqi = q[rows, idx], dq[rows, idx]
+        h = np.einsum("kmr,kmrd->kmd", n_in, qi)
+        h_in = np.einsum("kmr,kmrd->kmd", dn_in, qi)
+        h_out = np.einsum("kmr,kmrd->kmd", n_in, dqi)
     w = h[..., 3:]
     x = h[..., :3] / w
     d_in = (h_in[..., :3] - x * h_in[..., 3:]) / w
