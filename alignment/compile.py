@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -30,7 +31,7 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import Pose
 
-from . import quat
+from . import quat, quatops
 from .frames import compose
 from .hypotheses import Candidate, Hypothesis, distinct, evaluate, generate, round_about, turned, unique
 from .mates import ANGLE_TOL, Mate, Placed, plane_mates
@@ -232,8 +233,9 @@ class PartTable:
         """The hypotheses whose position may lie within `radius` (m) of `point` (anchor frame) once placed:
         a free spin moves a position about its line, so its reach is added; hypotheses in a target's own
         frame are always included. Sorted, as the table is."""
-        anchored = np.nonzero(self.frame == ANCHOR_FRAME)[0]
-        if self._tree is None:
+        if self._tree is None and self._always is None:
+            anchored = np.nonzero(self.frame == ANCHOR_FRAME)[0]
+            self._anchored = anchored
             self.has_members = np.array([m is not None for m in self.members], dtype=bool)
             self._tree = cKDTree(self.pos[anchored]) if len(anchored) else None
             reach = [
@@ -242,14 +244,66 @@ class PartTable:
                 if ln is not None
             ]
             self._reach = max(reach, default=0.0)
-        found = np.zeros(0, dtype=np.int64)
-        if self._tree is not None:
-            found = anchored[np.asarray(self._tree.query_ball_point(point, radius + self._reach), dtype=np.int64)]
-        always = np.nonzero((self.frame != ANCHOR_FRAME) | self.has_members)[0]  # snapped again at each correction
-        return np.unique(np.concatenate([found, always])).astype(np.int64)
+            # snapped again at each correction, or placed by a target's own frame: always included
+            self._always = np.nonzero((self.frame != ANCHOR_FRAME) | self.has_members)[0].astype(np.int64)
+        assert self._always is not None
+        if self._tree is None:
+            return self._always
+        found = self._anchored[np.asarray(self._tree.query_ball_point(point, radius + self._reach), dtype=np.int64)]
+        if not len(self._always):
+            return np.sort(found).astype(np.int64)
+        return np.unique(np.concatenate([found, self._always])).astype(np.int64)
 
     _reach = 0.0
     has_members: BoolArray = np.zeros(0, dtype=bool)
+    _always: IntArray | None = None
+    _anchored: IntArray = np.zeros(0, dtype=np.int64)
+
+    def member_arrays(self, i: int) -> tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray]:
+        """Hypothesis i's members stacked (its frame): quaternions (k, 4), positions (k, 3), which take
+        their spin from the observation (indices), and those ones' lines (points, directions (j, 3))."""
+        found = self._members.get(i)
+        if found is None:
+            ms = self.members[i]
+            assert ms is not None
+            spun = [n for n, m in enumerate(ms) if m.from_obs and m.origins]
+            found = (
+                floats(np.array([m.quat for m in ms])).reshape(-1, 4),
+                floats(np.array([m.pos for m in ms])).reshape(-1, 3),
+                np.array(spun, dtype=np.int64),
+                floats(np.array([ms[n].origins[0].line[0] for n in spun])).reshape(-1, 3),
+                floats(np.array([ms[n].origins[0].line[1] for n in spun])).reshape(-1, 3),
+            )
+            self._members[i] = found
+        return found
+
+    @cached_property
+    def _members(self) -> dict[int, tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray]]:
+        return {}
+
+    @property
+    def has_line(self) -> BoolArray:
+        """(n,): which hypotheses have a free spin line (`lines`)."""
+        return self._line_arrays[0]
+
+    @property
+    def line_points(self) -> FloatArray:
+        """(n, 3): the spin lines' points in each hypothesis's frame (zero where there is none)."""
+        return self._line_arrays[1]
+
+    @property
+    def line_directions(self) -> FloatArray:
+        """(n, 3): the spin lines' directions in each hypothesis's frame (zero where there is none)."""
+        return self._line_arrays[2]
+
+    @cached_property
+    def _line_arrays(self) -> tuple[BoolArray, FloatArray, FloatArray]:
+        has = np.array([ln is not None for ln in self.lines], dtype=bool)
+        pts, dirs = np.zeros((self.n, 3)), np.zeros((self.n, 3))
+        for h, ln in enumerate(self.lines):
+            if ln is not None:
+                pts[h], dirs[h] = ln
+        return has, pts, dirs
 
     def plane_mates(self, i: int) -> list[TableMate]:
         """The plane contacts and flush pairs of hypothesis i, in its frame."""
@@ -413,7 +467,6 @@ class Configuration:
     anchor: int
     rotation: Rotation
     position: FloatArray
-    view: list[Placed]
     groups: dict[str, list[str]]
     perms: list[dict[str, str]]
     key: tuple[object, ...] | None
@@ -422,6 +475,22 @@ class Configuration:
     exact: list[bool]
     """Target k's mesh stands exactly as in the view, or as a symmetric twin of it, or turned about an axis
     it is round about: a collision with it is the same in every correction of this configuration."""
+    canon: list[Placed]
+    """The targets (world), each replaced by its canonical twin where the key uses one."""
+    inverse: tuple[Rotation, FloatArray]
+    """The anchor's world pose inverted (rotation, position): world to anchor frame."""
+
+    @cached_property
+    def view(self) -> list[Placed]:
+        """The targets in the anchor's frame, named "#0", "#1", ... (built only to compile a table)."""
+        fr, fp = self.inverse
+        view: list[Placed] = []
+        for k, t in enumerate(self.canon):
+            line = None
+            if t.spin_axis is not None:
+                line = (floats(fr.apply(t.spin_axis[0]) + fp), floats(fr.apply(t.spin_axis[1])))
+            view.append(Placed(target_name(k), t.geom, fr * t.rotation, floats(fr.apply(t.position) + fp), line))
+        return view
 
 
 def _on_line(points: FloatArray, dirs: FloatArray, line: Line) -> bool:
@@ -451,27 +520,27 @@ def _canonical(t: Placed, reference: Rotation, despin: bool, base: Placed) -> tu
     """The symmetric twin of the target nearest the `reference` orientation (spin removed first when
     `despin`), and the map of feature ids from that twin to the placed one."""
     g = t.geom
-    usable = [j for j in range(len(g.sym_rotations)) if j == 0 or g.symmetry_maps[j] is not None]
-    qs = floats(g.sym_rotations.as_quat()).reshape(-1, 4)[usable]
+    usable, qs = g.mapped_symmetries
     c = g.sym_center
-    q = quat.mul(t.quat, qs)  # (k, 4): every twin
-    p = t.position + t.matrix @ c - quat.rotate(q, c)
+    q = quatops.mul(t.quat, qs)  # (k, 4): every twin
+    p = t.position + t.matrix @ c - quatops.rotate(q, c)
     if despin:
         assert t.spin_axis is not None
         line_q, u = t.spin_axis
         qb = quat.conj(base.quat)
-        tau = quat.twist(quat.mul(qb, q), quat.rotate(qb, u))
+        tau = quat.twist(quatops.mul(qb, q), quat.rotate(qb, u))
         s = quat.about(u, -tau)
-        q = quat.mul(s, q)
-        p = line_q + quat.rotate(s, p - line_q)
-    a = quat.angle(quat.mul(quat.conj(floats(reference.as_quat())), q))
+        q = quatops.mul(s, q)
+        p = line_q + quatops.rotate(s, p - line_q)
+    a = quat.angle(quatops.mul(quat.conj(floats(reference.as_quat())), q))
     k = int(np.flatnonzero(a <= a.min() + 1e-9)[0])
     twin = Placed(t.name, g, Rotation.from_quat(q[k]), floats(p[k]), t.spin_axis)
     return twin, dict(g.symmetry_maps[usable[k]] or {})
 
 
 def _rounded(x: FloatArray) -> list[int]:
-    return [int(v) for v in np.round(floats(x) / CONFIG_RESOLUTION)]
+    rounded: list[int] = np.round(floats(x) / CONFIG_RESOLUTION).astype(np.int64).tolist()
+    return rounded
 
 
 def configure(
@@ -506,20 +575,23 @@ def configure(
             if k == anchor:
                 reference = canon[k].rotation
     fr, fp = _inverse(canon[anchor].rotation, canon[anchor].position)
-    view: list[Placed] = []
     key: list[object] = [part_id, max_clearance]
     if designed is not None:
         key += ["designed", *_rounded(designed.position), *_rounded(_positive(designed.orientation))]
     names = {t.name: target_name(k) for k, t in enumerate(targets)}
     for k, t in enumerate(canon):
-        r = fr * t.rotation
-        p = floats(fr.apply(t.position) + fp)
-        line = None
-        if t.spin_axis is not None:
-            line = (floats(fr.apply(t.spin_axis[0]) + fp), floats(fr.apply(t.spin_axis[1])))
-        view.append(Placed(target_name(k), t.geom, r, p, line))
-        key += [t.geom.id, *_rounded(_positive(floats(r.as_quat()))), *_rounded(p)]
-        key += ["-"] if line is None else [*_rounded(line[0]), *_rounded(line[1])]
+        if k == anchor:  # fr * its rotation is the identity, with a vector part exactly zero, and p exactly 0
+            key += [t.geom.id, *_ANCHOR_KEY]
+        else:
+            key += [
+                t.geom.id,
+                *_rounded(_positive(floats((fr * t.rotation).as_quat()))),
+                *_rounded(fr.apply(t.position) + fp),
+            ]
+        if t.spin_axis is None:
+            key.append("-")
+        else:
+            key += [*_rounded(fr.apply(t.spin_axis[0]) + fp), *_rounded(fr.apply(t.spin_axis[1]))]
     local_groups: dict[str, list[str]] = {}
     for t in targets:
         members = [names[m] for m in groups.get(t.name, [t.name]) if m in names]
@@ -529,13 +601,17 @@ def configure(
         anchor,
         canon[anchor].rotation,
         canon[anchor].position,
-        view,
         local_groups,
         perms,
         None if dynamic else tuple(key),
         None if dynamic else tuple(tuple(sorted(p.items())) for p in perms),
         [not (multi and inv) or t.geom.sym_axis is not None for t, inv in zip(targets, invariant, strict=True)],
+        canon,
+        (fr, fp),
     )
+
+
+_ANCHOR_KEY = (0, 0, 0, round(1 / CONFIG_RESOLUTION), 0, 0, 0)
 
 
 def _positive(q: FloatArray) -> FloatArray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import quat
+from . import quat, quatops
 from .compile import ANCHOR_FRAME, AxesStack, Configuration, Member, Origin, PartTable, close_pairs, target_axes
 from .frames import rotation_between
 from .hypotheses import Candidate, Hypothesis, evaluate, turned
@@ -30,7 +30,7 @@ class Placements:
     def __init__(self, index: IntArray) -> None:
         n = len(index)
         self.index = index
-        self.row = {int(i): r for r, i in enumerate(index)}
+        self.row = {i: r for r, i in enumerate(index.tolist())}
         self.quat = np.zeros((n, 4))
         self.pos = np.zeros((n, 3))
         self.lines: list[Line | None] = [None] * n
@@ -52,8 +52,13 @@ def place(
     by their target's, turned to face the observation where the hypothesis turns it; a free spin taken
     from the observation is turned to its observed value (zero twist from the observed rotation)."""
     out = Placements(index)
-    anchor = (floats(config.rotation.as_quat()), floats(config.rotation.as_matrix()), config.position)
-    frames = [anchor] * len(index)
+    n = len(index)
+    aq, am = floats(config.rotation.as_quat()), floats(config.rotation.as_matrix())
+    anchor = (aq, am, config.position)
+    frames = [anchor] * n
+    fq = np.broadcast_to(aq, (n, 4)).copy()
+    fm = np.broadcast_to(am, (n, 3, 3)).copy()
+    fp = np.broadcast_to(config.position, (n, 3)).copy()
     frame = table.frame[index]
     for r in np.nonzero(frame != ANCHOR_FRAME)[0].tolist():
         i = int(index[r])
@@ -70,25 +75,26 @@ def place(
                 t = turned(t, ang)
                 out.turns[r] = (onto[k], ang)
         frames[r] = (t.quat, t.matrix, t.position)
+        fq[r], fm[r], fp[r] = t.quat, t.matrix, t.position
     out.frames = frames
-    fq = np.array([f[0] for f in frames]).reshape(-1, 4)
-    fm = np.array([f[1] for f in frames]).reshape(-1, 3, 3)
-    fp = np.array([f[2] for f in frames]).reshape(-1, 3)
-    out.quat = quat.mul(fq, table.quat[index])
+    out.quat = quatops.mul(fq, table.quat[index])
     out.pos = floats(np.einsum("nij,nj->ni", fm, table.pos[index]) + fp)
-    for r, ti in enumerate(index.tolist()):
-        line = table.lines[ti]
-        if line is not None:
-            out.lines[r] = (floats(fm[r] @ line[0] + fp[r]), floats(fm[r] @ line[1]))
+    has = table.has_line[index]
+    if has.any():
+        rows = np.nonzero(has)[0]
+        lp = np.matmul(fm[rows], table.line_points[index[rows], :, None])[..., 0] + fp[rows]
+        ld = np.matmul(fm[rows], table.line_directions[index[rows], :, None])[..., 0]
+        for j, r in enumerate(rows.tolist()):
+            out.lines[r] = (lp[j], ld[j])
     free = np.nonzero(table.from_obs[index])[0]
     if len(free):
         lines = [out.lines[r] for r in free]
         u = np.array([ln[1] for ln in lines if ln is not None])
         q = np.array([ln[0] for ln in lines if ln is not None])
-        qe = quat.mul(floats(r_obs.as_quat()), quat.conj(out.quat[free]))
+        qe = quatops.mul(floats(r_obs.as_quat()), quat.conj(out.quat[free]))
         s = quat.about(u, quat.twist(qe, u))
-        out.quat[free] = quat.mul(s, out.quat[free])
-        out.pos[free] = q + quat.rotate(s, out.pos[free] - q)
+        out.quat[free] = quatops.mul(s, out.quat[free])
+        out.pos[free] = q + quatops.rotate(s, out.pos[free] - q)
     return out
 
 
@@ -116,17 +122,16 @@ def resolve(
     q_obs = floats(r_obs.as_quat())
     turn = where.turns[r]
     view = run.scene.view(onto, dict([turn]) if turn is not None else {})
-    stack = target_axes(view)
-    best: Hypothesis | None = None
-    twins: list[tuple[FloatArray, FloatArray]] = []
+    mq, mp, spun, lp, ld = table.member_arrays(i)
+    qs = quatops.mul(fq, mq)  # (k, 4): every member's world pose, as one product (the same operations)
+    ps = np.matmul(fm, mp[..., None])[..., 0] + fp
+    if len(spun):  # those whose spin is the observation's: turned to it about their line
+        lq, lu = np.matmul(fm, lp[..., None])[..., 0] + fp, np.matmul(fm, ld[..., None])[..., 0]
+        s = quat.about(lu, quat.twist(quatops.mul(q_obs, quat.conj(qs[spun])), lu))
+        qs[spun], ps[spun] = quatops.mul(s, qs[spun]), lq + quatops.rotate(s, ps[spun] - lq)
     placed: list[tuple[tuple[float, ...], FloatArray, FloatArray, Member]] = []
     for n, m in enumerate(members):
-        q, p = quat.mul(fq, m.quat), floats(fm @ m.pos + fp)
-        if m.from_obs and m.origins:
-            line = m.origins[0].line
-            lq, lu = floats(fm @ line[0] + fp), floats(fm @ line[1])
-            s = quat.about(lu, float(quat.twist(quat.mul(q_obs, quat.conj(q)), lu)))
-            q, p = quat.mul(s, q), floats(lq + quat.rotate(s, p - lq))
+        q, p = qs[n], ps[n]
         memo = (i, n, config_key)
         key = table.orders.get(memo)  # where it is generated does not change with the spin
         if key is None:
@@ -136,23 +141,63 @@ def resolve(
         placed.append((key, q, p, m))
     keys = [k for k, *_ in placed]
     if len(set(keys)) < len(keys):  # members of one pair, direction and position: ordered by their turn
+        frames: dict[tuple[bytes, bytes], FloatArray] = {}  # r1 by (feature direction, line): shared by repeats
         placed = [
-            ((*k, member_turn(m, q, fm, r_obs)), q, p, m) if keys.count(k) > 1 else ((*k, 0.0), q, p, m)
+            ((*k, member_turn(m, q, fm, r_obs, frames)), q, p, m) if keys.count(k) > 1 else ((*k, 0.0), q, p, m)
             for k, q, p, m in placed
         ]
+    options = run.plan.options
+    stack: AxesStack | None = None
+    twins: list[tuple[FloatArray, FloatArray]] = []
+    best: tuple[int, Member, Rotation, FloatArray, Hypothesis | None] | None = None
     for _, q, p, m in sorted(placed, key=lambda x: x[0]):
         if np.linalg.norm(p_obs - p) > gate:
             continue
-        h = member_hypothesis(m, q, p, fm, fp, geom, inst, onto, view, perms, where.turns[r], run.plan.options, stack)
-        twins.append((floats(h.rotation.as_quat()), h.position))
-        if best is None or len(h.mates) > len(best.mates):
-            best = h
-    if best is None or not any(m.line is not None for m in best.mates):
+        rotation = Rotation.from_quat(q)
+        same = m.spin_free
+        if not same:
+            stack = stack if stack is not None else target_axes(view)
+            same = {(a, k, perms[k].get(g, g)) for a, k, g in m.close} == close_pairs(
+                Placed(inst, geom, rotation, p), view, options.max_clearance, stack
+            )
+        h: Hypothesis | None = None
+        if same and not any(t.kind == "polygon" for t in m.mates):
+            count = len(m.mates)  # its mates are the table's (made world ones below, for the best only)
+        else:
+            h = evaluate(geom, inst, Candidate(rotation, p, m.source, turn), view, options.max_clearance, planes=False)
+            rotation, p, count = h.rotation, h.position, len(h.mates)
+        twins.append((floats(rotation.as_quat()), p))
+        if best is None or count > best[0]:
+            best = (count, m, rotation, p, h)
+    if best is None:
         return None
-    best.twins = twins
-    best.index = i
-    where.quat[r], where.pos[r], where.lines[r] = floats(best.rotation.as_quat()), best.position, best.spin_line
-    return best
+    _, m, rotation, p, found = best
+    if found is None:
+        found = _member_hypothesis(m, rotation, p, fm, fp, onto, view, perms, turn)
+    if not any(mt.line is not None for mt in found.mates):
+        return None
+    found.twins = twins
+    found.index = i
+    where.quat[r], where.pos[r], where.lines[r] = floats(found.rotation.as_quat()), found.position, found.spin_line
+    return found
+
+
+def _member_hypothesis(
+    m: Member,
+    rotation: Rotation,
+    p: FloatArray,
+    fm: FloatArray,
+    fp: FloatArray,
+    onto: list[str],
+    view: list[Placed],
+    perms: list[dict[str, str]],
+    turn: tuple[str, float] | None,
+) -> Hypothesis:
+    """A member whose mates are the table's, at its world pose (rotation, p): its mates in the world."""
+    mates = [t.to_world(fm, fp, onto, perms) for t in m.mates]
+    coupled = {t.name for t in view if t.spin_axis is not None}
+    free, line = free_dofs(mates, coupled)
+    return Hypothesis(rotation, p, mates, free, line, turn, source=m.source)
 
 
 def member_hypothesis(
@@ -174,16 +219,13 @@ def member_hypothesis(
     the table when the same feature pairs are near coaxial as when it was compiled (the usual case: the
     spin does not bring another feature onto another axis), else found and snapped again. `stack`: the
     view's axes (`compile.target_axes`)."""
-    part = Placed(inst, geom, Rotation.from_quat(q), p)
+    rotation = Rotation.from_quat(q)
     same = m.spin_free or {(i, k, perms[k].get(g, g)) for i, k, g in m.close} == close_pairs(
-        part, view, options.max_clearance, stack
+        Placed(inst, geom, rotation, p), view, options.max_clearance, stack
     )
     if same and not any(t.kind == "polygon" for t in m.mates):
-        mates = [t.to_world(fm, fp, onto, perms) for t in m.mates]
-        coupled = {t.name for t in view if t.spin_axis is not None}
-        free, line = free_dofs(mates, coupled)
-        return Hypothesis(part.rotation, p, mates, free, line, turn, source=m.source)
-    return evaluate(geom, inst, Candidate(part.rotation, p, m.source, turn), view, options.max_clearance, planes=False)
+        return _member_hypothesis(m, rotation, p, fm, fp, onto, view, perms, turn)
+    return evaluate(geom, inst, Candidate(rotation, p, m.source, turn), view, options.max_clearance, planes=False)
 
 
 def generation_order(
@@ -200,24 +242,39 @@ def generation_order(
     return (o.feature, o.target, gi, sign, along)
 
 
-def member_turn(m: Member, q: FloatArray, fm: FloatArray, r_obs: Rotation) -> float:
+def member_turn(
+    m: Member,
+    q: FloatArray,
+    fm: FloatArray,
+    r_obs: Rotation,
+    memo: dict[tuple[bytes, bytes], FloatArray] | None = None,
+) -> float:
     """The member's turn about its line from the observation's (the order the reference generates its
-    turns in); 0 for a turn taken from the observation."""
+    turns in); 0 for a turn taken from the observation. `memo`: the observation tilted onto each line, by
+    (feature direction, line direction), for one observation and frame."""
     if m.from_obs or not m.origins:
         return 0.0
     o = m.origins[0]
     lu = floats(fm @ o.line[1])
-    r1 = floats((rotation_between(r_obs.apply(o.direction), lu) * r_obs).as_quat())
+    key = (o.direction.tobytes(), lu.tobytes())
+    r1 = memo.get(key) if memo is not None else None
+    if r1 is None:
+        r1 = floats((rotation_between(r_obs.apply(o.direction), lu) * r_obs).as_quat())
+        if memo is not None:
+            memo[key] = r1
     return round(float(quat.twist(quat.mul(q, quat.conj(r1)), lu)), 7)
 
 
 def gate_distance(where: Placements, geom: PartGeometry, p_obs: FloatArray) -> FloatArray:
     """How far each placed hypothesis is from the observed position: the nearest of its symmetric twins'
     origins (the reference generates every twin and gates each; a placement is in if one of them is)."""
-    qs = floats(geom.sym_rotations.as_quat()).reshape(1, -1, 4)
     qh = where.quat[:, None]
     c = geom.sym_center
-    pos = where.pos[:, None] + quat.rotate(qh, c) - quat.rotate(quat.mul(qh, qs), c)
+    rc = quatops.rotate(qh, c)
+    if geom.sym_identity:  # q * identity == q exactly: one rotation of the centre serves both terms
+        pos = where.pos[:, None] + rc - rc
+    else:
+        pos = where.pos[:, None] + rc - quatops.rotate(quatops.mul(qh, geom.sym_quats.reshape(1, -1, 4)), c)
     return floats(np.linalg.norm(p_obs - pos, axis=2).min(1)) if len(pos) else np.zeros(0)
 
 

@@ -9,8 +9,8 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import Pose
 
-from . import quat
-from .frames import angle_between, compose, inverse
+from . import quat, quatops
+from .frames import angle_between, compose
 from .hypotheses import Hypothesis
 from .mates import Placed
 from .model import Constraint, Observation, PartCorrection
@@ -44,7 +44,9 @@ def unobserved(target: Placed, rel: Pose | None) -> PartCorrection:
 
 def relative(target: Placed, pose: Pose) -> Pose:
     """`pose` (world) in the target's frame."""
-    return compose(inverse(Pose(target.position, target.rotation.as_quat())), pose)
+    qi = quat.conj(floats(target.rotation.as_quat()))  # compose(inverse(target), pose), without the Poses between
+    pi = -quat.rotate(qi, floats(target.position))
+    return Pose(pi + quat.rotate(qi, floats(pose.position)), quat.mul(qi, floats(pose.orientation)))
 
 
 def constraints(h: Hypothesis) -> tuple[Constraint, ...]:
@@ -57,17 +59,22 @@ def output_pose(geom: PartGeometry, h: Hypothesis, r_obs: Rotation) -> tuple[Rot
     members = [(floats(h.rotation.as_quat()), h.position)] + ([] if h.spin_pushed else h.twins)
     qm = floats(np.array([q for q, _ in members])).reshape(-1, 1, 4)
     pm = floats(np.array([p for _, p in members])).reshape(-1, 1, 3)
-    qs = floats(geom.sym_rotations.as_quat()).reshape(1, -1, 4)
     c = geom.sym_center
-    reps = quat.mul(qm, qs).reshape(-1, 4)  # member-major, then twin: the reference's order
-    pos = (pm + quat.rotate(qm, c) - quat.rotate(quat.mul(qm, qs), c)).reshape(-1, 3)
+    if geom.sym_identity:  # q * identity == q exactly: one rotation of the centre serves both terms
+        reps = qm.reshape(-1, 4)
+        rc = quatops.rotate(qm, c)
+        pos = (pm + rc - rc).reshape(-1, 3)
+    else:
+        twins = quatops.mul(qm, geom.sym_quats.reshape(1, -1, 4))
+        reps = twins.reshape(-1, 4)  # member-major, then twin: the reference's order
+        pos = (pm + quatops.rotate(qm, c) - quatops.rotate(twins, c)).reshape(-1, 3)
     q_obs = floats(r_obs.as_quat())
     if h.spin_line is not None and not h.spin_pushed:
         q, u = h.spin_line
-        s = quat.about(u, quat.twist(quat.mul(q_obs, quat.conj(reps)), u))
-        reps = quat.mul(s, reps)
-        pos = q + quat.rotate(s, pos - q)
-    best = int(np.argmin(quat.angle(quat.mul(reps, quat.conj(q_obs)))))
+        s = quat.about(u, quat.twist(quatops.mul(q_obs, quat.conj(reps)), u))
+        reps = quatops.mul(s, reps)
+        pos = q + quatops.rotate(s, pos - q)
+    best = int(np.argmin(quat.angle(quatops.mul(reps, quat.conj(q_obs)))))
     return Rotation.from_quat(reps[best]), floats(pos[best])
 
 
