@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .compile import ANCHOR_FRAME, Configuration, PartTable
-from .feasibility import BroadPhase, Collisions, path_blocked, seated, supported
+from .feasibility import BroadPhase, Collisions, path_blocked, path_reach, seated, supported
 from .frames import spin
 from .hypotheses import Hypothesis, round_about
 from .mates import Mate, Placed, axis_mates, free_dofs, plane_mates
@@ -129,14 +129,21 @@ def path(
     """Why the part could not be slid along its fit's axis onto h's pose among the parts placed (the
     targets and the others, turned as the collision test sees them), or "" if it could."""
     scene, plan = run.scene, run.plan
-    exclude = set(onto)
-    placed = scene.view([n for n in scene.placed if n not in exclude and n != inst], turns)
     part = Placed(inst, geom, h.rotation, floats(h.position))
+    targets = scene.view(onto, turns)
+    # only the parts whose bounding spheres the sweeps reach (the others cannot block the way), and the
+    # turned ones (their spheres move with the turn): the cost of a test does not grow with the assembly
+    centres, radii = run.spheres()
+    rows = set(np.flatnonzero(path_reach(part, h.mates, targets, centres, radii, h.spin_line)).tolist())
+    for t in turns:
+        rows.update(run.rows[m] for m in scene.groups.get(t, [t]) if m in run.rows)
+    exclude = {*onto, inst}
+    names = [run.names[r] for r in sorted(rows) if run.names[r] not in exclude]
 
     def penetrates(a: Placed, b: Placed) -> bool:
         return COLLISIONS.penetrates(a, plan.shape(a.name), b, plan.shape(b.name), penetration)
 
-    return path_blocked(part, h.mates, scene.view(onto, turns), placed, penetrates, h.spin_line)
+    return path_blocked(part, h.mates, targets, scene.view(names, turns), penetrates, h.spin_line)
 
 
 def _check_pose(

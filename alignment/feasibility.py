@@ -703,20 +703,29 @@ def insertion_axes(
 _PARALLEL_COS = float(np.cos(1e-4))  # the mates' parallel tolerance (mates.ANGLE_TOL)
 
 
-def _box_overlaps(part: Placed, u: FloatArray, blockers: list[Placed]) -> FloatArray:
+def _box_overlaps(
+    part: Placed, u: FloatArray, blockers: list[Placed], spheres: tuple[FloatArray, FloatArray] | None = None
+) -> FloatArray:
     """(n, 2): for each blocker, the interval of t (m) over which the part's bounding box, moved by t u,
     overlaps the blocker's (the separating axis test solved for the translation); (inf, -inf) if never.
-    Moving by -t u mirrors the interval."""
+    Moving by -t u mirrors the interval. `spheres`: the blockers' bounding spheres, world centres (n, 3)
+    and radii (n,), if known (`_spheres`)."""
     out = np.tile([np.inf, -np.inf], (len(blockers), 1))
     # the part's bounding sphere swept along the line first: most parts are nowhere near it
-    c = part.to_world(part.geom.com)
-    d = np.array([o.to_world(o.geom.com) for o in blockers]).reshape(-1, 3) - c
+    centres, radii = spheres if spheres is not None else _spheres(blockers)
+    d = centres - part.world_com
     off = d - np.outer(d @ u, u)
-    radii = np.array([o.geom.radius for o in blockers]) + part.geom.radius
+    radii = radii + part.geom.radius
     near = np.flatnonzero((off**2).sum(1) <= radii**2)
     if len(near):
         out[near] = _box_spans(part, u, [blockers[j] for j in near])
     return floats(out)
+
+
+def _spheres(blockers: list[Placed]) -> tuple[FloatArray, FloatArray]:
+    """The blockers' bounding spheres: world centres (n, 3), m, and radii (n,), m."""
+    centres = np.array([o.world_com for o in blockers]).reshape(-1, 3)
+    return floats(centres), floats(np.array([o.geom.radius for o in blockers]))
 
 
 def _box_spans(part: Placed, u: FloatArray, blockers: list[Placed]) -> FloatArray:
@@ -743,6 +752,48 @@ def _box_spans(part: Placed, u: FloatArray, blockers: list[Placed]) -> FloatArra
     out = np.stack([lo, hi], 1)
     out[never] = (np.inf, -np.inf)
     return floats(out)
+
+
+def _path_poses(part: Placed, u: FloatArray, spin_line: Line | None) -> list[Placed]:
+    """The poses the part is slid along u at: its own, and PATH_SPINS - 1 more turns about its free spin
+    line when that line is the axis (see `path_blocked`)."""
+    poses = [part]
+    if spin_line is not None and abs(float(floats(spin_line[1]) @ u)) > _PARALLEL_COS:
+        angles = 2 * np.pi * np.arange(1, PATH_SPINS) / PATH_SPINS
+        rs, ps = spin(part.rotation, part.position, floats(spin_line[0]), floats(spin_line[1]), angles)
+        poses += [Placed(part.name, part.geom, rs[k], floats(ps[k])) for k in range(len(angles))]
+    return poses
+
+
+_REACH_MARGIN = 1e-9  # m: a bounding sphere this much beyond the sweep's still counts as reached
+
+
+def path_reach(
+    part: Placed,
+    mates: list[Mate],
+    targets: Iterable[Placed],
+    centres: FloatArray,
+    radii: FloatArray,
+    spin_line: Line | None = None,
+) -> np.ndarray:
+    """(n,) bool: which bounding spheres (world centres (n, 3), radii (n,), m) the part's bounding sphere
+    may meet when slid along any of its insertion axes, at any of the spins `path_blocked` tries, either
+    way. A sphere left out cannot block the way (the sweep tests the same spheres first, without the
+    margin), so `path_blocked` among the reached parts alone gives the same answer."""
+    reach = np.zeros(len(radii), dtype=bool)
+    if not len(radii):
+        return reach
+    lim = (radii + part.geom.radius + _REACH_MARGIN) ** 2
+    for u, _ in insertion_axes(part, mates, targets):
+        coms = part.world_com[None]
+        if spin_line is not None and abs(float(floats(spin_line[1]) @ u)) > _PARALLEL_COS:
+            angles = 2 * np.pi * np.arange(1, PATH_SPINS) / PATH_SPINS
+            rs, ps = spin(part.rotation, part.position, floats(spin_line[0]), floats(spin_line[1]), angles)
+            coms = np.concatenate([coms, rs.apply(part.geom.com) + ps])
+        d = centres[None] - coms[:, None]  # (poses, n, 3)
+        off = d - (d @ u)[..., None] * u
+        reach |= ((off**2).sum(2) <= lim).any(0)
+    return reach
 
 
 def path_step(part: Placed, u: FloatArray) -> float:
@@ -804,11 +855,8 @@ def path_blocked(
     first: list[str] = []
     for u, guides in axes:
         blockers = [o for o in (*targets, *placed) if o.name not in guides and o.name != part.name]
-        poses = [part]
-        if spin_line is not None and abs(float(floats(spin_line[1]) @ u)) > _PARALLEL_COS:
-            angles = 2 * np.pi * np.arange(1, PATH_SPINS) / PATH_SPINS
-            rs, ps = spin(part.rotation, part.position, floats(spin_line[0]), floats(spin_line[1]), angles)
-            poses += [Placed(part.name, part.geom, rs[k], floats(ps[k])) for k in range(len(angles))]
+        spheres = _spheres(blockers)  # one gather for every pose and both ways
+        poses = _path_poses(part, u, spin_line)
         spans: dict[int, FloatArray] = {}  # the box overlaps along +u of each pose, both ways use them
         hits = []
         for sense in (1.0, -1.0):
@@ -816,7 +864,7 @@ def path_blocked(
             for k, p in enumerate(poses):
                 span = spans.get(k)
                 if span is None:
-                    span = spans[k] = _box_overlaps(p, u, blockers)
+                    span = spans[k] = _box_overlaps(p, u, blockers, spheres)
                 along = span if sense > 0 else -span[:, ::-1]
                 found = path_blocker(p, sense * u, blockers, penetrates, along)
                 if found is None:

@@ -52,6 +52,11 @@ class Placed:
     def _matrix_t(self) -> FloatArray:
         return self.matrix.T
 
+    @cached_property
+    def world_com(self) -> FloatArray:
+        """(3,): the part's centre of mass in the world (the centre of its bounding sphere)."""
+        return self.to_world(self.geom.com)
+
     def to_world(self, x: FloatArray) -> FloatArray:
         """Part-frame points (..., 3) in the world."""
         out: FloatArray = np.asarray(x) @ self._matrix_t + self.position

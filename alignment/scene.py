@@ -129,6 +129,11 @@ class Run:
         self.scene.on_move = self.moved
         self.broad = BroadPhase(plan.cell)
         self.boxes: dict[str, tuple[FloatArray, FloatArray]] = {}
+        # the placed parts' bounding spheres, one row each in placement order (the order of scene.placed)
+        self.names: list[str] = []
+        self.rows: dict[str, int] = {}
+        self._centres = np.zeros((max(len(plan.order), 1), 3))
+        self._radii = np.zeros(max(len(plan.order), 1))
         self.pending: dict[int, tuple[Placed, list[Placed], dict[str, float]]] = {}  # for `checks.reason`, by id(h)
 
     def put(self, name: str, placed: Placed) -> None:
@@ -139,9 +144,25 @@ class Run:
         old = self.boxes.get(name)
         if old is not None:
             self.broad.remove(name, *old)
-        box = BroadPhase.world_box(self.scene.placed[name], self.plan.shape(name))
+        placed = self.scene.placed[name]
+        box = BroadPhase.world_box(placed, self.plan.shape(name))
         self.boxes[name] = box
         self.broad.add(name, *box)
+        row = self.rows.get(name)
+        if row is None:
+            row = self.rows[name] = len(self.names)
+            self.names.append(name)
+            if row >= len(self._radii):
+                self._centres = np.concatenate([self._centres, np.zeros_like(self._centres)])
+                self._radii = np.concatenate([self._radii, np.zeros_like(self._radii)])
+        self._centres[row] = placed.world_com
+        self._radii[row] = placed.geom.radius
+
+    def spheres(self) -> tuple[FloatArray, FloatArray]:
+        """The placed parts' bounding spheres, in the order of `names`: world centres (n, 3) and radii
+        (n,), m (views: valid until the next part is placed or moved)."""
+        n = len(self.names)
+        return self._centres[:n], self._radii[:n]
 
 
 def turn_coupled(part: Placed, mates: list[Mate], placed: Mapping[str, Placed]) -> dict[str, Placed]:

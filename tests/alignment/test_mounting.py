@@ -226,3 +226,32 @@ def test_a_nut_against_the_inner_face_of_the_wall_cannot_be_slid_onto_the_rod(st
     )
     assert ways is not None, results["inner"]
     assert set(ways.groups()) == {"bracket_left", "bracket_right"}
+
+
+def test_only_parts_the_sweep_can_reach_are_asked_and_the_answer_is_the_same(steps):
+    from cadloc.alignment.feasibility import Collider, path_blocked, path_reach
+    from cadloc.alignment.mates import Placed, axis_mates, plane_mates
+    from cadloc.alignment.options import CorrectionOptions
+
+    options = CorrectionOptions()
+    ref = Collider()
+
+    def penetrates(a, b):
+        return ref.depth(a, b) > options.penetration
+
+    part, placed = _rod_scene(steps["rod_brackets"], [2 * ab.WALL_T * 1e-3, 0.0, 0.0])  # the inner face
+    targets = [placed["rod"], placed["bracket_left"]]
+    b = placed["bracket_right"]
+    aside = Placed("aside", b.geom, b.rotation, b.position + [0.0, 1.0, 0.0])  # 1 m off the rod's axis
+    beyond = Placed("beyond", b.geom, b.rotation, b.position + [1.0, 0.0, 0.0])  # 1 m further along it
+    others = [placed["plate"], b, aside, beyond]
+    mates = plane_mates(part, targets) + axis_mates(part, targets, options.max_clearance)
+    centres = np.array([o.world_com for o in others])
+    radii = np.array([o.geom.radius for o in others])
+    reach = path_reach(part, mates, targets, centres, radii)
+    assert reach.tolist()[1:] == [True, False, True]  # the wall ahead and the far one along the axis
+    assert not path_reach(part, [], targets, centres, radii).any()  # no fit, no sweep
+    kept = [o for o, r in zip(others, reach, strict=True) if r]
+    answer = path_blocked(part, mates, targets, others, penetrates)
+    assert answer.startswith("it could not be slid onto its axis")
+    assert path_blocked(part, mates, targets, kept, penetrates) == answer
