@@ -31,7 +31,7 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import Pose
 
-from . import quat, quatops
+from . import quat
 from .frames import compose
 from .hypotheses import Candidate, Hypothesis, distinct, evaluate, generate, round_about, turned, unique
 from .mates import ANGLE_TOL, Mate, Placed, plane_mates
@@ -522,17 +522,17 @@ def _canonical(t: Placed, reference: Rotation, despin: bool, base: Placed) -> tu
     g = t.geom
     usable, qs = g.mapped_symmetries
     c = g.sym_center
-    q = quatops.mul(t.quat, qs)  # (k, 4): every twin
-    p = t.position + t.matrix @ c - quatops.rotate(q, c)
+    q = quat.mul(t.quat, qs)  # (k, 4): every twin
+    p = t.position + t.matrix @ c - quat.rotate(q, c)
     if despin:
         assert t.spin_axis is not None
         line_q, u = t.spin_axis
         qb = quat.conj(base.quat)
-        tau = quat.twist(quatops.mul(qb, q), quat.rotate(qb, u))
+        tau = quat.twist(quat.mul(qb, q), quat.rotate(qb, u))
         s = quat.about(u, -tau)
-        q = quatops.mul(s, q)
-        p = line_q + quatops.rotate(s, p - line_q)
-    a = quat.angle(quatops.mul(quat.conj(floats(reference.as_quat())), q))
+        q = quat.mul(s, q)
+        p = line_q + quat.rotate(s, p - line_q)
+    a = quat.angle(quat.mul(quat.conj(floats(reference.as_quat())), q))
     k = int(np.flatnonzero(a <= a.min() + 1e-9)[0])
     twin = Placed(t.name, g, Rotation.from_quat(q[k]), floats(p[k]), t.spin_axis)
     return twin, dict(g.symmetry_maps[usable[k]] or {})

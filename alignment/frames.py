@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import Pose
 
-from . import quat, quatops
+from . import quat
 from .types import FloatArray, floats
 
 
@@ -48,8 +48,8 @@ def spin(
         return Rotation.from_quat(q1[None]), floats(p1[None])
     theta = np.atleast_1d(np.asarray(theta, dtype=np.float64))
     s = quat.about(floats(axis), theta)  # (n, 4)
-    r = Rotation.from_quat(quatops.mul(s, floats(pose_r.as_quat())))
-    p = point + quatops.rotate(s, floats(pose_p) - point)
+    r = Rotation.from_quat(quat.mul(s, floats(pose_r.as_quat())))
+    p = point + quat.rotate(s, floats(pose_p) - point)
     return r, floats(p)
 
 

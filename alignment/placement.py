@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import quat, quatops
+from . import quat
 from .compile import ANCHOR_FRAME, AxesStack, Configuration, Member, Origin, PartTable, close_pairs, target_axes
 from .frames import rotation_between
 from .hypotheses import Candidate, Hypothesis, evaluate, turned
@@ -77,7 +77,7 @@ def place(
         frames[r] = (t.quat, t.matrix, t.position)
         fq[r], fm[r], fp[r] = t.quat, t.matrix, t.position
     out.frames = frames
-    out.quat = quatops.mul(fq, table.quat[index])
+    out.quat = quat.mul(fq, table.quat[index])
     out.pos = floats(np.einsum("nij,nj->ni", fm, table.pos[index]) + fp)
     has = table.has_line[index]
     if has.any():
@@ -91,10 +91,10 @@ def place(
         lines = [out.lines[r] for r in free]
         u = np.array([ln[1] for ln in lines if ln is not None])
         q = np.array([ln[0] for ln in lines if ln is not None])
-        qe = quatops.mul(floats(r_obs.as_quat()), quat.conj(out.quat[free]))
+        qe = quat.mul(floats(r_obs.as_quat()), quat.conj(out.quat[free]))
         s = quat.about(u, quat.twist(qe, u))
-        out.quat[free] = quatops.mul(s, out.quat[free])
-        out.pos[free] = q + quatops.rotate(s, out.pos[free] - q)
+        out.quat[free] = quat.mul(s, out.quat[free])
+        out.pos[free] = q + quat.rotate(s, out.pos[free] - q)
     return out
 
 
@@ -123,12 +123,12 @@ def resolve(
     turn = where.turns[r]
     view = run.scene.view(onto, dict([turn]) if turn is not None else {})
     mq, mp, spun, lp, ld = table.member_arrays(i)
-    qs = quatops.mul(fq, mq)  # (k, 4): every member's world pose, as one product (the same operations)
+    qs = quat.mul(fq, mq)  # (k, 4): every member's world pose, as one product (the same operations)
     ps = np.matmul(fm, mp[..., None])[..., 0] + fp
     if len(spun):  # those whose spin is the observation's: turned to it about their line
         lq, lu = np.matmul(fm, lp[..., None])[..., 0] + fp, np.matmul(fm, ld[..., None])[..., 0]
-        s = quat.about(lu, quat.twist(quatops.mul(q_obs, quat.conj(qs[spun])), lu))
-        qs[spun], ps[spun] = quatops.mul(s, qs[spun]), lq + quatops.rotate(s, ps[spun] - lq)
+        s = quat.about(lu, quat.twist(quat.mul(q_obs, quat.conj(qs[spun])), lu))
+        qs[spun], ps[spun] = quat.mul(s, qs[spun]), lq + quat.rotate(s, ps[spun] - lq)
     placed: list[tuple[tuple[float, ...], FloatArray, FloatArray, Member]] = []
     for n, m in enumerate(members):
         q, p = qs[n], ps[n]
@@ -270,11 +270,11 @@ def gate_distance(where: Placements, geom: PartGeometry, p_obs: FloatArray) -> F
     origins (the reference generates every twin and gates each; a placement is in if one of them is)."""
     qh = where.quat[:, None]
     c = geom.sym_center
-    rc = quatops.rotate(qh, c)
+    rc = quat.rotate(qh, c)
     if geom.sym_identity:  # q * identity == q exactly: one rotation of the centre serves both terms
         pos = where.pos[:, None] + rc - rc
     else:
-        pos = where.pos[:, None] + rc - quatops.rotate(quatops.mul(qh, geom.sym_quats.reshape(1, -1, 4)), c)
+        pos = where.pos[:, None] + rc - quat.rotate(quat.mul(qh, geom.sym_quats.reshape(1, -1, 4)), c)
     return floats(np.linalg.norm(p_obs - pos, axis=2).min(1)) if len(pos) else np.zeros(0)
 
 

@@ -1,12 +1,29 @@
 """Unit quaternions (x, y, z, w), vectorised in numpy: products, inverses and rotations of many poses
 at once, where scipy's Rotation objects would cost more to build than to use. Shapes: (..., 4)
-quaternions, (..., 3) vectors; the same convention as scipy (q1 * q2 applies q2 first)."""
+quaternions, (..., 3) vectors; the same convention as scipy (q1 * q2 applies q2 first).
+
+Products and rotations give the same bits whether taken one pair at a time (plain floats) or over
+arrays (a few numpy calls, the same products summed in the same order: a - b is a + (-b), and
+-(x y) == (-x) y, both exact), and arrays come back C-ordered: a consumer such as `numpy.einsum` may
+round differently on other layouts, and the correction's ties are decided at that precision.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from .types import FloatArray, floats
+
+# mul, component by component:  x = aw bx + ax bw + ay bz - az by
+#                               y = aw by - ax bz + ay bw + az bx
+#                               z = aw bz + ax by - ay bx + az bw
+#                               w = aw bw - ax bx - ay by - az bz
+# term m of every component, block by block: the factors' indices and the term's sign
+_A = np.array([3, 3, 3, 3, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2])
+_B = np.array([0, 1, 2, 3, 3, 2, 1, 0, 2, 3, 0, 1, 1, 0, 3, 2])
+_SIGN = np.array([1.0, 1, 1, 1, 1, -1, 1, -1, 1, 1, -1, -1, -1, 1, 1, -1])
+_CA = np.array([1, 2, 0, 2, 0, 1])  # cross: x = a1 b2 - a2 b1, y = a2 b0 - a0 b2, z = a0 b1 - a1 b0
+_CB = np.array([2, 0, 1, 1, 2, 0])
 
 
 def mul(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -22,13 +39,11 @@ def mul(a: FloatArray, b: FloatArray) -> FloatArray:
                 aw * bw - ax * bx - ay * by - az * bz,
             ]
         )
-    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    out = np.empty(np.broadcast(a, b).shape)  # (numpy.broadcast_shapes costs ten times more)
-    out[..., 0] = aw * bx + ax * bw + ay * bz - az * by
-    out[..., 1] = aw * by - ax * bz + ay * bw + az * bx
-    out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
-    out[..., 3] = aw * bw - ax * bx - ay * by - az * bz
+    # arrays: every term of every component in one product, summed block by block in the same order
+    p = a[..., _A] * (b[..., _B] * _SIGN)
+    out: FloatArray = np.add(p[..., 0:4], p[..., 4:8], out=np.empty(p.shape[:-1] + (4,)))
+    out += p[..., 8:12]
+    out += p[..., 12:16]
     return out
 
 
@@ -38,10 +53,8 @@ def cross(a: FloatArray, b: FloatArray) -> FloatArray:
         a0, a1, a2 = a.tolist()
         b0, b1, b2 = b.tolist()
         return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-    out = np.empty(np.broadcast(a, b).shape)  # (numpy.broadcast_shapes costs ten times more)
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    p = a[..., _CA] * b[..., _CB]
+    out: FloatArray = np.subtract(p[..., :3], p[..., 3:], out=np.empty(p.shape[:-1] + (3,)))
     return out
 
 
@@ -61,7 +74,8 @@ def rotate(q: FloatArray, v: FloatArray) -> FloatArray:
         )
     u, w = q[..., :3], q[..., 3:]
     t = 2 * cross(u, v)
-    return floats(v + w * t + cross(u, t))
+    out: FloatArray = np.ascontiguousarray(v + w * t + cross(u, t))
+    return out
 
 
 def about(axis: FloatArray, angle: FloatArray | float) -> FloatArray:

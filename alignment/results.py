@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import Pose
 
-from . import quat, quatops
+from . import quat
 from .frames import angle_between, compose
 from .hypotheses import Hypothesis
 from .mates import Placed
@@ -62,19 +62,19 @@ def output_pose(geom: PartGeometry, h: Hypothesis, r_obs: Rotation) -> tuple[Rot
     c = geom.sym_center
     if geom.sym_identity:  # q * identity == q exactly: one rotation of the centre serves both terms
         reps = qm.reshape(-1, 4)
-        rc = quatops.rotate(qm, c)
+        rc = quat.rotate(qm, c)
         pos = (pm + rc - rc).reshape(-1, 3)
     else:
-        twins = quatops.mul(qm, geom.sym_quats.reshape(1, -1, 4))
+        twins = quat.mul(qm, geom.sym_quats.reshape(1, -1, 4))
         reps = twins.reshape(-1, 4)  # member-major, then twin: the reference's order
-        pos = (pm + quatops.rotate(qm, c) - quatops.rotate(twins, c)).reshape(-1, 3)
+        pos = (pm + quat.rotate(qm, c) - quat.rotate(twins, c)).reshape(-1, 3)
     q_obs = floats(r_obs.as_quat())
     if h.spin_line is not None and not h.spin_pushed:
         q, u = h.spin_line
-        s = quat.about(u, quat.twist(quatops.mul(q_obs, quat.conj(reps)), u))
-        reps = quatops.mul(s, reps)
-        pos = q + quatops.rotate(s, pos - q)
-    best = int(np.argmin(quat.angle(quatops.mul(reps, quat.conj(q_obs)))))
+        s = quat.about(u, quat.twist(quat.mul(q_obs, quat.conj(reps)), u))
+        reps = quat.mul(s, reps)
+        pos = q + quat.rotate(s, pos - q)
+    best = int(np.argmin(quat.angle(quat.mul(reps, quat.conj(q_obs)))))
     return Rotation.from_quat(reps[best]), floats(pos[best])
 
 
