@@ -35,6 +35,9 @@ import numpy as np
 
 from cadloc.service.keys import key_hash
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the test helpers
+from tests.service.servers import descendants  # noqa: E402
+
 KEY = "cl_bench_write_key"
 AUTH = {"Authorization": f"Bearer {KEY}"}
 
@@ -92,28 +95,9 @@ def _cpu(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _descendants(pid: int) -> list[int]:
-    """The live descendants of `pid` (the correction workers and the forkserver under the server)."""
-    children: dict[int, list[int]] = {}
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                with open(f"/proc/{d}/stat") as fh:
-                    ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
-            except OSError:
-                continue
-            children.setdefault(ppid, []).append(int(d))
-    out, todo = [], [pid]
-    while todo:
-        for c in children.get(todo.pop(), []):
-            out.append(c)
-            todo.append(c)
-    return out
-
-
 def cpu_split(pid: int) -> tuple[float, float]:
     """CPU seconds so far of the server process itself, and of its live descendants (the workers)."""
-    return _cpu(pid), sum(_cpu(c) for c in _descendants(pid))
+    return _cpu(pid), sum(_cpu(c) for c in descendants(pid))
 
 
 def worker_overhead(data: str, aid: str, bodies: list[dict[str, Any]], rounds: int = 3) -> dict[str, float]:

@@ -21,7 +21,7 @@ from cadloc.service.settings import Settings
 from cadloc.service.storage import Store, cranfield_warm_up
 from tests.alignment.builders import base_plate, collared_pin
 from tests.cad.builders import to_step
-from tests.service.servers import WRITE, Server
+from tests.service.servers import WRITE, Server, descendants
 
 
 def _extract(data: bytes, filename: str):
@@ -116,24 +116,6 @@ def _refuse(*args, **kwargs):
     raise AssertionError("a plan was read")
 
 
-def _descendants(pid: int) -> list[int]:
-    children: dict[int, list[int]] = {}
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                with open(f"/proc/{d}/stat") as fh:
-                    ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
-            except OSError:
-                continue
-            children.setdefault(ppid, []).append(int(d))
-    out, todo = [], [pid]
-    while todo:
-        for c in children.get(todo.pop(), []):
-            out.append(c)
-            todo.append(c)
-    return out
-
-
 def test_the_demo_server_starts_its_workers_before_any_correction(tmp_path):
     with Server(tmp_path / "data", preload=True, correction_workers=2) as srv:
         assert srv.proc is not None
@@ -143,7 +125,7 @@ def test_the_demo_server_starts_its_workers_before_any_correction(tmp_path):
             time.sleep(0.5)
             state = httpx.get(f"{srv.url}/ready", timeout=10).json()["correction_pool"]
         assert state["processes"] == 2 and state["admitted"] == 0  # started, with no request
-        assert len(_descendants(srv.proc.pid)) >= 3  # the forkserver and its two workers
+        assert len(descendants(srv.proc.pid)) >= 3  # the forkserver and its two workers
         aid = httpx.get(f"{srv.url}/v1/assemblies", params={"name": "cranfield"}, headers=WRITE).json()["items"][0]
         body = {"poses": {n: o.pose.to_dict() for n, o in cranfield_warm_up()[1].items()}}
         r = httpx.post(f"{srv.url}/v1/assemblies/{aid['id']}/corrections", json=body, headers=WRITE, timeout=120)

@@ -10,23 +10,7 @@ import time
 import urllib.request
 from pathlib import Path
 
-
-def _descendants(pid: int) -> set[int]:
-    """Every process below `pid` (from /proc: the forkserver and the correction workers, say)."""
-    parents: dict[int, list[int]] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        parents.setdefault(int(fields[1]), []).append(int(stat.parent.name))
-    out, todo = set(), [pid]
-    while todo:
-        for child in parents.get(todo.pop(), []):
-            if child not in out:
-                out.add(child)
-                todo.append(child)
-    return out
+from tests.service.servers import descendants
 
 
 def _alive(pid: int) -> bool:
@@ -75,7 +59,7 @@ def test_cadloc_serve_answers_over_http(tmp_path):
         )
         with urllib.request.urlopen(req, timeout=120) as r:
             assert r.status == 200
-        below = _descendants(proc.pid)
+        below = descendants(proc.pid)
         assert below, "the correction pool started no process"
     finally:
         proc.terminate()
