@@ -357,6 +357,39 @@ def test_lists_are_newest_first_paginated_and_filtered(client, step_files):
         assert set(body) == {"items", "next"}, path
 
 
+def _same_result(a, b, tol: float = 1e-12, key: str = "") -> bool:
+    """Two JSON results equal in every string, count and status, and in every number within `tol`
+    (an orientation up to its sign: q and -q are one rotation)."""
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same_result(a[k], b[k], tol, k) for k in a)
+    if key == "orientation":
+        qa, qb = np.asarray(a, float), np.asarray(b, float)
+        return qa.shape == qb.shape and min(np.abs(qa - qb).max(), np.abs(qa + qb).max()) <= tol
+    if isinstance(a, list):
+        return (
+            isinstance(b, list)
+            and len(a) == len(b)
+            and all(_same_result(x, y, tol, key) for x, y in zip(a, b, strict=True))
+        )
+    if isinstance(a, float) or isinstance(b, float):
+        return isinstance(b, (int, float)) and not isinstance(b, bool) and abs(a - b) <= tol
+    return a == b
+
+
+def test_same_result_tells_rounding_from_a_different_answer():
+    r = {"shaft": {"status": "corrected", "pose": {"position": [0.0, 0.02], "orientation": [0.0, 0.6, 0.0, 0.8]}}}
+    flipped = {
+        "shaft": {"status": "corrected", "pose": {"position": [0.0, 0.02 + 1e-16], "orientation": [0, -0.6, 0, -0.8]}}
+    }
+    assert _same_result(r, flipped)
+    moved = {"shaft": {"status": "corrected", "pose": {"position": [0.0, 0.021], "orientation": [0.0, 0.6, 0.0, 0.8]}}}
+    other = {"shaft": {"status": "infeasible", "pose": {"position": [0.0, 0.02], "orientation": [0.0, 0.6, 0.0, 0.8]}}}
+    assert not _same_result(r, moved) and not _same_result(r, other)
+    assert not _same_result(
+        r, {"shaft": {**r["shaft"], "pose": {"position": [0.0, 0.02], "orientation": [0.6, 0, 0, 0.8]}}}
+    )
+
+
 def test_corrections_have_ids_a_location_and_take_a_list(client):
     aid = client.app.state.cranfield["id"]
     from cadloc.alignment.experiment import draw_observations
@@ -376,8 +409,9 @@ def test_corrections_have_ids_a_location_and_take_a_list(client):
     assert many.status_code == 200 and len(many.json()) == 3
     ids = [c["id"] for c in many.json()]
     assert len(set(ids + [cid])) == 4
-    # the list's results are what each observation gives alone
-    assert many.json()[0]["parts"] == one.json()["parts"]
+    # the list's results are what each observation gives alone (to rounding: the two requests may reach
+    # workers whose tables were first compiled from other observations, see docs/correction.md)
+    assert _same_result(many.json()[0]["parts"], one.json()["parts"])
     hist = client.get(f"/v1/assemblies/{aid}/corrections", params={"limit": 4}).json()["corrections"]
     assert [h["id"] for h in hist] == ids[::-1] + [cid]
     assert client.get(f"/v1/assemblies/{aid}/corrections/nope").status_code == 404
