@@ -381,8 +381,9 @@ def unique(geom: PartGeometry, hyps: list[Hypothesis]) -> list[Hypothesis]:
             q, u = h.spin_line
             r = com - q
             com = np.array([r @ u, np.linalg.norm(r - (r @ u) * u), 1.0])
-        key = tuple(int(k) for k in np.floor(com / 1e-4))
-        near = sorted({i for d in _NEIGHBOURS for i in buckets.get(tuple(np.add(key, d).tolist()), [])})
+        k0, k1, k2 = (int(k) for k in np.floor(com / 1e-4))
+        key = (k0, k1, k2)
+        near = sorted({i for a, b, c in _NEIGHBOURS for i in buckets.get((k0 + a, k1 + b, k2 + c), ())})
         for i in near:
             if same(geom, h, out[i]):
                 kept, other = (h, out[i]) if len(h.mates) > len(out[i].mates) else (out[i], h)

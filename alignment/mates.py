@@ -241,10 +241,10 @@ def axis_mates(part: Placed, targets: list[Placed], max_clearance: float, slack:
     fp, fd = part.world_axes
     if not len(fp):
         return out
+    reach = max_clearance + slack + 1e-6
     for t in targets:
         if not t.geom.axes:
             continue
-        table = _pair_table(part.geom, t.geom, max_clearance)
         gp, gd = t.world_axes
         dot = fd @ gd.T
         parallel = np.abs(dot) > _COS_ANGLE_TOL
@@ -252,11 +252,16 @@ def axis_mates(part: Placed, targets: list[Placed], max_clearance: float, slack:
             continue
         off = fp[:, None] - gp[None]
         along = np.einsum("ijk,jk->ij", off, gd)
-        dist = np.linalg.norm(off - along[..., None] * gd[None], axis=2)
-        close = parallel & (dist < max_clearance + slack + 1e-6)
-        for i, j in zip(*np.nonzero(close), strict=True):
+        perp = off - along[..., None] * gd[None]
+        dist = np.sqrt(np.add.reduce(perp * perp, axis=2))  # np.linalg.norm's own steps, without its checks
+        close = parallel & (dist < reach)
+        if not close.any():
+            continue
+        table = _pair_table(part.geom, t.geom, max_clearance)
+        ii, jj = np.nonzero(close)
+        for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
             pair = table[i][j]
-            if pair is None or dist[i, j] > pair.clearance + slack + 1e-6:
+            if pair is None or float(dist[i, j]) > pair.clearance + slack + 1e-6:
                 continue
             f, g = part.geom.axes[i], t.geom.axes[j]
             if (
@@ -265,15 +270,23 @@ def axis_mates(part: Placed, targets: list[Placed], max_clearance: float, slack:
                 and not _sections_aligned(part, f, t, g, gd[j], pair)
             ):
                 continue
-            a = np.sort(along[i, j] + np.array([f.lo, f.hi]) * dot[i, j])
-            b = np.sort(np.array([g.lo, g.hi]))
-            if f.role == "hole" and g.role == "hole":
-                if min(abs(a[0] - b[1]), abs(a[1] - b[0])) > AXIAL_TOL:
-                    continue
-            elif min(a[1], b[1]) - max(a[0], b[0]) <= AXIAL_TOL:
+            if not _overlap_along(f, g, float(along[i, j]), float(dot[i, j])):
                 continue
             out.append(Mate(pair.kind, f.id, t.name, g.id, (gp[j], gd[j]), pair.clearance))
     return out
+
+
+def _overlap_along(f: AxisFeature, g: AxisFeature, along: float, dot: float) -> bool:
+    """Whether the features' extents along the mated axis overlap (a peg and a hole) or meet (two
+    holes): f's extent [lo, hi] placed at `along` on g's axis, turned by the cosine `dot` (plain floats:
+    the same arithmetic as the arrays, without their cost for two numbers)."""
+    a0, a1 = along + f.lo * dot, along + f.hi * dot
+    if a0 > a1:
+        a0, a1 = a1, a0
+    b0, b1 = (g.lo, g.hi) if g.lo <= g.hi else (g.hi, g.lo)
+    if f.role == "hole" and g.role == "hole":
+        return min(abs(a0 - b1), abs(a1 - b0)) <= AXIAL_TOL
+    return min(a1, b1) - max(a0, b0) > AXIAL_TOL
 
 
 def _spins_about(t: Placed, q: FloatArray, u: FloatArray) -> bool:
