@@ -34,7 +34,7 @@ from cadloc.cad.model import Pose
 from . import quat
 from .frames import compose
 from .hypotheses import Candidate, Hypothesis, distinct, evaluate, generate, round_about, turned, unique
-from .mates import ANGLE_TOL, Mate, Placed, plane_mates
+from .mates import ANGLE_TOL, Mate, Placed, plane_mates, stack_axes
 from .parts import PartGeometry
 from .types import BoolArray, FloatArray, IntArray, Line, MateKind, floats
 
@@ -446,9 +446,12 @@ def compile_table(
         cands.insert(0, Candidate(d.rotation, d.position, "designed"))
     cands = distinct(geom, cands)
     hyps = []
+    stack = stack_axes(view)
     for c in cands:
-        v = turned_view(view, groups, c.turn) if c.turn is not None else view
-        hyps.append(evaluate(geom, PART, c, v, max_clearance, planes=False))
+        if c.turn is None:
+            hyps.append(evaluate(geom, PART, c, view, max_clearance, planes=False, stack=stack))
+        else:
+            hyps.append(evaluate(geom, PART, c, turned_view(view, groups, c.turn), max_clearance, planes=False))
     hyps = unique(geom, hyps)
     hyps = [h for h in hyps if any(m.line is not None for m in h.mates)]
     return PartTable(geom, view, groups, hyps, max_clearance)

@@ -17,7 +17,18 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .frames import angle_between, rotation_between, spin
-from .mates import ANGLE_TOL, AxisPair, Mate, Placed, axis_mates, axis_pair, free_dofs, plane_mates
+from .mates import (
+    ANGLE_TOL,
+    AxisPair,
+    AxisStack,
+    Mate,
+    Placed,
+    axis_mates,
+    axis_pair,
+    free_dofs,
+    plane_mates,
+    stack_axes,
+)
 from .options import DISTINCT_ANGLE, DISTINCT_POSITION, SAME_ANGLE, SAME_POSITION
 from .parts import AxisFeature, PartGeometry
 from .types import FloatArray, Line, floats
@@ -290,18 +301,22 @@ def evaluate(
     max_clearance: float,
     refine: bool = True,
     planes: bool = True,
+    stack: AxisStack | None = None,
 ) -> Hypothesis:
     """The candidate snapped onto its axis mates, with its mates (plane mates only if `planes`: the
-    feasibility test adds them otherwise) and free degrees of freedom."""
+    feasibility test adds them otherwise) and free degrees of freedom. `stack`: the targets' axes
+    (`mates.stack_axes(targets)`), when known."""
     part = Placed(inst, geom, c.rotation, c.position)
-    mates = axis_mates(part, targets, max_clearance)
+    if stack is None:
+        stack = stack_axes(targets)
+    mates = axis_mates(part, targets, max_clearance, stack=stack)
     twins = []
     if refine and mates:
         part = snap(part, mates)
-        mates = axis_mates(part, targets, max_clearance)
+        mates = axis_mates(part, targets, max_clearance, stack=stack)
         for t in c.twins:  # the repeats, snapped the same way
             tp = Placed(inst, geom, t.rotation, t.position)
-            tm = axis_mates(tp, targets, max_clearance)
+            tm = axis_mates(tp, targets, max_clearance, stack=stack)
             tp = snap(tp, tm) if tm else tp
             twins.append((floats(tp.rotation.as_quat()), tp.position))
     if planes:

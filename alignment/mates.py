@@ -8,6 +8,7 @@ hole, coaxial, of compatible section (round or polygonal, within the radial clea
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Literal
@@ -16,7 +17,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .parts import AxisFeature, PartGeometry
-from .types import FloatArray, Line, MateKind, floats
+from .types import FloatArray, IntArray, Line, MateKind, floats
 
 ANGLE_TOL = 1e-4  # rad: normals / axes parallel
 _COS_ANGLE_TOL = float(np.cos(ANGLE_TOL))
@@ -234,45 +235,78 @@ def _pair_table(pg: PartGeometry, tg: PartGeometry, max_clearance: float) -> lis
     return table
 
 
-def axis_mates(part: Placed, targets: list[Placed], max_clearance: float, slack: float = 0.0) -> list[Mate]:
+@dataclass(frozen=True)
+class AxisStack:
+    """The axis features of some targets in the world, stacked: points (m, 3), directions (m, 3), and
+    for each row the index of its target (`owner`) and its index among that target's axes (`local`)."""
+
+    points: FloatArray
+    directions: FloatArray
+    owner: list[int]
+    local: list[int]
+    owners: IntArray  # `owner` as an array (for ordering the pairs found)
+
+
+def stack_axes(targets: Sequence[Placed]) -> AxisStack:
+    """The targets' axis features stacked (see AxisStack); the rows of one target are its world_axes."""
+    pts: list[FloatArray] = []
+    dirs: list[FloatArray] = []
+    owner: list[int] = []
+    local: list[int] = []
+    for k, t in enumerate(targets):
+        n = len(t.geom.axes)
+        if n:
+            p, d = t.world_axes
+            pts.append(p)
+            dirs.append(d)
+            owner += [k] * n
+            local += range(n)
+    if not pts:
+        return AxisStack(np.zeros((0, 3)), np.zeros((0, 3)), [], [], np.zeros(0, dtype=np.int64))
+    if len(pts) == 1:
+        return AxisStack(pts[0], dirs[0], owner, local, np.array(owner, dtype=np.int64))
+    return AxisStack(np.vstack(pts), np.vstack(dirs), owner, local, np.array(owner, dtype=np.int64))
+
+
+def axis_mates(
+    part: Placed, targets: list[Placed], max_clearance: float, slack: float = 0.0, stack: AxisStack | None = None
+) -> list[Mate]:
     """Axis mates (peg in hole, hole over peg, hole over hole) coaxial at the part's pose, within each
-    pair's clearance (plus `slack`, m)."""
+    pair's clearance (plus `slack`, m), target by target in order. `stack`: `stack_axes(targets)`, when
+    the caller asks for several poses against the same targets."""
     out: list[Mate] = []
     fp, fd = part.world_axes
-    if not len(fp):
+    s = stack if stack is not None else stack_axes(targets)
+    if not len(fp) or not s.owner:
         return out
-    reach = max_clearance + slack + 1e-6
-    for t in targets:
-        if not t.geom.axes:
+    gp, gd = s.points, s.directions
+    dot = fd @ gd.T
+    parallel = np.abs(dot) > _COS_ANGLE_TOL
+    if not parallel.any():
+        return out
+    off = fp[:, None] - gp[None]
+    along = np.einsum("ijk,jk->ij", off, gd)
+    perp = off - along[..., None] * gd[None]
+    dist = np.sqrt(np.add.reduce(perp * perp, axis=2))  # np.linalg.norm's own steps, without its checks
+    ii, jj = np.nonzero(parallel & (dist < max_clearance + slack + 1e-6))
+    if len(ii) > 1 and s.owner[0] != s.owner[-1]:  # target by target, then as found
+        order = np.lexsort((jj, ii, s.owners[jj]))
+        ii, jj = ii[order], jj[order]
+    for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
+        t, jl = targets[s.owner[j]], s.local[j]
+        pair = _pair_table(part.geom, t.geom, max_clearance)[i][jl]
+        if pair is None or float(dist[i, j]) > pair.clearance + slack + 1e-6:
             continue
-        gp, gd = t.world_axes
-        dot = fd @ gd.T
-        parallel = np.abs(dot) > _COS_ANGLE_TOL
-        if not parallel.any():
+        f, g = part.geom.axes[i], t.geom.axes[jl]
+        if (
+            pair.kind == "polygon"
+            and not _spins_about(t, gp[j], gd[j])
+            and not _sections_aligned(part, f, t, g, gd[j], pair)
+        ):
             continue
-        off = fp[:, None] - gp[None]
-        along = np.einsum("ijk,jk->ij", off, gd)
-        perp = off - along[..., None] * gd[None]
-        dist = np.sqrt(np.add.reduce(perp * perp, axis=2))  # np.linalg.norm's own steps, without its checks
-        close = parallel & (dist < reach)
-        if not close.any():
+        if not _overlap_along(f, g, float(along[i, j]), float(dot[i, j])):
             continue
-        table = _pair_table(part.geom, t.geom, max_clearance)
-        ii, jj = np.nonzero(close)
-        for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
-            pair = table[i][j]
-            if pair is None or float(dist[i, j]) > pair.clearance + slack + 1e-6:
-                continue
-            f, g = part.geom.axes[i], t.geom.axes[j]
-            if (
-                pair.kind == "polygon"
-                and not _spins_about(t, gp[j], gd[j])
-                and not _sections_aligned(part, f, t, g, gd[j], pair)
-            ):
-                continue
-            if not _overlap_along(f, g, float(along[i, j]), float(dot[i, j])):
-                continue
-            out.append(Mate(pair.kind, f.id, t.name, g.id, (gp[j], gd[j]), pair.clearance))
+        out.append(Mate(pair.kind, f.id, t.name, g.id, (gp[j], gd[j]), pair.clearance))
     return out
 
 
