@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from . import quat
 from .frames import angle_between, rotation_between, spin
 from .mates import (
     ANGLE_TOL,
@@ -137,7 +138,7 @@ def generate(
                 q, u = t.spin_axis
                 a, b = _perp(gp - q, u), _perp(xf_obs - q, u)
                 if np.linalg.norm(a) > 1e-6 and np.linalg.norm(b) > 1e-6:
-                    ang = float(np.arctan2(u @ np.cross(a, b), a @ b))
+                    ang = float(np.arctan2(u @ quat.cross(a, b), a @ b))
                     tt = turned(t, ang)
                     view = [tt if x is t else x for x in targets]
                     t_axes, planes, turn = _axes_of(view), _planes_of(view), (t.name, ang)
@@ -210,7 +211,7 @@ def _fixed_turns(
     if pair.kind == "polygon" and not coupled:
         fx = r1.apply(f.x_dir)
         gx = t.rotation.apply(g.x_dir)
-        base = float(np.arctan2(dw @ np.cross(fx, gx), fx @ gx))
+        base = float(np.arctan2(dw @ quat.cross(fx, gx), fx @ gx))
         k = int(round(2 * np.pi / pair.step))
         for off in pair.offsets:
             thetas.extend(base - off + i * pair.step for i in range(k))
@@ -232,7 +233,7 @@ def _fixed_turns(
             pair2 = axis_pair(others[i], t_axes[j][1], max_clearance)
             if pair2 is None or abs(lp[i] - lt[j]) > pair.clearance + pair2.clearance + 1e-6:
                 continue
-            thetas.append(float(np.arctan2(dw @ np.cross(vp[i], vt[j]), vp[i] @ vt[j])))
+            thetas.append(float(np.arctan2(dw @ quat.cross(vp[i], vt[j]), vp[i] @ vt[j])))
     if not thetas:
         return []
     # one angle per 1e-7 rad, kept exact (a rounded angle would put the part off its mates by up to
@@ -353,7 +354,7 @@ def snap(part: Placed, mates: list[Mate]) -> Placed:
     if np.linalg.norm(x - cx, axis=1).max() > 1e-4:
         a, b = x - cx, y - cy
         theta = float(
-            np.arctan2(np.einsum("ij,ij->", np.cross(a, b), np.tile(u, (len(a), 1))), np.einsum("ij,ij->", a, b))
+            np.arctan2(np.einsum("ij,ij->", quat.cross(a, b), np.tile(u, (len(a), 1))), np.einsum("ij,ij->", a, b))
         )
     r, p = spin(part.rotation, part.position, cx, u, theta)
     return Placed(part.name, part.geom, r[0], floats(p[0] + (cy - cx)))
