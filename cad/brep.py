@@ -62,7 +62,7 @@ from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face, TopoDS_Shape, TopoDS_Wire
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
-from .bspline import curve as bspline_curve
+from .bspline import CurveTable
 from .geometry import cross, norm
 from .integrals import (
     N_TERMS,
@@ -360,7 +360,8 @@ class _UVBoundary:
     #: (polynomials of degree 15 at most along a cubic pcurve); 6 on polynomial B-splines, as above
     _SPAN_NODES = {"bspline": 6}
 
-    def __init__(self, kind: str, breaks_u: np.ndarray, breaks_v: np.ndarray) -> None:
+    def __init__(self, kind: str, breaks_u: np.ndarray, breaks_v: np.ndarray, batch: _PcurveBatch) -> None:
+        self.batch = batch  # where B-spline pcurves wait to be evaluated, all of the part's at once
         self.line_nodes = gauss(self._LINE_NODES.get(kind, 10))
         self.straight_kinds = _STRAIGHT_ON.get(kind, ())
         self.span_nodes = self._SPAN_NODES.get(kind, 8)  # per smooth piece of a free-form pcurve
@@ -399,7 +400,8 @@ class _UVBoundary:
                 return
             self.free_form = True
             if bspline is not None and poles is not None and not bspline.IsPeriodic():
-                t, w, uvd = _bspline_nodes(bspline, poles, t0, t1, self.breaks, self.span_nodes)
+                self.batch.add(self, bspline, poles, t0, t1, reverse)
+                return
             else:
                 n_int = curve.NbIntervals(GeomAbs_CN)
                 knots = TColStd_Array1OfReal(1, n_int + 1)
@@ -416,7 +418,8 @@ class _UVBoundary:
                     def points(ts: np.ndarray) -> np.ndarray:
                         return np.array([curve.Value(float(x)).Coord() for x in ts]).reshape(-1, 2)
 
-                    bounds = np.unique(np.concatenate([bounds, _crossings(points, bounds, self.breaks)]))
+                    found = _crossings(lambda _rows, ts: points(ts), [bounds], [self.breaks])[0]
+                    bounds = np.unique(np.concatenate([bounds, found]))
                 t, w = _span_nodes(bounds, 12)
                 uvd = np.empty((len(t), 4))
                 p, d = self._p, self._d
@@ -556,80 +559,173 @@ def _span_nodes(bounds: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     return (bounds[:-1, None] + h[:, None] * x[None, :]).ravel(), (h[:, None] * w[None, :]).ravel()
 
 
-def _bspline_nodes(
-    curve: Geom2d_BSplineCurve,
-    poles: np.ndarray,
-    t0: float,
-    t1: float,
-    breaks: tuple[np.ndarray, np.ndarray],
-    nodes: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nodes on a 2-D B-spline curve between t0 and t1, evaluated in numpy (`cad.bspline`): the
-    points and first derivatives there (k, 4: u, v, du/dt, dv/dt) with the quadrature weights.
+@dataclass
+class _PcurveJob:
+    """A B-spline pcurve waiting for its nodes: the face's boundary, its slot in `nodes`, the
+    curve as plain data (flat knots, poles (n, 2), weights or None) and its range and sense."""
 
-    The rule restarts at the curve's own knots and where the curve crosses one of the surface's
-    knots in u or v (`breaks`): the integrand is smooth only between those. `poles` (n, 2) are the
-    curve's."""
-    n = len(poles)
-    seq = curve.KnotSequence()
-    knots = np.array([seq.Value(i) for i in range(seq.Lower(), seq.Upper() + 1)])
-    degree = curve.Degree()
-    weights = np.array([curve.Weight(i) for i in range(1, n + 1)]) if curve.IsRational() else None
+    uv: _UVBoundary
+    slot: int
+    knots: np.ndarray
+    degree: int
+    poles: np.ndarray
+    weights: np.ndarray | None
+    t0: float
+    t1: float
+    reverse: bool
 
-    def evaluate(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return bspline_curve(knots, degree, poles, t, weights)
 
-    bounds = np.concatenate([[t0], knots[(knots > t0) & (knots < t1)], [t1]])  # sorted: the knots are
-    bounds = bounds[np.concatenate([[True], bounds[1:] != bounds[:-1]])]  # without repeats (np.unique)
-    if len(breaks[0]) or len(breaks[1]):
-        bounds = np.unique(np.concatenate([bounds, _crossings(lambda t: evaluate(t)[0], bounds, breaks)]))
-    if len(bounds) > 8:  # short pieces: fewer nodes on each keep the same precision
-        nodes = max(4, nodes // 2)
-    t, w = _span_nodes(bounds, nodes + 4 if weights is not None else nodes)
-    pts, der = evaluate(t)
-    return t, w, np.column_stack([pts, der])
+class _PcurveBatch:
+    """The non-periodic B-spline pcurves of a part, read from the kernel face by face and evaluated
+    in numpy all at once (`run`): curves of one degree and kind share one `CurveTable`."""
+
+    def __init__(self) -> None:
+        self.jobs: list[_PcurveJob] = []
+
+    def add(
+        self, uv: _UVBoundary, curve: Geom2d_BSplineCurve, poles: np.ndarray, t0: float, t1: float, reverse: bool
+    ) -> None:
+        """Read the curve (poles (n, 2) given) and keep a slot for its nodes in `uv.nodes`."""
+        seq = curve.KnotSequence()
+        knots = np.array([seq.Value(i) for i in range(seq.Lower(), seq.Upper() + 1)])
+        n = len(poles)
+        weights = np.array([curve.Weight(i) for i in range(1, n + 1)]) if curve.IsRational() else None
+        self.jobs.append(_PcurveJob(uv, len(uv.nodes), knots, curve.Degree(), poles, weights, t0, t1, reverse))
+        uv.nodes.append(_NO_NODES)
+
+    def run(self) -> None:
+        """Gauss-Legendre nodes on every waiting pcurve, into its face's `nodes` (u, v, du, dv with
+        the weights): the rule restarts at the curve's own knots and where the curve crosses one of
+        the surface's knots in u or v (the integrand is smooth only between those)."""
+        jobs, self.jobs = self.jobs, []
+        if not jobs:
+            return
+        evaluate = self._evaluator(jobs)
+        bounds = []
+        for job in jobs:
+            k = job.knots
+            b = np.concatenate([[job.t0], k[(k > job.t0) & (k < job.t1)], [job.t1]])  # sorted: the knots are
+            bounds.append(b[np.concatenate([[True], b[1:] != b[:-1]])])  # without repeats (np.unique)
+        crossing = [i for i, job in enumerate(jobs) if len(job.uv.breaks[0]) or len(job.uv.breaks[1])]
+        if crossing:
+            ids = np.array(crossing)
+            found = _crossings(
+                lambda rows, t: evaluate(ids[rows], t)[0],
+                [bounds[i] for i in crossing],
+                [jobs[i].uv.breaks for i in crossing],
+            )
+            for i, f in zip(crossing, found, strict=True):
+                bounds[i] = np.unique(np.concatenate([bounds[i], f]))
+        ts, ws = [], []
+        for job, b in zip(jobs, bounds, strict=True):
+            nodes = job.uv.span_nodes
+            if len(b) > 8:  # short pieces: fewer nodes on each keep the same precision
+                nodes = max(4, nodes // 2)
+            t, w = _span_nodes(b, nodes + 4 if job.weights is not None else nodes)
+            ts.append(t)
+            ws.append(-w if job.reverse else w)
+        counts = [len(t) for t in ts]
+        pts, der = evaluate(np.repeat(np.arange(len(jobs)), counts), np.concatenate(ts))
+        uvd_all = np.column_stack([pts, der * np.concatenate(ws)[:, None]])
+        for job, uvd in zip(jobs, np.split(uvd_all, np.cumsum(counts)[:-1]), strict=True):
+            job.uv.nodes[job.slot] = uvd
+
+    @staticmethod
+    def _evaluator(jobs: list[_PcurveJob]) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """evaluate(rows, t): the points and first derivatives (k, 2) of curve jobs[rows[i]] at t[i]."""
+        groups: dict[tuple[int, bool], list[int]] = {}
+        for i, job in enumerate(jobs):
+            groups.setdefault((job.degree, job.weights is not None), []).append(i)
+        tables = []
+        where = np.empty(len(jobs), dtype=np.int64)  # each job's table, and its row in that table
+        row_of = np.empty(len(jobs), dtype=np.int64)
+        for g, ((degree, rational), members) in enumerate(groups.items()):
+            sub = [jobs[i] for i in members]
+            weights = [need(j.weights, "weights") for j in sub] if rational else None
+            tables.append(CurveTable([j.knots for j in sub], degree, [j.poles for j in sub], weights))
+            where[members] = g
+            row_of[members] = np.arange(len(members))
+
+        def evaluate(rows: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            if len(tables) == 1:
+                return tables[0](row_of[rows], t)
+            pts, der = np.empty((len(t), 2)), np.empty((len(t), 2))
+            table = where[rows]
+            for g, tab in enumerate(tables):
+                sel = np.flatnonzero(table == g)
+                if len(sel):
+                    pts[sel], der[sel] = tab(row_of[rows[sel]], t[sel])
+            return pts, der
+
+        return evaluate
+
+
+#: a slot for nodes still to compute
+_NO_NODES = np.zeros((0, 4))
+_NO_NODES.flags.writeable = False
 
 
 def _crossings(
-    points: Callable[[np.ndarray], np.ndarray], bounds: np.ndarray, breaks: tuple[np.ndarray, np.ndarray]
-) -> np.ndarray:
-    """Parameters where a curve (`points(t)` -> (k, 2)) crosses u = b or v = b for the b in `breaks`,
-    bracketed on a grid of 8 samples per interval of `bounds` and found by bisection."""
+    points: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    bounds: list[np.ndarray],
+    breaks: list[tuple[np.ndarray, np.ndarray]],
+) -> list[np.ndarray]:
+    """For each of several curves (`points(rows, t)` -> (k, 2): curve rows[i] at t[i]), the parameters
+    where it crosses u = b or v = b for the b in its `breaks`, bracketed on a grid of 8 samples per
+    interval of its `bounds` and found by bisection; all curves' brackets at once, each curve's
+    iteration stopping when all of its own have converged."""
     steps = np.linspace(0.0, 1.0, 9)
-    grid = np.unique((bounds[:-1, None] + np.diff(bounds)[:, None] * steps[None, :]).ravel())
-    values = points(grid)
-    at: list[np.ndarray] = []  # grid indices where the curve crosses a break, before the crossing
-    axis: list[np.ndarray] = []
-    level: list[np.ndarray] = []
-    for k in (0, 1):
-        if len(breaks[k]):  # every break of this parameter at once: (grid, breaks) sides
-            side = values[:, k, None] > breaks[k][None, :]
-            before, which = np.nonzero(side[1:] != side[:-1])
-            at.append(before)
-            axis.append(np.full(len(before), k))
-            level.append(breaks[k][which])
-    before = np.concatenate(at) if at else np.zeros(0, dtype=np.int64)
-    if not len(before):
-        return np.zeros(0)
-    lo, hi = grid[before], grid[before + 1]
-    ax, lv = np.concatenate(axis), np.concatenate(level)
-    rows = np.arange(len(lo))
-    f_lo = values[before, ax] - lv  # the bracket's ends, as sampled on the grid
-    f_hi = values[before + 1, ax] - lv
+    grids = [np.unique((b[:-1, None] + np.diff(b)[:, None] * steps[None, :]).ravel()) for b in bounds]
+    counts = [len(g) for g in grids]
+    every = points(np.repeat(np.arange(len(grids)), counts), np.concatenate(grids))
+    brackets: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    for c, (grid, values, brk) in enumerate(zip(grids, np.split(every, np.cumsum(counts)[:-1]), breaks, strict=True)):
+        at: list[np.ndarray] = []  # grid indices where the curve crosses a break, before the crossing
+        axis: list[np.ndarray] = []
+        level: list[np.ndarray] = []
+        for k in (0, 1):
+            if len(brk[k]):  # every break of this parameter at once: (grid, breaks) sides
+                side = values[:, k, None] > brk[k][None, :]
+                before, which = np.nonzero(side[1:] != side[:-1])
+                at.append(before)
+                axis.append(np.full(len(before), k))
+                level.append(brk[k][which])
+        before = np.concatenate(at) if at else np.zeros(0, dtype=np.int64)
+        if len(before):
+            ax, lv = np.concatenate(axis), np.concatenate(level)
+            # the bracket's ends, as sampled on the grid
+            f_lo, f_hi = values[before, ax] - lv, values[before + 1, ax] - lv
+            brackets.append((np.full(len(before), c), grid[before], grid[before + 1], ax, lv, np.stack([f_lo, f_hi])))
+    out = [np.zeros(0) for _ in bounds]
+    if not brackets:
+        return out
+    curve = np.concatenate([b[0] for b in brackets])
+    lo, hi = np.concatenate([b[1] for b in brackets]), np.concatenate([b[2] for b in brackets])
+    ax, lv = np.concatenate([b[3] for b in brackets]), np.concatenate([b[4] for b in brackets])
+    f = np.concatenate([b[5] for b in brackets], axis=1)
+    f_lo, f_hi = f[0], f[1]
     t = 0.5 * (lo + hi)
+    live = np.arange(len(lo))  # the brackets of the curves still iterating
     for _ in range(60):  # regula falsi, Illinois variant: the curve is smooth inside each bracket
-        denom = f_hi - f_lo
-        t = np.where(denom != 0, hi - f_hi * (hi - lo) / np.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
-        t = np.minimum(np.maximum(t, np.minimum(lo, hi)), np.maximum(lo, hi))  # into the bracket
-        f_t = points(t)[rows, ax] - lv
-        if np.all(np.abs(f_t) <= 1e-14 * (1.0 + np.abs(lv))):
+        a, b, fa, fb, axis_, level_ = lo[live], hi[live], f_lo[live], f_hi[live], ax[live], lv[live]
+        denom = fb - fa
+        tl = np.where(denom != 0, b - fb * (b - a) / np.where(denom != 0, denom, 1.0), 0.5 * (a + b))
+        tl = np.minimum(np.maximum(tl, np.minimum(a, b)), np.maximum(a, b))  # into the bracket
+        f_t = points(curve[live], tl)[np.arange(len(live)), axis_] - level_
+        t[live] = tl
+        failing = np.abs(f_t) > 1e-14 * (1.0 + np.abs(level_))
+        if not failing.any():
             break
-        same = np.sign(f_t) == np.sign(f_hi)
+        going = np.isin(curve[live], curve[live][failing])  # a curve stops when all its brackets are done
+        same = np.sign(f_t) == np.sign(fb)
         # the end that moves takes the new value; the one that stays is halved (Illinois)
-        f_lo = np.where(same, 0.5 * f_lo, f_hi)
-        lo = np.where(same, lo, hi)
-        hi, f_hi = t, f_t
-    return np.asarray(t)
+        f_lo[live] = np.where(same, 0.5 * fa, fb)
+        lo[live] = np.where(same, a, b)
+        hi[live], f_hi[live] = tl, f_t
+        live = live[going]
+    for c in np.unique(curve).tolist():
+        out[c] = t[curve == c]
+    return out
 
 
 def _wire_loop(
@@ -959,7 +1055,28 @@ _REVOLUTION_SURFACE = int(GeomAbs_SurfaceOfRevolution.value)
 _REVERSED = int(TopAbs_REVERSED.value)
 
 
-def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[FaceRec, FaceBoundary | None]:
+@dataclass
+class _PendingBoundary:
+    """A face's boundary whose B-spline pcurves wait in the part's `_PcurveBatch`: `finish` (after
+    the batch ran) gives its `FaceBoundary`."""
+
+    uv: _UVBoundary
+    angular: tuple[bool, bool]
+    inner_v: bool  # the lines' rule along v (see `_UVBoundary.arrays`)
+    kind: SurfaceKind
+    geometry: Frame | BSplineSurface | SurfaceEvaluator
+    sense: float
+    inner: Literal["u", "v"]
+    breaks: np.ndarray
+
+    def finish(self) -> FaceBoundary:
+        u, v, du, dv = self.uv.arrays(*self.angular, self.inner_v)
+        return FaceBoundary(self.kind, self.geometry, self.sense, u, v, du, dv, self.inner, self.breaks)
+
+
+def _face_record(
+    index: int, face: TopoDS_Face, sampler: _EdgeSampler, batch: _PcurveBatch
+) -> tuple[FaceRec, _PendingBoundary]:
     adaptor = BRepAdaptor_Surface(face, False)
     stype = adaptor.GetType().value
     reversed_face = face.Orientation().value == _REVERSED
@@ -1008,7 +1125,7 @@ def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[
         normal = _dir(props.Normal()) if props.IsNormalDefined() else np.zeros(3)
         if reversed_face:
             normal = -normal
-    uv = _UVBoundary(_node_rule(kind, geometry), breaks_u, breaks_v)
+    uv = _UVBoundary(_node_rule(kind, geometry), breaks_u, breaks_v, batch)
     wires = []
     exp = TopExp_Explorer(face, TopAbs_WIRE)
     while exp.More():
@@ -1048,15 +1165,13 @@ def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[
                 faces.append(index)
     angular = kind in ("cylinder", "cone", "sphere", "torus"), kind in ("sphere", "torus")
     inner_v = len(breaks_v) < len(breaks_u)  # the inner rule restarts at each knot: the fewer, the cheaper
-    u, v, du, dv = uv.arrays(*angular, inner_v and kind != "plane")
-    boundary = FaceBoundary(
+    boundary = _PendingBoundary(
+        uv,
+        angular,
+        inner_v and kind != "plane",
         kind,
         geometry,
         -1.0 if reversed_face else 1.0,
-        u,
-        v,
-        du,
-        dv,
         "v" if inner_v else "u",
         breaks_v if inner_v else breaks_u,
     )
@@ -1132,17 +1247,18 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
     bb = np.array(box.Get()).reshape(2, 3)
     reference = 0.5 * (bb[0] + bb[1])
     sampler = _EdgeSampler(deflection_mm)
+    batch = _PcurveBatch()
     faces: list[FaceRec] = []
-    shapes = []
-    boundaries: list[FaceBoundary | None] = []
+    pending: list[_PendingBoundary] = []
     exp = TopExp_Explorer(shape, TopAbs_FACE)
     while exp.More():
         face = TopoDS.Face_s(exp.Current())
-        rec, boundary = _face_record(len(faces), face, sampler)
+        rec, boundary = _face_record(len(faces), face, sampler, batch)
         faces.append(rec)
-        shapes.append(face)
-        boundaries.append(boundary)
+        pending.append(boundary)
         exp.Next()
+    batch.run()
+    boundaries: list[FaceBoundary | None] = [p.finish() for p in pending]
     points = sampler.fill_loops()
     counts = np.zeros(len(faces), dtype=np.int64)
     at = 0

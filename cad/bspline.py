@@ -29,8 +29,14 @@ def basis(knots: np.ndarray, degree: int, t: np.ndarray) -> tuple[np.ndarray, np
     if p == 0:
         return span, np.ones((n, 1)), np.zeros((n, 1))
     j = np.arange(1, p + 1)[:, None]
-    left = t - u[span + 1 - j]  # left[j - 1] = t - u[span + 1 - j], (p, n)
-    right = u[span + j] - t  # right[j - 1] = u[span + j] - t
+    values, deriv = _triangle(t - u[span + 1 - j], u[span + j] - t, p)
+    return span - p, values, deriv
+
+
+def _triangle(left: np.ndarray, right: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """The p + 1 non-zero basis values and first derivatives (n, p + 1) from the knot differences
+    left[j - 1] = t - u[span + 1 - j] and right[j - 1] = u[span + j] - t, (p, n) each."""
+    n = left.shape[1]
     values = np.ones((1, n))
     temp = values
     for k in range(1, p + 1):
@@ -48,7 +54,7 @@ def basis(knots: np.ndarray, degree: int, t: np.ndarray) -> tuple[np.ndarray, np
     deriv[1:] = temp
     deriv[0] = 0.0
     deriv[:-1] -= temp
-    return span - p, values.T, p * deriv.T
+    return values.T, p * deriv.T
 
 
 def curve(
@@ -66,3 +72,54 @@ def curve(
         return h, dh
     pts = h[:, :-1] / h[:, -1:]
     return pts, (dh[:, :-1] - pts * dh[:, -1:]) / h[:, -1:]
+
+
+class CurveTable:
+    """Many B-spline curves of one degree, evaluated together: the same values, to the bit, as `curve`
+    on each of them. Knot vectors are padded with +inf (no parameter reaches past them), poles with
+    zeros; rational curves carry their poles in homogeneous form (w x, w y, w).
+
+    `knots`: the curves' flat knot vectors; `poles` (m_i, d) each; `weights` (m_i,) each, or None for
+    a polynomial curve (all alike in one table)."""
+
+    def __init__(
+        self, knots: list[np.ndarray], degree: int, poles: list[np.ndarray], weights: list[np.ndarray] | None
+    ) -> None:
+        self.degree = degree
+        self.rational = weights is not None
+        width = max(len(k) for k in knots)
+        self.knots = np.full((len(knots), width), np.inf)
+        for row, k in zip(self.knots, knots, strict=True):
+            row[: len(k)] = k
+        self.n_basis = np.array([len(k) - degree - 1 for k in knots])
+        ctrl = (
+            poles
+            if weights is None
+            else [np.column_stack([q * w[:, None], w]) for q, w in zip(poles, weights, strict=True)]
+        )
+        self.ctrl = np.zeros((len(ctrl), max(len(c) for c in ctrl), ctrl[0].shape[1]))
+        for row, c in zip(self.ctrl, ctrl, strict=True):
+            row[: len(c)] = c
+
+    def __call__(self, rows: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Points (n, d) and first derivatives (n, d) of curve rows[i] at t[i], (n,) each."""
+        p = self.degree
+        u = self.knots[rows]  # (n, width)
+        span = np.count_nonzero(u <= t[:, None], axis=1) - 1  # `searchsorted(side="right") - 1`, per row
+        np.maximum(span, p, out=span)
+        np.minimum(span, self.n_basis[rows] - 1, out=span)
+        n = len(t)
+        if p == 0:
+            values, deriv = np.ones((n, 1)), np.zeros((n, 1))
+        else:
+            j = np.arange(1, p + 1)[:, None]
+            at = np.arange(n)[None, :]
+            values, deriv = _triangle(t - u[at, span + 1 - j], u[at, span + j] - t, p)
+        idx = (span - p)[:, None] + np.arange(p + 1)[None, :]
+        near = self.ctrl[rows[:, None], idx]  # (n, p + 1, d)
+        h = np.einsum("nr,nrd->nd", values, near)
+        dh = np.einsum("nr,nrd->nd", deriv, near)
+        if not self.rational:
+            return h, dh
+        pts = h[:, :-1] / h[:, -1:]
+        return pts, (dh[:, :-1] - pts * dh[:, -1:]) / h[:, -1:]
