@@ -400,7 +400,7 @@ class _UVBoundary:
                 return
             self.free_form = True
             if bspline is not None and poles is not None and not bspline.IsPeriodic():
-                self.batch.add(self, bspline, poles, t0, t1, reverse)
+                self.batch.add(self, bspline, np.array(poles), t0, t1, reverse)
                 return
             else:
                 n_int = curve.NbIntervals(GeomAbs_CN)
@@ -465,31 +465,37 @@ class _UVBoundary:
         uvd[:, 3] = (-sin * row[:, 3] + cos * row[:, 5]) * wt
         self.nodes.append(uvd)
 
-    def arrays(
+    def measured_lines(
         self, angular_u: bool, angular_v: bool, inner_v: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """All nodes (u, v, du, dv). Lines that sweep an angle are split in quarter turns, and lines
-        are cut where they cross a surface knot (`breaks_u`, `breaks_v`)."""
-        parts = list(self.nodes)
+    ) -> tuple[list[tuple[float, float, float, float]], bool]:
+        """The lines that carry a measure (a line along the inner parameter adds nothing: its dv, or
+        du, is zero), the closures of free-form loops included; and whether one rule on each of them
+        will do (no knots to cut at, and none sweeps more than a quarter turn)."""
         if self.free_form:
             self.lines.extend(self._gaps())
-        # A line along the inner parameter adds nothing (its measure, dv or du, is zero).
         lines = [s for s in self.lines if (s[2] != s[0] if inner_v else s[3] != s[1])]
         if lines and not (len(self.breaks[0]) or len(self.breaks[1])):
-            # no knots to cut at: lines that sweep at most a quarter turn take one rule each
             reach = max(
                 max(abs(s[2] - s[0]) for s in lines) if angular_u else 0.0,
                 max(abs(s[3] - s[1]) for s in lines) if angular_v else 0.0,
             )
-            if reach <= self._QUARTER * (1 + 1e-9):
-                seg = np.array(lines)
-                d = seg[:, 2:] - seg[:, :2]
-                x, w = self.line_nodes
-                uvd = np.empty((len(seg), len(x), 4))
-                uvd[:, :, :2] = seg[:, None, :2] + x[None, :, None] * d[:, None, :]
-                uvd[:, :, 2:] = w[None, :, None] * d[:, None, :]
-                parts.append(uvd.reshape(-1, 4))
-                lines = []
+            return lines, reach <= self._QUARTER * (1 + 1e-9)
+        return lines, False
+
+    def arrays(
+        self,
+        angular_u: bool,
+        angular_v: bool,
+        lines: list[tuple[float, float, float, float]],
+        one_rule: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """All nodes (u, v, du, dv), with those of `lines` (`measured_lines`): `one_rule` when one
+        rule each will do (`_one_rule_nodes`, for many faces at once), else lines that sweep an angle
+        split in quarter turns and lines cut where they cross a surface knot (`breaks`)."""
+        parts = list(self.nodes)
+        if one_rule is not None:
+            parts.append(one_rule)
+            lines = []
         if lines:
             seg = np.array(lines)
             d = seg[:, 2:] - seg[:, :2]
@@ -535,21 +541,24 @@ class _UVBoundary:
         return [(*ends[i, 2:], *ends[j, :2]) for i, j in enumerate(nearest) if gap[i, j] > 0]
 
 
-def _poles(curve: Geom2d_BSplineCurve) -> np.ndarray:
-    """A 2-D B-spline's poles, (n, 2)."""
-    return np.array([curve.Pole(i).Coord() for i in range(1, curve.NbPoles() + 1)])
+def _poles(curve: Geom2d_BSplineCurve) -> list[tuple[float, float]]:
+    """A 2-D B-spline's poles, (u, v) each."""
+    return [curve.Pole(i).Coord() for i in range(1, curve.NbPoles() + 1)]
 
 
-def _straight(poles: np.ndarray, tol: float = 1e-12) -> bool:
-    """Whether a 2-D B-spline's poles (n, 2) lie on one line (to `tol` relative to its extent): then
-    so does the curve, and a loop integral along it needs only its ends."""
-    d = poles[-1] - poles[0]
-    length = float(np.hypot(*d))
-    extent = float(np.ptp(poles, axis=0).max())
+def _straight(poles: list[tuple[float, float]], tol: float = 1e-12) -> bool:
+    """Whether a 2-D B-spline's poles lie on one line (to `tol` relative to their extent): then so does
+    the curve, and a loop integral along it needs only its ends. (Plain floats: the poles are few, and
+    numpy's dispatch on arrays this short costs more than the arithmetic.)"""
+    (x0, y0), (x1, y1) = poles[0], poles[-1]
+    dx, dy = x1 - x0, y1 - y0
+    length = float(np.hypot(dx, dy))
+    xs, ys = [p[0] for p in poles], [p[1] for p in poles]
+    extent = max(max(xs) - min(xs), max(ys) - min(ys))
     if length <= tol * max(extent, 1.0):
         return False
-    off = np.abs((poles[:, 0] - poles[0, 0]) * d[1] - (poles[:, 1] - poles[0, 1]) * d[0]) / length
-    return bool(off.max() <= tol * max(extent, 1.0))
+    off = max(abs((x - x0) * dy - (y - y0) * dx) / length for x, y in poles)
+    return off <= tol * max(extent, 1.0)
 
 
 def _span_nodes(bounds: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -897,7 +906,7 @@ def _walk_boundary(
         return False
     lines: list[tuple[float, float, float, float]] = []
     arcs: list[tuple[float, float, float, float, float, float, float, float, float, bool]] = []
-    loc, ex, ey, ez = (tuple(x) for x in np.array([frame.loc, frame.x, frame.y, frame.z]).tolist())
+    loc, ex, ey, ez = (tuple(a.tolist()) for a in (frame.loc, frame.x, frame.y, frame.z))
     if kind == "plane":
         for loop in uses:
             for index, reverse, _ in loop:
@@ -1069,9 +1078,38 @@ class _PendingBoundary:
     inner: Literal["u", "v"]
     breaks: np.ndarray
 
-    def finish(self) -> FaceBoundary:
-        u, v, du, dv = self.uv.arrays(*self.angular, self.inner_v)
+    def finish(self, lines: list[tuple[float, float, float, float]], one_rule: np.ndarray | None) -> FaceBoundary:
+        """The boundary, given its `measured_lines` and their nodes when one rule each does."""
+        u, v, du, dv = self.uv.arrays(*self.angular, lines, one_rule)
         return FaceBoundary(self.kind, self.geometry, self.sense, u, v, du, dv, self.inner, self.breaks)
+
+
+def _one_rule_nodes(lines: np.ndarray, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Gauss-Legendre nodes (x, w on [0, 1]) on straight lines (u0, v0, u1, v1) in (u, v), one rule
+    each: (len(lines) * len(x), 4) rows (u, v, du, dv) with the weights, line after line."""
+    d = lines[:, 2:] - lines[:, :2]
+    uvd = np.empty((len(lines), len(x), 4))
+    uvd[:, :, :2] = lines[:, None, :2] + x[None, :, None] * d[:, None, :]
+    uvd[:, :, 2:] = w[None, :, None] * d[:, None, :]
+    return uvd.reshape(-1, 4)
+
+
+def _finish_boundaries(pending: list[_PendingBoundary]) -> list[FaceBoundary]:
+    """Every face's `FaceBoundary`, the lines that take one rule each done for all faces at once
+    (per rule)."""
+    planned = [p.uv.measured_lines(*p.angular, p.inner_v) for p in pending]
+    by_rule: dict[int, list[int]] = {}
+    for i, (_, quick) in enumerate(planned):
+        if quick:
+            by_rule.setdefault(len(pending[i].uv.line_nodes[0]), []).append(i)
+    one_rule: list[np.ndarray | None] = [None] * len(pending)
+    for n, members in by_rule.items():
+        x, w = pending[members[0]].uv.line_nodes
+        nodes = _one_rule_nodes(np.array([s for i in members for s in planned[i][0]]), x, w)
+        counts = [n * len(planned[i][0]) for i in members]
+        for i, part in zip(members, np.split(nodes, np.cumsum(counts)[:-1]), strict=True):
+            one_rule[i] = part
+    return [p.finish(lines, one_rule[i]) for i, (p, (lines, _)) in enumerate(zip(pending, planned, strict=True))]
 
 
 def _face_record(
@@ -1258,7 +1296,7 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
         pending.append(boundary)
         exp.Next()
     batch.run()
-    boundaries: list[FaceBoundary | None] = [p.finish() for p in pending]
+    boundaries: list[FaceBoundary | None] = list(_finish_boundaries(pending))
     points = sampler.fill_loops()
     counts = np.zeros(len(faces), dtype=np.int64)
     at = 0

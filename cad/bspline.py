@@ -92,6 +92,7 @@ class CurveTable:
         for row, k in zip(self.knots, knots, strict=True):
             row[: len(k)] = k
         self.n_basis = np.array([len(k) - degree - 1 for k in knots])
+        self._rows = [np.asarray(k, dtype=float) for k in knots]
         ctrl = (
             poles
             if weights is None
@@ -104,8 +105,7 @@ class CurveTable:
     def __call__(self, rows: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Points (n, d) and first derivatives (n, d) of curve rows[i] at t[i], (n,) each."""
         p = self.degree
-        u = self.knots[rows]  # (n, width)
-        span = np.count_nonzero(u <= t[:, None], axis=1) - 1  # `searchsorted(side="right") - 1`, per row
+        span = self._spans(rows, t)
         np.maximum(span, p, out=span)
         np.minimum(span, self.n_basis[rows] - 1, out=span)
         n = len(t)
@@ -113,7 +113,7 @@ class CurveTable:
             values, deriv = np.ones((n, 1)), np.zeros((n, 1))
         else:
             j = np.arange(1, p + 1)[:, None]
-            at = np.arange(n)[None, :]
+            u, at = self.knots, rows[None, :]
             values, deriv = _triangle(t - u[at, span + 1 - j], u[at, span + j] - t, p)
         idx = (span - p)[:, None] + np.arange(p + 1)[None, :]
         near = self.ctrl[rows[:, None], idx]  # (n, p + 1, d)
@@ -123,3 +123,24 @@ class CurveTable:
             return h, dh
         pts = h[:, :-1] / h[:, -1:]
         return pts, (dh[:, :-1] - pts * dh[:, -1:]) / h[:, -1:]
+
+    def _spans(self, rows: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """`searchsorted(knots, t, side="right") - 1` in each parameter's own curve: one search per
+        run of equal rows (the callers pass them grouped), not a comparison with every padded knot."""
+        if not len(t):
+            return np.zeros(0, dtype=np.int64)
+        order = None
+        if np.any(rows[1:] < rows[:-1]):
+            order = np.argsort(rows, kind="stable")
+            rows, t = rows[order], t[order]
+        starts = np.flatnonzero(np.concatenate([[True], rows[1:] != rows[:-1]]))
+        ends = np.append(starts[1:], len(rows))
+        span = np.empty(len(t), dtype=np.int64)
+        for r, a, b in zip(rows[starts].tolist(), starts.tolist(), ends.tolist(), strict=True):
+            span[a:b] = np.searchsorted(self._rows[r], t[a:b], side="right")
+        span -= 1
+        if order is None:
+            return span
+        out = np.empty_like(span)
+        out[order] = span
+        return out
