@@ -370,7 +370,6 @@ class _UVBoundary:
         self.nodes: list[np.ndarray] = []  # (k, 4): u, v, du, dv (weights included)
         self.ends: list[tuple[float, float, float, float]] = []  # each pcurve's start and end, in travel order
         self.free_form = False  # a pcurve other than a line or circle: its ends may leave gaps
-        self._p, self._d = gp_Pnt2d(), gp_Vec2d()
 
     def add(self, edge: TopoDS_Edge, face: TopoDS_Face, reverse: bool, straight: bool = False) -> None:
         """One pcurve of the face; `straight` when it is known to be a line in (u, v) (a line on a
@@ -422,7 +421,7 @@ class _UVBoundary:
                     bounds = np.unique(np.concatenate([bounds, found]))
                 t, w = _span_nodes(bounds, 12)
                 uvd = np.empty((len(t), 4))
-                p, d = self._p, self._d
+                p, d = gp_Pnt2d(), gp_Vec2d()
                 for i, ti in enumerate(t):
                     curve.D1(float(ti), p, d)
                     uvd[i] = (p.X(), p.Y(), d.X(), d.Y())

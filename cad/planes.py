@@ -31,15 +31,20 @@ class PlaneGroup:
 def plane_groups(rec: BrepRecords, tol: float) -> list[PlaneGroup]:
     """Group the planar faces by (outward normal, offset), largest area first."""
     groups: list[list[Any]] = []
+    offsets = np.empty(len(rec.faces))  # the groups' offsets, in order: the few at this one's come first
     for f in rec.faces:
         if f.kind != "plane" or f.area <= 0:
             continue
         offset = float(f.normal @ f.centroid)
-        for g in groups:
-            if g[0] @ f.normal > 1 - 1e-9 and abs(g[1] - offset) < tol:
+        # the first group with this normal among those at this offset (the same test, in the same
+        # order, as over all groups)
+        near = np.flatnonzero(np.abs(offsets[: len(groups)] - offset) < tol).tolist()
+        for g in (groups[k] for k in near):
+            if g[0] @ f.normal > 1 - 1e-9:
                 g[2].append(f)
                 break
         else:
+            offsets[len(groups)] = offset
             groups.append([f.normal, offset, [f]])
     out = []
     for normal, _, faces in groups:
