@@ -18,24 +18,46 @@ def basis(knots: np.ndarray, degree: int, t: np.ndarray) -> tuple[np.ndarray, np
     The triangle of A2.2 vectorised over its rows as well as over t: the differences t - u[span + 1 - j]
     and u[span + j] - t are gathered once, and the derivatives (A2.3, first order) reuse the last
     row's quotients, whose denominators are the same."""
+    first, values, deriv = basis_rows(knots, degree, t)
+    return first, values.T, deriv.T
+
+
+def basis_rows(knots: np.ndarray, degree: int, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`basis` with the values and derivatives as rows, (p + 1, n) each (C-contiguous: a caller that
+    lays them out otherwise copies them once)."""
     u = np.asarray(knots, dtype=float)
     t = np.asarray(t, dtype=float)
     p = degree
     n_basis = len(u) - p - 1
-    span = np.searchsorted(u, t, side="right") - 1
-    np.maximum(span, p, out=span)  # (np.clip costs more than both, on arrays this short)
-    np.minimum(span, n_basis - 1, out=span)
     n = len(t)
     if p == 0:
-        return span, np.ones((n, 1)), np.zeros((n, 1))
+        span = np.searchsorted(u, t, side="right") - 1
+        np.maximum(span, p, out=span)  # (np.clip costs more than both, on arrays this short)
+        np.minimum(span, n_basis - 1, out=span)
+        return span, np.ones((1, n)), np.zeros((1, n))
     j = np.arange(1, p + 1)[:, None]
-    values, deriv = _triangle(t - u[span + 1 - j], u[span + j] - t, p)
+    if n_basis == p + 1:
+        # one polynomial piece (a Bezier segment): every span is p, and the knots it takes are
+        # the same for every t
+        span = np.full(n, p)
+        values, deriv = _triangle_rows(t - u[p + 1 - j], u[p + j] - t, p)
+        return span - p, values, deriv
+    span = np.searchsorted(u, t, side="right") - 1
+    np.maximum(span, p, out=span)
+    np.minimum(span, n_basis - 1, out=span)
+    values, deriv = _triangle_rows(t - u[span + 1 - j], u[span + j] - t, p)
     return span - p, values, deriv
 
 
 def _triangle(left: np.ndarray, right: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
     """The p + 1 non-zero basis values and first derivatives (n, p + 1) from the knot differences
     left[j - 1] = t - u[span + 1 - j] and right[j - 1] = u[span + j] - t, (p, n) each."""
+    values, deriv = _triangle_rows(left, right, p)
+    return values.T, deriv.T
+
+
+def _triangle_rows(left: np.ndarray, right: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """`_triangle` with the values and derivatives as rows, (p + 1, n) each."""
     n = left.shape[1]
     values = np.ones((1, n))
     temp = values
@@ -54,7 +76,8 @@ def _triangle(left: np.ndarray, right: np.ndarray, p: int) -> tuple[np.ndarray, 
     deriv[1:] = temp
     deriv[0] = 0.0
     deriv[:-1] -= temp
-    return values.T, p * deriv.T
+    deriv *= p
+    return values, deriv
 
 
 def curve(

@@ -31,7 +31,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from .bspline import basis
+from .bspline import basis, basis_rows
 
 #: area, first moment (3), flux of x (1), of x x (3), of x x x (6: xx, yy, zz, xy, xz, yz)
 N_TERMS = 14
@@ -410,15 +410,19 @@ def _bspline(
     q = np.einsum("kr,ikrd->kid", n_out, ctrl)  # (k, inner, 4)
     dq = np.einsum("kr,ikrd->kid", dn_out, ctrl)
     k, m = s.shape
-    first_in, n_in, dn_in = basis(t_in, k_in, s.ravel())
-    n_in, dn_in = n_in.reshape(k, m, -1), dn_in.reshape(k, m, -1)
+    first_in, n_rows, dn_rows = basis_rows(t_in, k_in, s.ravel())  # (p + 1, k m) each
     if len(q[0]) == k_in + 1:
         # one polynomial piece along the inner parameter (a Bezier patch that way): every point
         # takes the same poles, and the gather of a (k, m, p + 1, 4) table is not needed
-        # one batched product: [N; N'] (k, 2m, p + 1) times [Q, Q'] (k, p + 1, 8)
-        prod = np.concatenate([n_in, dn_in], axis=1) @ np.concatenate([q, dq], axis=2)
+        # one batched product: [N; N'] (k, 2m, p + 1) times [Q, Q'] (k, p + 1, 8), [N; N'] laid out
+        # from the basis rows in one copy each
+        nn = np.empty((k, 2 * m, k_in + 1))
+        nn[:, :m] = n_rows.reshape(-1, k, m).transpose(1, 2, 0)
+        nn[:, m:] = dn_rows.reshape(-1, k, m).transpose(1, 2, 0)
+        prod = nn @ np.concatenate([q, dq], axis=2)
         h, h_out, h_in = prod[:, :m, :4], prod[:, :m, 4:], prod[:, m:, :4]
     else:
+        n_in, dn_in = n_rows.T.reshape(k, m, -1), dn_rows.T.reshape(k, m, -1)
         idx = (first_in[:, None] + np.arange(k_in + 1)[None, :]).reshape(k, m, -1)
         rows = np.arange(k)[:, None, None]
         qi, dqi = q[rows, idx], dq[rows, idx]

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from cadloc.cad.brep import brep_records
+from cadloc.cad.bspline import basis_rows
 from cadloc.cad.mass import mass_properties
 
 MM = 1e-3
@@ -261,3 +262,19 @@ def test_face_boundaries_are_their_loops_outer_first():
     assert top.area == pytest.approx((40.0 * 20.0 - 2 * np.pi * 3.0**2) * MM**2, rel=REL)
     outer = top.loops[0].points
     assert np.ptp(outer[:, 0]) == pytest.approx(40.0 * MM) and np.ptp(outer[:, 1]) == pytest.approx(20.0 * MM)
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3, 5])
+def test_one_piece_basis_is_the_general_basis_to_the_bit(degree):
+    # a single polynomial piece takes the shortcut (no span search); the same piece inside a longer
+    # knot vector takes the general path, with the same knots about every parameter
+    rng = np.random.default_rng(degree)
+    a, b = sorted(rng.uniform(-3.0, 3.0, 2))
+    piece = np.array([a] * (degree + 1) + [b] * (degree + 1))
+    longer = np.concatenate([piece, [b + 1.0] * (degree + 1)])
+    t = np.concatenate([[a], rng.uniform(a, b, 200)])
+    first, values, deriv = basis_rows(piece, degree, t)
+    first_l, values_l, deriv_l = basis_rows(longer, degree, t)
+    assert values.shape == deriv.shape == (degree + 1, len(t))
+    assert np.array_equal(first, first_l) and np.array_equal(values, values_l) and np.array_equal(deriv, deriv_l)
+    np.testing.assert_allclose(values.sum(axis=0), 1.0, rtol=1e-14)
