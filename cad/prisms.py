@@ -51,13 +51,23 @@ def _compatible(f: FaceRec, u: np.ndarray) -> bool:
     return False
 
 
-def _direction_key(reps: list[np.ndarray], u: np.ndarray) -> int:
-    if reps:
-        k = int(np.argmax(np.abs(np.array(reps) @ u)))
-        if parallel(reps[k], u, 1e-5):
-            return k
-    reps.append(canonical(u))
-    return len(reps) - 1
+class _Directions:
+    """The distinct directions (either sense) of a part's walls, in the order first met: `reps`,
+    and the same rows as one (n, 3) table, rebuilt only when one is added."""
+
+    def __init__(self) -> None:
+        self.reps: list[np.ndarray] = []
+        self._table = np.zeros((0, 3))
+
+    def key(self, u: np.ndarray) -> int:
+        """The index of the direction parallel to u, which is added when there is none."""
+        if self.reps:
+            k = int(np.argmax(np.abs(self._table @ u)))
+            if parallel(self.reps[k], u, 1e-5):
+                return k
+        self.reps.append(canonical(u))
+        self._table = np.array(self.reps)
+        return len(self.reps) - 1
 
 
 def prism_rings(rec: BrepRecords, tol: float) -> list[Ring]:
@@ -65,7 +75,7 @@ def prism_rings(rec: BrepRecords, tol: float) -> list[Ring]:
     # A wall is bounded by one loop: a face with holes in it (a plate's face, a collar's annular end)
     # is a cap between rings, never a wall of one.
     outer_edges = [set(f.loops[0].edges) if len(f.loops) == 1 and f.loops[0].outer else set() for f in rec.faces]
-    reps: list[np.ndarray] = []
+    directions = _Directions()
     links: dict[int, dict[int, set[int]]] = {}
     for e in rec.edges:
         if e.kind != "line" or e.direction is None or len(set(e.faces)) != 2:
@@ -76,7 +86,7 @@ def prism_rings(rec: BrepRecords, tol: float) -> list[Ring]:
             continue
         if not (_compatible(fa, e.direction) and _compatible(fb, e.direction)):
             continue
-        graph = links.setdefault(_direction_key(reps, e.direction), {})
+        graph = links.setdefault(directions.key(e.direction), {})
         graph.setdefault(a, set()).add(b)
         graph.setdefault(b, set()).add(a)
     rings = []
@@ -84,7 +94,7 @@ def prism_rings(rec: BrepRecords, tol: float) -> list[Ring]:
         for comp in _components(graph):
             if len(comp) < 3 or any(len(graph[n]) != 2 for n in comp):
                 continue
-            ring = _ring(rec, sorted(comp), reps[key], tol)
+            ring = _ring(rec, sorted(comp), directions.reps[key], tol)
             if ring is not None:
                 rings.append(ring)
     return rings
