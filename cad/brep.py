@@ -62,7 +62,7 @@ from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face, TopoDS_Shape, TopoDS_Wire
 from OCP.TopTools import TopTools_IndexedMapOfShape
 
-from .bspline import curve as bspline_curve
+from .bspline import CurveTable
 from .geometry import cross, norm
 from .integrals import (
     N_TERMS,
@@ -360,7 +360,8 @@ class _UVBoundary:
     #: (polynomials of degree 15 at most along a cubic pcurve); 6 on polynomial B-splines, as above
     _SPAN_NODES = {"bspline": 6}
 
-    def __init__(self, kind: str, breaks_u: np.ndarray, breaks_v: np.ndarray) -> None:
+    def __init__(self, kind: str, breaks_u: np.ndarray, breaks_v: np.ndarray, batch: _PcurveBatch) -> None:
+        self.batch = batch  # where B-spline pcurves wait to be evaluated, all of the part's at once
         self.line_nodes = gauss(self._LINE_NODES.get(kind, 10))
         self.straight_kinds = _STRAIGHT_ON.get(kind, ())
         self.span_nodes = self._SPAN_NODES.get(kind, 8)  # per smooth piece of a free-form pcurve
@@ -369,7 +370,6 @@ class _UVBoundary:
         self.nodes: list[np.ndarray] = []  # (k, 4): u, v, du, dv (weights included)
         self.ends: list[tuple[float, float, float, float]] = []  # each pcurve's start and end, in travel order
         self.free_form = False  # a pcurve other than a line or circle: its ends may leave gaps
-        self._p, self._d = gp_Pnt2d(), gp_Vec2d()
 
     def add(self, edge: TopoDS_Edge, face: TopoDS_Face, reverse: bool, straight: bool = False) -> None:
         """One pcurve of the face; `straight` when it is known to be a line in (u, v) (a line on a
@@ -399,7 +399,8 @@ class _UVBoundary:
                 return
             self.free_form = True
             if bspline is not None and poles is not None and not bspline.IsPeriodic():
-                t, w, uvd = _bspline_nodes(bspline, poles, t0, t1, self.breaks, self.span_nodes)
+                self.batch.add(self, bspline, np.array(poles), t0, t1, reverse)
+                return
             else:
                 n_int = curve.NbIntervals(GeomAbs_CN)
                 knots = TColStd_Array1OfReal(1, n_int + 1)
@@ -416,10 +417,11 @@ class _UVBoundary:
                     def points(ts: np.ndarray) -> np.ndarray:
                         return np.array([curve.Value(float(x)).Coord() for x in ts]).reshape(-1, 2)
 
-                    bounds = np.unique(np.concatenate([bounds, _crossings(points, bounds, self.breaks)]))
+                    found = _crossings(lambda _rows, ts: points(ts), [bounds], [self.breaks])[0]
+                    bounds = np.unique(np.concatenate([bounds, found]))
                 t, w = _span_nodes(bounds, 12)
                 uvd = np.empty((len(t), 4))
-                p, d = self._p, self._d
+                p, d = gp_Pnt2d(), gp_Vec2d()
                 for i, ti in enumerate(t):
                     curve.D1(float(ti), p, d)
                     uvd[i] = (p.X(), p.Y(), d.X(), d.Y())
@@ -462,31 +464,37 @@ class _UVBoundary:
         uvd[:, 3] = (-sin * row[:, 3] + cos * row[:, 5]) * wt
         self.nodes.append(uvd)
 
-    def arrays(
+    def measured_lines(
         self, angular_u: bool, angular_v: bool, inner_v: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """All nodes (u, v, du, dv). Lines that sweep an angle are split in quarter turns, and lines
-        are cut where they cross a surface knot (`breaks_u`, `breaks_v`)."""
-        parts = list(self.nodes)
+    ) -> tuple[list[tuple[float, float, float, float]], bool]:
+        """The lines that carry a measure (a line along the inner parameter adds nothing: its dv, or
+        du, is zero), the closures of free-form loops included; and whether one rule on each of them
+        will do (no knots to cut at, and none sweeps more than a quarter turn)."""
         if self.free_form:
             self.lines.extend(self._gaps())
-        # A line along the inner parameter adds nothing (its measure, dv or du, is zero).
         lines = [s for s in self.lines if (s[2] != s[0] if inner_v else s[3] != s[1])]
         if lines and not (len(self.breaks[0]) or len(self.breaks[1])):
-            # no knots to cut at: lines that sweep at most a quarter turn take one rule each
             reach = max(
                 max(abs(s[2] - s[0]) for s in lines) if angular_u else 0.0,
                 max(abs(s[3] - s[1]) for s in lines) if angular_v else 0.0,
             )
-            if reach <= self._QUARTER * (1 + 1e-9):
-                seg = np.array(lines)
-                d = seg[:, 2:] - seg[:, :2]
-                x, w = self.line_nodes
-                uvd = np.empty((len(seg), len(x), 4))
-                uvd[:, :, :2] = seg[:, None, :2] + x[None, :, None] * d[:, None, :]
-                uvd[:, :, 2:] = w[None, :, None] * d[:, None, :]
-                parts.append(uvd.reshape(-1, 4))
-                lines = []
+            return lines, reach <= self._QUARTER * (1 + 1e-9)
+        return lines, False
+
+    def arrays(
+        self,
+        angular_u: bool,
+        angular_v: bool,
+        lines: list[tuple[float, float, float, float]],
+        one_rule: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """All nodes (u, v, du, dv), with those of `lines` (`measured_lines`): `one_rule` when one
+        rule each will do (`_one_rule_nodes`, for many faces at once), else lines that sweep an angle
+        split in quarter turns and lines cut where they cross a surface knot (`breaks`)."""
+        parts = list(self.nodes)
+        if one_rule is not None:
+            parts.append(one_rule)
+            lines = []
         if lines:
             seg = np.array(lines)
             d = seg[:, 2:] - seg[:, :2]
@@ -532,21 +540,24 @@ class _UVBoundary:
         return [(*ends[i, 2:], *ends[j, :2]) for i, j in enumerate(nearest) if gap[i, j] > 0]
 
 
-def _poles(curve: Geom2d_BSplineCurve) -> np.ndarray:
-    """A 2-D B-spline's poles, (n, 2)."""
-    return np.array([curve.Pole(i).Coord() for i in range(1, curve.NbPoles() + 1)])
+def _poles(curve: Geom2d_BSplineCurve) -> list[tuple[float, float]]:
+    """A 2-D B-spline's poles, (u, v) each."""
+    return [curve.Pole(i).Coord() for i in range(1, curve.NbPoles() + 1)]
 
 
-def _straight(poles: np.ndarray, tol: float = 1e-12) -> bool:
-    """Whether a 2-D B-spline's poles (n, 2) lie on one line (to `tol` relative to its extent): then
-    so does the curve, and a loop integral along it needs only its ends."""
-    d = poles[-1] - poles[0]
-    length = float(np.hypot(*d))
-    extent = float(np.ptp(poles, axis=0).max())
+def _straight(poles: list[tuple[float, float]], tol: float = 1e-12) -> bool:
+    """Whether a 2-D B-spline's poles lie on one line (to `tol` relative to their extent): then so does
+    the curve, and a loop integral along it needs only its ends. (Plain floats: the poles are few, and
+    numpy's dispatch on arrays this short costs more than the arithmetic.)"""
+    (x0, y0), (x1, y1) = poles[0], poles[-1]
+    dx, dy = x1 - x0, y1 - y0
+    length = float(np.hypot(dx, dy))
+    xs, ys = [p[0] for p in poles], [p[1] for p in poles]
+    extent = max(max(xs) - min(xs), max(ys) - min(ys))
     if length <= tol * max(extent, 1.0):
         return False
-    off = np.abs((poles[:, 0] - poles[0, 0]) * d[1] - (poles[:, 1] - poles[0, 1]) * d[0]) / length
-    return bool(off.max() <= tol * max(extent, 1.0))
+    off = max(abs((x - x0) * dy - (y - y0) * dx) / length for x, y in poles)
+    return off <= tol * max(extent, 1.0)
 
 
 def _span_nodes(bounds: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -556,80 +567,173 @@ def _span_nodes(bounds: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     return (bounds[:-1, None] + h[:, None] * x[None, :]).ravel(), (h[:, None] * w[None, :]).ravel()
 
 
-def _bspline_nodes(
-    curve: Geom2d_BSplineCurve,
-    poles: np.ndarray,
-    t0: float,
-    t1: float,
-    breaks: tuple[np.ndarray, np.ndarray],
-    nodes: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nodes on a 2-D B-spline curve between t0 and t1, evaluated in numpy (`cad.bspline`): the
-    points and first derivatives there (k, 4: u, v, du/dt, dv/dt) with the quadrature weights.
+@dataclass
+class _PcurveJob:
+    """A B-spline pcurve waiting for its nodes: the face's boundary, its slot in `nodes`, the
+    curve as plain data (flat knots, poles (n, 2), weights or None) and its range and sense."""
 
-    The rule restarts at the curve's own knots and where the curve crosses one of the surface's
-    knots in u or v (`breaks`): the integrand is smooth only between those. `poles` (n, 2) are the
-    curve's."""
-    n = len(poles)
-    seq = curve.KnotSequence()
-    knots = np.array([seq.Value(i) for i in range(seq.Lower(), seq.Upper() + 1)])
-    degree = curve.Degree()
-    weights = np.array([curve.Weight(i) for i in range(1, n + 1)]) if curve.IsRational() else None
+    uv: _UVBoundary
+    slot: int
+    knots: np.ndarray
+    degree: int
+    poles: np.ndarray
+    weights: np.ndarray | None
+    t0: float
+    t1: float
+    reverse: bool
 
-    def evaluate(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return bspline_curve(knots, degree, poles, t, weights)
 
-    bounds = np.concatenate([[t0], knots[(knots > t0) & (knots < t1)], [t1]])  # sorted: the knots are
-    bounds = bounds[np.concatenate([[True], bounds[1:] != bounds[:-1]])]  # without repeats (np.unique)
-    if len(breaks[0]) or len(breaks[1]):
-        bounds = np.unique(np.concatenate([bounds, _crossings(lambda t: evaluate(t)[0], bounds, breaks)]))
-    if len(bounds) > 8:  # short pieces: fewer nodes on each keep the same precision
-        nodes = max(4, nodes // 2)
-    t, w = _span_nodes(bounds, nodes + 4 if weights is not None else nodes)
-    pts, der = evaluate(t)
-    return t, w, np.column_stack([pts, der])
+class _PcurveBatch:
+    """The non-periodic B-spline pcurves of a part, read from the kernel face by face and evaluated
+    in numpy all at once (`run`): curves of one degree and kind share one `CurveTable`."""
+
+    def __init__(self) -> None:
+        self.jobs: list[_PcurveJob] = []
+
+    def add(
+        self, uv: _UVBoundary, curve: Geom2d_BSplineCurve, poles: np.ndarray, t0: float, t1: float, reverse: bool
+    ) -> None:
+        """Read the curve (poles (n, 2) given) and keep a slot for its nodes in `uv.nodes`."""
+        seq = curve.KnotSequence()
+        knots = np.array([seq.Value(i) for i in range(seq.Lower(), seq.Upper() + 1)])
+        n = len(poles)
+        weights = np.array([curve.Weight(i) for i in range(1, n + 1)]) if curve.IsRational() else None
+        self.jobs.append(_PcurveJob(uv, len(uv.nodes), knots, curve.Degree(), poles, weights, t0, t1, reverse))
+        uv.nodes.append(_NO_NODES)
+
+    def run(self) -> None:
+        """Gauss-Legendre nodes on every waiting pcurve, into its face's `nodes` (u, v, du, dv with
+        the weights): the rule restarts at the curve's own knots and where the curve crosses one of
+        the surface's knots in u or v (the integrand is smooth only between those)."""
+        jobs, self.jobs = self.jobs, []
+        if not jobs:
+            return
+        evaluate = self._evaluator(jobs)
+        bounds = []
+        for job in jobs:
+            k = job.knots
+            b = np.concatenate([[job.t0], k[(k > job.t0) & (k < job.t1)], [job.t1]])  # sorted: the knots are
+            bounds.append(b[np.concatenate([[True], b[1:] != b[:-1]])])  # without repeats (np.unique)
+        crossing = [i for i, job in enumerate(jobs) if len(job.uv.breaks[0]) or len(job.uv.breaks[1])]
+        if crossing:
+            ids = np.array(crossing)
+            found = _crossings(
+                lambda rows, t: evaluate(ids[rows], t)[0],
+                [bounds[i] for i in crossing],
+                [jobs[i].uv.breaks for i in crossing],
+            )
+            for i, f in zip(crossing, found, strict=True):
+                bounds[i] = np.unique(np.concatenate([bounds[i], f]))
+        ts, ws = [], []
+        for job, b in zip(jobs, bounds, strict=True):
+            nodes = job.uv.span_nodes
+            if len(b) > 8:  # short pieces: fewer nodes on each keep the same precision
+                nodes = max(4, nodes // 2)
+            t, w = _span_nodes(b, nodes + 4 if job.weights is not None else nodes)
+            ts.append(t)
+            ws.append(-w if job.reverse else w)
+        counts = [len(t) for t in ts]
+        pts, der = evaluate(np.repeat(np.arange(len(jobs)), counts), np.concatenate(ts))
+        uvd_all = np.column_stack([pts, der * np.concatenate(ws)[:, None]])
+        for job, uvd in zip(jobs, np.split(uvd_all, np.cumsum(counts)[:-1]), strict=True):
+            job.uv.nodes[job.slot] = uvd
+
+    @staticmethod
+    def _evaluator(jobs: list[_PcurveJob]) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """evaluate(rows, t): the points and first derivatives (k, 2) of curve jobs[rows[i]] at t[i]."""
+        groups: dict[tuple[int, bool], list[int]] = {}
+        for i, job in enumerate(jobs):
+            groups.setdefault((job.degree, job.weights is not None), []).append(i)
+        tables = []
+        where = np.empty(len(jobs), dtype=np.int64)  # each job's table, and its row in that table
+        row_of = np.empty(len(jobs), dtype=np.int64)
+        for g, ((degree, rational), members) in enumerate(groups.items()):
+            sub = [jobs[i] for i in members]
+            weights = [need(j.weights, "weights") for j in sub] if rational else None
+            tables.append(CurveTable([j.knots for j in sub], degree, [j.poles for j in sub], weights))
+            where[members] = g
+            row_of[members] = np.arange(len(members))
+
+        def evaluate(rows: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            if len(tables) == 1:
+                return tables[0](row_of[rows], t)
+            pts, der = np.empty((len(t), 2)), np.empty((len(t), 2))
+            table = where[rows]
+            for g, tab in enumerate(tables):
+                sel = np.flatnonzero(table == g)
+                if len(sel):
+                    pts[sel], der[sel] = tab(row_of[rows[sel]], t[sel])
+            return pts, der
+
+        return evaluate
+
+
+#: a slot for nodes still to compute
+_NO_NODES = np.zeros((0, 4))
+_NO_NODES.flags.writeable = False
 
 
 def _crossings(
-    points: Callable[[np.ndarray], np.ndarray], bounds: np.ndarray, breaks: tuple[np.ndarray, np.ndarray]
-) -> np.ndarray:
-    """Parameters where a curve (`points(t)` -> (k, 2)) crosses u = b or v = b for the b in `breaks`,
-    bracketed on a grid of 8 samples per interval of `bounds` and found by bisection."""
+    points: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    bounds: list[np.ndarray],
+    breaks: list[tuple[np.ndarray, np.ndarray]],
+) -> list[np.ndarray]:
+    """For each of several curves (`points(rows, t)` -> (k, 2): curve rows[i] at t[i]), the parameters
+    where it crosses u = b or v = b for the b in its `breaks`, bracketed on a grid of 8 samples per
+    interval of its `bounds` and found by bisection; all curves' brackets at once, each curve's
+    iteration stopping when all of its own have converged."""
     steps = np.linspace(0.0, 1.0, 9)
-    grid = np.unique((bounds[:-1, None] + np.diff(bounds)[:, None] * steps[None, :]).ravel())
-    values = points(grid)
-    at: list[np.ndarray] = []  # grid indices where the curve crosses a break, before the crossing
-    axis: list[np.ndarray] = []
-    level: list[np.ndarray] = []
-    for k in (0, 1):
-        if len(breaks[k]):  # every break of this parameter at once: (grid, breaks) sides
-            side = values[:, k, None] > breaks[k][None, :]
-            before, which = np.nonzero(side[1:] != side[:-1])
-            at.append(before)
-            axis.append(np.full(len(before), k))
-            level.append(breaks[k][which])
-    before = np.concatenate(at) if at else np.zeros(0, dtype=np.int64)
-    if not len(before):
-        return np.zeros(0)
-    lo, hi = grid[before], grid[before + 1]
-    ax, lv = np.concatenate(axis), np.concatenate(level)
-    rows = np.arange(len(lo))
-    f_lo = values[before, ax] - lv  # the bracket's ends, as sampled on the grid
-    f_hi = values[before + 1, ax] - lv
+    grids = [np.unique((b[:-1, None] + np.diff(b)[:, None] * steps[None, :]).ravel()) for b in bounds]
+    counts = [len(g) for g in grids]
+    every = points(np.repeat(np.arange(len(grids)), counts), np.concatenate(grids))
+    brackets: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    for c, (grid, values, brk) in enumerate(zip(grids, np.split(every, np.cumsum(counts)[:-1]), breaks, strict=True)):
+        at: list[np.ndarray] = []  # grid indices where the curve crosses a break, before the crossing
+        axis: list[np.ndarray] = []
+        level: list[np.ndarray] = []
+        for k in (0, 1):
+            if len(brk[k]):  # every break of this parameter at once: (grid, breaks) sides
+                side = values[:, k, None] > brk[k][None, :]
+                before, which = np.nonzero(side[1:] != side[:-1])
+                at.append(before)
+                axis.append(np.full(len(before), k))
+                level.append(brk[k][which])
+        before = np.concatenate(at) if at else np.zeros(0, dtype=np.int64)
+        if len(before):
+            ax, lv = np.concatenate(axis), np.concatenate(level)
+            # the bracket's ends, as sampled on the grid
+            f_lo, f_hi = values[before, ax] - lv, values[before + 1, ax] - lv
+            brackets.append((np.full(len(before), c), grid[before], grid[before + 1], ax, lv, np.stack([f_lo, f_hi])))
+    out = [np.zeros(0) for _ in bounds]
+    if not brackets:
+        return out
+    curve = np.concatenate([b[0] for b in brackets])
+    lo, hi = np.concatenate([b[1] for b in brackets]), np.concatenate([b[2] for b in brackets])
+    ax, lv = np.concatenate([b[3] for b in brackets]), np.concatenate([b[4] for b in brackets])
+    f = np.concatenate([b[5] for b in brackets], axis=1)
+    f_lo, f_hi = f[0], f[1]
     t = 0.5 * (lo + hi)
+    live = np.arange(len(lo))  # the brackets of the curves still iterating
     for _ in range(60):  # regula falsi, Illinois variant: the curve is smooth inside each bracket
-        denom = f_hi - f_lo
-        t = np.where(denom != 0, hi - f_hi * (hi - lo) / np.where(denom != 0, denom, 1.0), 0.5 * (lo + hi))
-        t = np.minimum(np.maximum(t, np.minimum(lo, hi)), np.maximum(lo, hi))  # into the bracket
-        f_t = points(t)[rows, ax] - lv
-        if np.all(np.abs(f_t) <= 1e-14 * (1.0 + np.abs(lv))):
+        a, b, fa, fb, axis_, level_ = lo[live], hi[live], f_lo[live], f_hi[live], ax[live], lv[live]
+        denom = fb - fa
+        tl = np.where(denom != 0, b - fb * (b - a) / np.where(denom != 0, denom, 1.0), 0.5 * (a + b))
+        tl = np.minimum(np.maximum(tl, np.minimum(a, b)), np.maximum(a, b))  # into the bracket
+        f_t = points(curve[live], tl)[np.arange(len(live)), axis_] - level_
+        t[live] = tl
+        failing = np.abs(f_t) > 1e-14 * (1.0 + np.abs(level_))
+        if not failing.any():
             break
-        same = np.sign(f_t) == np.sign(f_hi)
+        going = np.isin(curve[live], curve[live][failing])  # a curve stops when all its brackets are done
+        same = np.sign(f_t) == np.sign(fb)
         # the end that moves takes the new value; the one that stays is halved (Illinois)
-        f_lo = np.where(same, 0.5 * f_lo, f_hi)
-        lo = np.where(same, lo, hi)
-        hi, f_hi = t, f_t
-    return np.asarray(t)
+        f_lo[live] = np.where(same, 0.5 * fa, fb)
+        lo[live] = np.where(same, a, b)
+        hi[live], f_hi[live] = tl, f_t
+        live = live[going]
+    for c in np.unique(curve).tolist():
+        out[c] = t[curve == c]
+    return out
 
 
 def _wire_loop(
@@ -801,7 +905,7 @@ def _walk_boundary(
         return False
     lines: list[tuple[float, float, float, float]] = []
     arcs: list[tuple[float, float, float, float, float, float, float, float, float, bool]] = []
-    loc, ex, ey, ez = (tuple(x) for x in np.array([frame.loc, frame.x, frame.y, frame.z]).tolist())
+    loc, ex, ey, ez = (tuple(a.tolist()) for a in (frame.loc, frame.x, frame.y, frame.z))
     if kind == "plane":
         for loop in uses:
             for index, reverse, _ in loop:
@@ -959,7 +1063,57 @@ _REVOLUTION_SURFACE = int(GeomAbs_SurfaceOfRevolution.value)
 _REVERSED = int(TopAbs_REVERSED.value)
 
 
-def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[FaceRec, FaceBoundary | None]:
+@dataclass
+class _PendingBoundary:
+    """A face's boundary whose B-spline pcurves wait in the part's `_PcurveBatch`: `finish` (after
+    the batch ran) gives its `FaceBoundary`."""
+
+    uv: _UVBoundary
+    angular: tuple[bool, bool]
+    inner_v: bool  # the lines' rule along v (see `_UVBoundary.arrays`)
+    kind: SurfaceKind
+    geometry: Frame | BSplineSurface | SurfaceEvaluator
+    sense: float
+    inner: Literal["u", "v"]
+    breaks: np.ndarray
+
+    def finish(self, lines: list[tuple[float, float, float, float]], one_rule: np.ndarray | None) -> FaceBoundary:
+        """The boundary, given its `measured_lines` and their nodes when one rule each does."""
+        u, v, du, dv = self.uv.arrays(*self.angular, lines, one_rule)
+        return FaceBoundary(self.kind, self.geometry, self.sense, u, v, du, dv, self.inner, self.breaks)
+
+
+def _one_rule_nodes(lines: np.ndarray, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Gauss-Legendre nodes (x, w on [0, 1]) on straight lines (u0, v0, u1, v1) in (u, v), one rule
+    each: (len(lines) * len(x), 4) rows (u, v, du, dv) with the weights, line after line."""
+    d = lines[:, 2:] - lines[:, :2]
+    uvd = np.empty((len(lines), len(x), 4))
+    uvd[:, :, :2] = lines[:, None, :2] + x[None, :, None] * d[:, None, :]
+    uvd[:, :, 2:] = w[None, :, None] * d[:, None, :]
+    return uvd.reshape(-1, 4)
+
+
+def _finish_boundaries(pending: list[_PendingBoundary]) -> list[FaceBoundary]:
+    """Every face's `FaceBoundary`, the lines that take one rule each done for all faces at once
+    (per rule)."""
+    planned = [p.uv.measured_lines(*p.angular, p.inner_v) for p in pending]
+    by_rule: dict[int, list[int]] = {}
+    for i, (_, quick) in enumerate(planned):
+        if quick:
+            by_rule.setdefault(len(pending[i].uv.line_nodes[0]), []).append(i)
+    one_rule: list[np.ndarray | None] = [None] * len(pending)
+    for n, members in by_rule.items():
+        x, w = pending[members[0]].uv.line_nodes
+        nodes = _one_rule_nodes(np.array([s for i in members for s in planned[i][0]]), x, w)
+        counts = [n * len(planned[i][0]) for i in members]
+        for i, part in zip(members, np.split(nodes, np.cumsum(counts)[:-1]), strict=True):
+            one_rule[i] = part
+    return [p.finish(lines, one_rule[i]) for i, (p, (lines, _)) in enumerate(zip(pending, planned, strict=True))]
+
+
+def _face_record(
+    index: int, face: TopoDS_Face, sampler: _EdgeSampler, batch: _PcurveBatch
+) -> tuple[FaceRec, _PendingBoundary]:
     adaptor = BRepAdaptor_Surface(face, False)
     stype = adaptor.GetType().value
     reversed_face = face.Orientation().value == _REVERSED
@@ -1008,7 +1162,7 @@ def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[
         normal = _dir(props.Normal()) if props.IsNormalDefined() else np.zeros(3)
         if reversed_face:
             normal = -normal
-    uv = _UVBoundary(_node_rule(kind, geometry), breaks_u, breaks_v)
+    uv = _UVBoundary(_node_rule(kind, geometry), breaks_u, breaks_v, batch)
     wires = []
     exp = TopExp_Explorer(face, TopAbs_WIRE)
     while exp.More():
@@ -1048,15 +1202,13 @@ def _face_record(index: int, face: TopoDS_Face, sampler: _EdgeSampler) -> tuple[
                 faces.append(index)
     angular = kind in ("cylinder", "cone", "sphere", "torus"), kind in ("sphere", "torus")
     inner_v = len(breaks_v) < len(breaks_u)  # the inner rule restarts at each knot: the fewer, the cheaper
-    u, v, du, dv = uv.arrays(*angular, inner_v and kind != "plane")
-    boundary = FaceBoundary(
+    boundary = _PendingBoundary(
+        uv,
+        angular,
+        inner_v and kind != "plane",
         kind,
         geometry,
         -1.0 if reversed_face else 1.0,
-        u,
-        v,
-        du,
-        dv,
         "v" if inner_v else "u",
         breaks_v if inner_v else breaks_u,
     )
@@ -1132,17 +1284,18 @@ def brep_records(shape: TopoDS_Shape, deflection_mm: float = 0.05) -> BrepRecord
     bb = np.array(box.Get()).reshape(2, 3)
     reference = 0.5 * (bb[0] + bb[1])
     sampler = _EdgeSampler(deflection_mm)
+    batch = _PcurveBatch()
     faces: list[FaceRec] = []
-    shapes = []
-    boundaries: list[FaceBoundary | None] = []
+    pending: list[_PendingBoundary] = []
     exp = TopExp_Explorer(shape, TopAbs_FACE)
     while exp.More():
         face = TopoDS.Face_s(exp.Current())
-        rec, boundary = _face_record(len(faces), face, sampler)
+        rec, boundary = _face_record(len(faces), face, sampler, batch)
         faces.append(rec)
-        shapes.append(face)
-        boundaries.append(boundary)
+        pending.append(boundary)
         exp.Next()
+    batch.run()
+    boundaries: list[FaceBoundary | None] = list(_finish_boundaries(pending))
     points = sampler.fill_loops()
     counts = np.zeros(len(faces), dtype=np.int64)
     at = 0
