@@ -88,6 +88,7 @@ _ANALYTIC_TOL_MM = 1e-4
 _CIRCLE_STEP = np.pi / 18.0  # boundary sampling of circular edges
 #: curve types by their kernel number (`GeomAbs_CurveType.value`)
 _LINE, _CIRCLE = int(GeomAbs_Line.value), int(GeomAbs_Circle.value)
+_BSPLINE_CURVE = int(GeomAbs_BSplineCurve.value)
 
 
 @dataclass
@@ -381,18 +382,18 @@ class _UVBoundary:
         if straight:
             self.lines.append(self.ends[-1])
             return
-        ctype = curve.GetType()
-        if ctype == GeomAbs_Line:
+        ctype = curve.GetType().value  # (a pybind11 enum's == costs microseconds; its number does not)
+        if ctype == _LINE:
             self.lines.append(self.ends[-1])
             return
-        if ctype == GeomAbs_Circle:
+        if ctype == _CIRCLE:
             circ = curve.Circle()
             c = np.array(circ.Location().Coord())
             xd, yd = np.array(circ.XAxis().Direction().Coord()), np.array(circ.YAxis().Direction().Coord())
             self.add_arc(c, xd, yd, circ.Radius(), t0, t1, reverse)
             return
         else:
-            bspline = curve.BSpline() if ctype == GeomAbs_BSplineCurve else None
+            bspline = curve.BSpline() if ctype == _BSPLINE_CURVE else None
             poles = _poles(bspline) if bspline is not None else None
             if poles is not None and _straight(poles):
                 self.lines.append(self.ends[-1])  # a line written as a B-spline: only its ends matter
@@ -966,16 +967,16 @@ def _as_analytic(surface: Geom_Surface) -> tuple[FaceKind, _AnalyticSurface] | N
     if analytic is None:
         return None
     ad = GeomAdaptor_Surface(analytic)
-    t = ad.GetType()
-    if t == GeomAbs_Plane:
+    t = ad.GetType().value
+    if t == _PLANE:
         return "plane", ad.Plane()
-    if t == GeomAbs_Cylinder:
+    if t == _CYLINDER:
         return "cylinder", ad.Cylinder()
-    if t == GeomAbs_Cone:
+    if t == _CONE:
         return "cone", ad.Cone()
-    if t == GeomAbs_Torus:
+    if t == _TORUS:
         return "torus", ad.Torus()
-    if t == GeomAbs_Sphere:
+    if t == _SPHERE:
         return "sphere", ad.Sphere()
     return None
 
