@@ -9,7 +9,24 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.alignment import quat
 
-SHAPES = [((7, 4), (7, 4)), ((4,), (9, 4)), ((9, 4), (4,)), ((3, 1, 4), (1, 5, 4)), ((0, 4), (4,))]
+# up to quat.SMALL[f] rows the products loop over plain floats, beyond it they are numpy calls: both sides
+SHAPES = [
+    ((7, 4), (7, 4)),
+    ((4,), (9, 4)),
+    ((9, 4), (4,)),
+    ((3, 1, 4), (1, 5, 4)),
+    ((0, 4), (4,)),
+    ((40, 4), (40, 4)),
+    ((4,), (17, 4)),
+    ((30, 4), (4,)),
+    ((5, 1, 4), (1, 7, 4)),
+    ((2, 3, 1, 4), (3, 1, 4)),
+]
+
+
+def test_shapes_reach_both_paths() -> None:
+    rows = [int(np.prod(np.broadcast_shapes(a[:-1], b[:-1]))) for a, b in SHAPES]
+    assert all(min(rows) <= most < max(rows) for most in quat.SMALL.values())
 
 
 def _same(x: np.ndarray, y: np.ndarray) -> bool:
