@@ -34,7 +34,7 @@ from .plan import AssemblyPlan, compile_plan, features_digest, plan_key
 from .results import infeasible, part_result, residual, unobserved, unplaced
 from .scene import Run
 from .scoring import confidence, log_likelihoods, noise_for, position_gate
-from .types import floats
+from .types import FloatArray, floats
 
 __all__ = ["WORK", "PlanCache", "Work", "correct", "correct_many", "correct_planned"]
 
@@ -171,10 +171,11 @@ def _correct_part(
     WORK.parts += 1
     WORK.hypotheses += len(where.index)
     resolved: dict[int, Hypothesis] = {}
+    tilts: dict[tuple[bytes, bytes], FloatArray] = {}
     for r, i in enumerate(where.index):  # free spins whose mates depend on the spin: snapped again here
         if table.members[i] is not None:
             found = resolve(
-                run, table, int(i), r, where, geom, inst, onto, config.perms, r_obs, p_obs, gate, config.perm_key
+                run, table, int(i), r, where, geom, inst, onto, config.perms, r_obs, p_obs, gate, config.perm_key, tilts
             )
             if found is not None:
                 resolved[int(i)] = found

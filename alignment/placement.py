@@ -14,7 +14,7 @@ from . import quat
 from .compile import ANCHOR_FRAME, AxesStack, Configuration, Member, Origin, PartTable, close_pairs, target_axes
 from .frames import rotation_between
 from .hypotheses import Candidate, Hypothesis, evaluate, turned
-from .mates import Mate, Placed, free_dofs
+from .mates import ANGLE_TOL, Mate, Placed, free_dofs
 from .options import CorrectionOptions
 from .parts import PartGeometry
 from .scene import Run
@@ -112,74 +112,109 @@ def resolve(
     p_obs: FloatArray,
     gate: float,
     config_key: object = None,
+    tilts: dict[tuple[bytes, bytes], FloatArray] | None = None,
 ) -> Hypothesis | None:
     """Hypothesis i snapped again from its members, each at its observed spin, as the reference does
     for a free spin whose mates depend on the spin: the first member with the most axis mates wins
-    (None if no member is within the gate or has an axis mate). Row r of `where` becomes its pose."""
+    (None if no member is within the gate or has an axis mate). Row r of `where` becomes its pose.
+    `tilts`: `member_turn`'s memo, shared by every hypothesis of one observation."""
     members = table.members[i]
     assert members is not None
     fq, fm, fp = where.frames[r]
-    q_obs = floats(r_obs.as_quat())
-    turn = where.turns[r]
-    view = run.scene.view(onto, dict([turn]) if turn is not None else {})
     mq, mp, spun, lp, ld = table.member_arrays(i)
     qs = quat.mul(fq, mq)  # (k, 4): every member's world pose, as one product (the same operations)
     ps = np.matmul(fm, mp[..., None])[..., 0] + fp
     if len(spun):  # those whose spin is the observation's: turned to it about their line
+        q_obs = floats(r_obs.as_quat())
         lq, lu = np.matmul(fm, lp[..., None])[..., 0] + fp, np.matmul(fm, ld[..., None])[..., 0]
         s = quat.about(lu, quat.twist(quat.mul(q_obs, quat.conj(qs[spun])), lu))
         qs[spun], ps[spun] = quat.mul(s, qs[spun]), lq + quat.rotate(s, ps[spun] - lq)
-    placed: list[tuple[tuple[float, ...], FloatArray, FloatArray, Member]] = []
-    for n, m in enumerate(members):
-        q, p = qs[n], ps[n]
+    # only the members within the gate are tried, so only their generation order matters: a member's
+    # turn breaks a tie of its order with another tried member's, and those tie in both sets alike
+    near = np.flatnonzero(np.linalg.norm(p_obs - ps, axis=1) <= gate).tolist()
+    if not near:
+        return None
+    turn = where.turns[r]
+    view = run.scene.view(onto, dict([turn]) if turn is not None else {})
+    keys: list[tuple[float, ...]] = []
+    for n in near:
         memo = (i, n, config_key)
         key = table.orders.get(memo)  # where it is generated does not change with the spin
         if key is None:
-            key = min((generation_order(o, q, p, fm, view, perms) for o in m.origins), default=(-1, -1, -1, -1, 0.0))
+            q, p = qs[n], ps[n]
+            key = min(
+                (generation_order(o, q, p, fm, view, perms) for o in members[n].origins),
+                default=(-1, -1, -1, -1, 0.0),
+            )
             if config_key is not None:
                 table.orders[memo] = key
-        placed.append((key, q, p, m))
-    keys = [k for k, *_ in placed]
+        keys.append(key)
     if len(set(keys)) < len(keys):  # members of one pair, direction and position: ordered by their turn
-        frames: dict[tuple[bytes, bytes], FloatArray] = {}  # r1 by (feature direction, line): shared by repeats
-        placed = [
-            ((*k, member_turn(m, q, fm, r_obs, frames)), q, p, m) if keys.count(k) > 1 else ((*k, 0.0), q, p, m)
-            for k, q, p, m in placed
+        memo_t = tilts if tilts is not None else {}  # r1 by (feature direction, line): shared by repeats
+        keys = [
+            (*k, member_turn(members[n], qs[n], fm, r_obs, memo_t)) if keys.count(k) > 1 else (*k, 0.0)
+            for k, n in zip(keys, near, strict=True)
         ]
+    tried = [n for _, n in sorted(zip(keys, near, strict=True), key=lambda x: x[0])]
+    rots = Rotation.from_quat(qs[tried])  # normalised row by row, as one at a time
+    unit_q = floats(rots.as_quat())
     options = run.plan.options
-    stack: AxesStack | None = None
+    close: list[set[tuple[int, int, str]]] | None = None
     twins: list[tuple[FloatArray, FloatArray]] = []
-    best: tuple[int, Member, Rotation, FloatArray, Hypothesis | None] | None = None
-    for _, q, p, m in sorted(placed, key=lambda x: x[0]):
-        if np.linalg.norm(p_obs - p) > gate:
-            continue
-        rotation = Rotation.from_quat(q)
+    best: tuple[int, int, Hypothesis | None] | None = None
+    plain = not any(perms)
+    for j, n in enumerate(tried):
+        m, p = members[n], ps[n]
         same = m.spin_free
         if not same:
-            stack = stack if stack is not None else target_axes(view)
-            same = {(a, k, perms[k].get(g, g)) for a, k, g in m.close} == close_pairs(
-                Placed(inst, geom, rotation, p), view, options.max_clearance, stack
-            )
+            if close is None:
+                close = _close_pairs(geom, rots, ps[tried], target_axes(view), options.max_clearance)
+            same = (m.close if plain else {(a, k, perms[k].get(g, g)) for a, k, g in m.close}) == close[j]
         h: Hypothesis | None = None
         if same and not any(t.kind == "polygon" for t in m.mates):
             count = len(m.mates)  # its mates are the table's (made world ones below, for the best only)
+            twins.append((unit_q[j], p))
         else:
-            h = evaluate(geom, inst, Candidate(rotation, p, m.source, turn), view, options.max_clearance, planes=False)
-            rotation, p, count = h.rotation, h.position, len(h.mates)
-        twins.append((floats(rotation.as_quat()), p))
+            c = Candidate(rots[j], p, m.source, turn)
+            h = evaluate(geom, inst, c, view, options.max_clearance, planes=False)
+            count = len(h.mates)
+            twins.append((floats(h.rotation.as_quat()), h.position))
         if best is None or count > best[0]:
-            best = (count, m, rotation, p, h)
-    if best is None:
-        return None
-    _, m, rotation, p, found = best
+            best = (count, j, h)
+    assert best is not None
+    _, j, found = best
     if found is None:
-        found = _member_hypothesis(m, rotation, p, fm, fp, onto, view, perms, turn)
+        m = members[tried[j]]
+        found = _member_hypothesis(m, rots[j], ps[tried[j]], fm, fp, onto, view, perms, turn)
     if not any(mt.line is not None for mt in found.mates):
         return None
     found.twins = twins
     found.index = i
     where.quat[r], where.pos[r], where.lines[r] = floats(found.rotation.as_quat()), found.position, found.spin_line
     return found
+
+
+def _close_pairs(
+    geom: PartGeometry, rots: Rotation, ps: FloatArray, stack: AxesStack, max_clearance: float
+) -> list[set[tuple[int, int, str]]]:
+    """`compile.close_pairs` of the part at each of k poses (rots, positions ps (k, 3)), in one pass:
+    its axes in the world as `Placed.world_axes` puts them, against the targets' (`stack`)."""
+    gp, gd, ids = stack
+    out: list[set[tuple[int, int, str]]] = [set() for _ in range(len(ps))]
+    if not geom.axes or not ids:
+        return out
+    mt = floats(rots.as_matrix()).reshape(-1, 3, 3).transpose(0, 2, 1)
+    fp, fd = geom.axis_points @ mt + ps[:, None], geom.axis_directions @ mt  # (k, a, 3)
+    off = fp[:, :, None] - gp  # (k, a, n, 3)
+    along = np.einsum("kanj,nj->kan", off, gd)
+    dist = np.linalg.norm(off - along[..., None] * gd, axis=3)
+    close = (np.abs(fd @ gd.T) > _COS_ANGLE) & (dist < max_clearance + 1e-6)
+    for k, i, j in zip(*np.nonzero(close), strict=True):
+        out[int(k)].add((int(i), *ids[j]))
+    return out
+
+
+_COS_ANGLE = float(np.cos(ANGLE_TOL))
 
 
 def _member_hypothesis(
