@@ -550,11 +550,36 @@ def configure(
     groups: Mapping[str, list[str]],
     base: Placed,
     max_clearance: float,
+    memo: dict[tuple[object, ...], Configuration] | None = None,
 ) -> Configuration:
     """The configuration of a part (id `part_id`) on its placed `targets` (world), in the order of its
     sequence entry. With several targets, each target that no hypothesis is expressed in is replaced by
     a canonical twin (and a canonical spin, when its spin changes nothing for the part), so that the
-    same physical configuration always gives the same key."""
+    same physical configuration always gives the same key. `memo`: configurations already made, by the
+    exact bits of everything they are made of (one dict per plan: its geometries are told apart by
+    identity); targets that stand where they stood before give the same configuration."""
+    exact: tuple[object, ...] | None = None
+    if memo is not None:
+        exact = (
+            part_id,
+            max_clearance,
+            None if designed is None else (floats(designed.position).tobytes(), floats(designed.orientation).tobytes()),
+            base.quat.tobytes(),
+            *(
+                (
+                    t.name,
+                    id(t.geom),
+                    t.quat.tobytes(),
+                    floats(t.position).tobytes(),
+                    None if t.spin_axis is None else (t.spin_axis[0].tobytes(), t.spin_axis[1].tobytes()),
+                    tuple(groups.get(t.name, ())),
+                )
+                for t in targets
+            ),
+        )
+        found = memo.get(exact)
+        if found is not None:
+            return found
     spinning = [t.spin_axis is not None for t in targets]
     dirs = [t.world_axes[1] for t in targets]
     directions = floats(np.vstack(dirs)) if dirs else np.zeros((0, 3))
@@ -597,7 +622,7 @@ def configure(
         members = [names[m] for m in groups.get(t.name, [t.name]) if m in names]
         local_groups[names[t.name]] = members
         key.append(tuple(members))
-    return Configuration(
+    config = Configuration(
         anchor,
         canon[anchor].rotation,
         canon[anchor].position,
@@ -609,6 +634,11 @@ def configure(
         canon,
         (fr, fp),
     )
+    if memo is not None and exact is not None:
+        if len(memo) >= 4096:  # a spinning target's every spin makes another: keep a few thousand
+            memo.clear()
+        memo[exact] = config
+    return config
 
 
 _ANCHOR_KEY = (0, 0, 0, round(1 / CONFIG_RESOLUTION), 0, 0, 0)

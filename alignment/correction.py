@@ -16,13 +16,14 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
+from weakref import WeakKeyDictionary
 
 import numpy as np
 
 from cadloc.cad.model import PartFeatures, Pose
 
 from .checks import WORK, Work, check, check_planned, reason
-from .compile import configure
+from .compile import Configuration, configure
 from .hypotheses import Candidate, Hypothesis, evaluate, plane_only
 from .mates import Placed
 from .model import Assembly, Correction, Observation, PartCorrection
@@ -83,6 +84,8 @@ class PlanCache:
 GeometryCache = PlanCache  # the name callers used before the plan existed
 
 _DEFAULT_CACHE = PlanCache()
+_CONFIGS: WeakKeyDictionary[AssemblyPlan, dict[tuple[object, ...], Configuration]] = WeakKeyDictionary()
+"""Each plan's configurations by the exact poses of their targets (`compile.configure`'s memo)."""
 
 
 def correct(
@@ -159,7 +162,11 @@ def _correct_part(
         hyp = evaluate(geom, inst, Candidate(r, p, "nearest"), targets, options.max_clearance, refine=False)
         return part_result(hyp, [hyp], targets[0], obs, options, 1.0, geom), None
     designed = asm.designed.get(inst)
-    config = configure(asm.parts[inst], designed, targets, scene.groups, scene.placed[asm.base], options.max_clearance)
+    memo = _CONFIGS.get(plan)
+    if memo is None:
+        memo = _CONFIGS[plan] = {}
+    base = scene.placed[asm.base]
+    config = configure(asm.parts[inst], designed, targets, scene.groups, base, options.max_clearance, memo)
     observed = None
     if config.key is None:
         fr = config.rotation.inv()
