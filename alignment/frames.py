@@ -19,7 +19,7 @@ def unit(v: FloatArray) -> FloatArray:
 def rotation_between(a: np.ndarray, b: np.ndarray) -> Rotation:
     """The smallest rotation taking unit vector a onto unit vector b (a half turn if antiparallel)."""
     a, b = unit(a), unit(b)
-    c = np.cross(a, b)
+    c = quat.cross(a, b)
     s, cos = np.linalg.norm(c), float(a @ b)
     if s < 1e-12:
         if cos > 0:

@@ -71,7 +71,7 @@ def place(
             xf = r_obs.apply(spec.part_point) + p_obs
             a, b = gp - q - ((gp - q) @ u) * u, xf - q - ((xf - q) @ u) * u
             if np.linalg.norm(a) > 1e-6 and np.linalg.norm(b) > 1e-6:
-                ang = float(np.arctan2(u @ np.cross(a, b), a @ b))
+                ang = float(np.arctan2(u @ quat.cross(a, b), a @ b))
                 t = turned(t, ang)
                 out.turns[r] = (onto[k], ang)
         frames[r] = (t.quat, t.matrix, t.position)

@@ -28,10 +28,22 @@ def noise_for(obs: Observation, told: NoiseModel) -> Noise:
 
 
 def position_gate(noise: Noise, sigmas: float) -> float:
-    """How far (m) a hypothesis may be from the observation and still be considered."""
+    """How far (m) a hypothesis may be from the observation and still be considered (computed once per
+    model object and `sigmas`: the models are frozen)."""
+    found = _GATES.get(id(noise))
+    if found is not None and found[0] is noise and found[1] == sigmas:
+        return found[2]
     if isinstance(noise, GaussianNoise):
-        return float(sigmas * np.sqrt(np.linalg.eigvalsh(noise.cov[:3, :3]).max()) * np.sqrt(3))
-    return float(np.linalg.norm(np.abs(noise.position_mean) + sigmas * noise.position_std))
+        gate = float(sigmas * np.sqrt(np.linalg.eigvalsh(noise.cov[:3, :3]).max()) * np.sqrt(3))
+    else:
+        gate = float(np.linalg.norm(np.abs(noise.position_mean) + sigmas * noise.position_std))
+    if len(_GATES) > 256:
+        _GATES.clear()
+    _GATES[id(noise)] = (noise, sigmas, gate)
+    return gate
+
+
+_GATES: dict[int, tuple[Noise, float, float]] = {}
 
 
 ROTATION_KEY = 1e-12  # quaternion units: hypotheses this close in orientation share their rotation densities
