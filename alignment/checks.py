@@ -14,7 +14,16 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .compile import ANCHOR_FRAME, Configuration, PartTable
-from .feasibility import BroadPhase, Collisions, path_blocked, path_reach, seated, supported
+from .feasibility import (
+    BroadPhase,
+    Collisions,
+    insertion_axes,
+    path_blocked,
+    path_reach,
+    seated,
+    supported,
+    sweep_clear,
+)
 from .frames import spin
 from .hypotheses import Hypothesis, round_about
 from .mates import Mate, Placed, axis_mates, free_dofs, plane_mates
@@ -131,10 +140,18 @@ def path(
     scene, plan = run.scene, run.plan
     part = Placed(inst, geom, h.rotation, floats(h.position))
     targets = scene.view(onto, turns)
+    axes = insertion_axes(part, h.mates, targets)
+    if not axes:
+        return ""
+    # most ways are clear of every placed part's box and sphere (a turn moves parts off their bounds)
+    lo, hi, centres, radii = run.bounds()
+    if not turns and sweep_clear(
+        part, BroadPhase.world_box(part, plan.shape(inst)), axes, run.rows, (lo, hi), (centres, radii)
+    ):
+        return ""
     # only the parts whose bounding spheres the sweeps reach (the others cannot block the way), and the
     # turned ones (their spheres move with the turn): the cost of a test does not grow with the assembly
-    centres, radii = run.spheres()
-    rows = set(np.flatnonzero(path_reach(part, h.mates, targets, centres, radii, h.spin_line)).tolist())
+    rows = set(np.flatnonzero(path_reach(part, h.mates, targets, centres, radii, h.spin_line, axes)).tolist())
     for t in turns:
         rows.update(run.rows[m] for m in scene.groups.get(t, [t]) if m in run.rows)
     exclude = {*onto, inst}
@@ -143,7 +160,7 @@ def path(
     def penetrates(a: Placed, b: Placed) -> bool:
         return COLLISIONS.penetrates(a, plan.shape(a.name), b, plan.shape(b.name), penetration)
 
-    return path_blocked(part, h.mates, targets, scene.view(names, turns), penetrates, h.spin_line)
+    return path_blocked(part, h.mates, targets, scene.view(names, turns), penetrates, h.spin_line, axes)
 
 
 def _check_pose(

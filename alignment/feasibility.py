@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,6 +24,9 @@ from .frames import spin
 from .mates import Mate, Placed
 from .parts import PartGeometry
 from .types import FloatArray, IntArray, Line, floats
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
 
 SUPPORT_COS = float(np.cos(np.deg2rad(60.0)))
 INTERIOR_DEPTH = 1e-3  # m: interior samples lie at least this deep inside their part
@@ -754,15 +757,27 @@ def _box_spans(part: Placed, u: FloatArray, blockers: list[Placed]) -> FloatArra
     return floats(out)
 
 
-def _path_poses(part: Placed, u: FloatArray, spin_line: Line | None) -> list[Placed]:
+class _PathPoses:
     """The poses the part is slid along u at: its own, and PATH_SPINS - 1 more turns about its free spin
-    line when that line is the axis (see `path_blocked`)."""
-    poses = [part]
-    if spin_line is not None and abs(float(floats(spin_line[1]) @ u)) > _PARALLEL_COS:
-        angles = 2 * np.pi * np.arange(1, PATH_SPINS) / PATH_SPINS
-        rs, ps = spin(part.rotation, part.position, floats(spin_line[0]), floats(spin_line[1]), angles)
-        poses += [Placed(part.name, part.geom, rs[k], floats(ps[k])) for k in range(len(angles))]
-    return poses
+    line when that line is the axis (see `path_blocked`), made when first asked for (most ways are clear
+    at the part's own spin)."""
+
+    def __init__(self, part: Placed, u: FloatArray, spin_line: Line | None) -> None:
+        self.part, self.spin_line = part, spin_line
+        spun = spin_line is not None and abs(float(floats(spin_line[1]) @ u)) > _PARALLEL_COS
+        self.count = PATH_SPINS if spun else 1
+        self._spun: tuple[Rotation, FloatArray] | None = None
+
+    def __getitem__(self, k: int) -> Placed:
+        if k == 0:
+            return self.part
+        if self._spun is None:
+            assert self.spin_line is not None
+            angles = 2 * np.pi * np.arange(1, PATH_SPINS) / PATH_SPINS
+            p, (q, s) = self.part, self.spin_line
+            self._spun = spin(p.rotation, p.position, floats(q), floats(s), angles)
+        rs, ps = self._spun
+        return Placed(self.part.name, self.part.geom, rs[k - 1], floats(ps[k - 1]))
 
 
 _REACH_MARGIN = 1e-9  # m: a bounding sphere this much beyond the sweep's still counts as reached
@@ -775,25 +790,105 @@ def path_reach(
     centres: FloatArray,
     radii: FloatArray,
     spin_line: Line | None = None,
+    axes: list[tuple[FloatArray, frozenset[str]]] | None = None,
 ) -> np.ndarray:
     """(n,) bool: which bounding spheres (world centres (n, 3), radii (n,), m) the part's bounding sphere
-    may meet when slid along any of its insertion axes, at any of the spins `path_blocked` tries, either
-    way. A sphere left out cannot block the way (the sweep tests the same spheres first, without the
-    margin), so `path_blocked` among the reached parts alone gives the same answer."""
+    may meet when slid along any of its insertion axes (`axes`, if known: `insertion_axes`), at any of
+    the spins `path_blocked` tries, either way. A sphere left out cannot block the way (the sweep tests
+    the same spheres first, without the margin), so `path_blocked` among the reached parts alone gives the
+    same answer. The spun centres lie on a circle about the spin line: within their distance d from the
+    line, across u, of its point nearest to the part's centre, so a sphere farther than d beyond reach of
+    that point's sweep is reached by none."""
     reach = np.zeros(len(radii), dtype=bool)
     if not len(radii):
         return reach
-    lim = (radii + part.geom.radius + _REACH_MARGIN) ** 2
-    for u, _ in insertion_axes(part, mates, targets):
-        coms = part.world_com[None]
+    lim = radii + part.geom.radius + _REACH_MARGIN
+    com = part.world_com
+    for u, _ in insertion_axes(part, mates, targets) if axes is None else axes:
+        c, spread = com, 0.0
         if spin_line is not None and abs(float(floats(spin_line[1]) @ u)) > _PARALLEL_COS:
-            angles = 2 * np.pi * np.arange(1, PATH_SPINS) / PATH_SPINS
-            rs, ps = spin(part.rotation, part.position, floats(spin_line[0]), floats(spin_line[1]), angles)
-            coms = np.concatenate([coms, rs.apply(part.geom.com) + ps])
-        d = centres[None] - coms[:, None]  # (poses, n, 3)
-        off = d - (d @ u)[..., None] * u
-        reach |= ((off**2).sum(2) <= lim).any(0)
+            q, s = floats(spin_line[0]), floats(spin_line[1])
+            c = q + ((com - q) @ s) * s
+            spread = float(np.linalg.norm(com - c)) + _REACH_MARGIN
+        d = centres - c
+        du = d @ u
+        reach |= np.einsum("ij,ij->i", d, d) - du**2 <= (lim + spread) ** 2
     return reach
+
+
+SWEEP_TOL = 1e-6  # m: boxes and spheres this far apart still count as met by `sweep_spans` (float slack)
+
+
+def sweep_spans(
+    box: tuple[FloatArray, FloatArray],
+    sphere: tuple[FloatArray, float],
+    u: FloatArray,
+    boxes: tuple[FloatArray, FloatArray],
+    spheres: tuple[FloatArray, FloatArray],
+) -> tuple[FloatArray, FloatArray]:
+    """For each of n parts, an interval (lo (n,), hi (n,)) of t (m) outside which a part moved by t u
+    (world, unit) meets neither the other's world bounding box nor its bounding sphere: (inf, -inf) when
+    never. `box`: the moving part's world box corners (lo, hi) (3,); `sphere`: its world centre (3,) and
+    radius (m); `boxes`: the others' corners (n, 3) each; `spheres`: their centres (n, 3) and radii (n,).
+    Both tests are widened by SWEEP_TOL: a pose outside the interval provably keeps the parts' meshes
+    apart (world boxes hold the oriented ones, spheres hold the meshes)."""
+    (plo, phi), (com, radius) = box, sphere
+    blo, bhi = boxes
+    centres, radii = spheres
+    moving = np.abs(u) > 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (blo - phi - SWEEP_TOL) / u
+        t2 = (bhi - plo + SWEEP_TOL) / u
+    fixed = ((blo - phi <= SWEEP_TOL) & (bhi - plo >= -SWEEP_TOL)) | moving  # a fixed axis overlaps always or never
+    lo = np.where(moving, np.minimum(t1, t2), -np.inf).max(1)
+    hi = np.where(moving, np.maximum(t1, t2), np.inf).min(1)
+    d = centres - com
+    du = d @ u
+    s2 = (radii + (radius + SWEEP_TOL)) ** 2 - (np.einsum("ij,ij->i", d, d) - du**2)
+    s = np.sqrt(np.maximum(s2, 0.0))
+    lo, hi = np.maximum(lo, du - s), np.minimum(hi, du + s)
+    never = (s2 < 0) | ~fixed.all(1) | (lo > hi)
+    return floats(np.where(never, np.inf, lo)), floats(np.where(never, -np.inf, hi))
+
+
+def sweep_met(lo: FloatArray, hi: FloatArray, step: float, sense: float) -> FloatArray:
+    """(n,) bool: whether the interval (lo, hi) (`sweep_spans`) holds a step of the sweep, t = sense k step
+    for some k >= 1 (SWEEP_TOL wider)."""
+    a, b = (lo, hi) if sense > 0 else (-hi, -lo)
+    with np.errstate(invalid="ignore"):
+        k1 = np.floor((b + SWEEP_TOL) / step)
+        k0 = np.maximum(1.0, np.ceil((a - SWEEP_TOL) / step))
+    return np.asarray(k1 >= k0)
+
+
+def sweep_clear(
+    part: Placed,
+    box: tuple[FloatArray, FloatArray],
+    axes: list[tuple[FloatArray, frozenset[str]]],
+    rows: Mapping[str, int],
+    boxes: tuple[FloatArray, FloatArray],
+    spheres: tuple[FloatArray, FloatArray],
+) -> bool:
+    """Whether the part at its own pose (world box `box`, `BroadPhase.world_box`) can be slid along one of
+    its insertion `axes` (`insertion_axes`), one way or the other, without its box and bounding sphere
+    meeting those of any placed part other than the axis's guides and itself: the placed parts' world
+    `boxes` and `spheres` as `sweep_spans` takes them, their rows by name in `rows`. Then `path_blocked`
+    finds the way clear too: each step it would test keeps the meshes apart."""
+    if not len(spheres[1]):
+        return True
+    sphere = (part.world_com, part.geom.radius)
+    for u, guides in axes:
+        t_lo, t_hi = sweep_spans(box, sphere, u, boxes, spheres)
+        step = path_step(part, u)
+        for sense in (1.0, -1.0):
+            met = sweep_met(t_lo, t_hi, step, sense)
+            for name in (*guides, part.name):
+                r = rows.get(name)
+                if r is not None:
+                    met[r] = False
+            if not met.any():
+                return True
+    return False
 
 
 def path_step(part: Placed, u: FloatArray) -> float:
@@ -839,6 +934,7 @@ def path_blocked(
     placed: list[Placed],
     penetrates: Callable[[Placed, Placed], bool],
     spin_line: Line | None = None,
+    axes: list[tuple[FloatArray, frozenset[str]]] | None = None,
 ) -> str:
     """Why the part could not be slid onto its hypothesised pose, or "" if it could.
 
@@ -848,20 +944,26 @@ def path_blocked(
     order). A nut against the inner face of a bracket's wall is rejected: from the rod's near end its way
     crosses that wall, from the far end the other bracket's. A part whose spin about that axis is free
     (`spin_line`, world) may be slid at any spin: it is tried at PATH_SPINS spins a turn, its own first
-    (a pendulum slid onto its shaft with its arm clear of the separator, then turned)."""
-    axes = insertion_axes(part, mates, targets)
+    (a pendulum slid onto its shaft with its arm clear of the separator, then turned). `axes`: the
+    part's `insertion_axes`, if known."""
+    if axes is None:
+        axes = insertion_axes(part, mates, targets)
     if not axes:
         return ""
     first: list[str] = []
     for u, guides in axes:
         blockers = [o for o in (*targets, *placed) if o.name not in guides and o.name != part.name]
         spheres = _spheres(blockers)  # one gather for every pose and both ways
-        poses = _path_poses(part, u, spin_line)
+        poses = _PathPoses(part, u, spin_line)
+        made: dict[int, Placed] = {}
         spans: dict[int, FloatArray] = {}  # the box overlaps along +u of each pose, both ways use them
         hits = []
         for sense in (1.0, -1.0):
             hit = None
-            for k, p in enumerate(poses):
+            for k in range(poses.count):
+                p = made.get(k)
+                if p is None:
+                    p = made[k] = poses[k]
                 span = spans.get(k)
                 if span is None:
                     span = spans[k] = _box_overlaps(p, u, blockers, spheres)

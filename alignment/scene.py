@@ -134,6 +134,8 @@ class Run:
         self.rows: dict[str, int] = {}
         self._centres = np.zeros((max(len(plan.order), 1), 3))
         self._radii = np.zeros(max(len(plan.order), 1))
+        self._lo = np.zeros_like(self._centres)  # and their world bounding boxes (`BroadPhase.world_box`)
+        self._hi = np.zeros_like(self._centres)
         self.pending: dict[int, tuple[Placed, list[Placed], dict[str, float]]] = {}  # for `checks.reason`, by id(h)
 
     def put(self, name: str, placed: Placed) -> None:
@@ -153,16 +155,26 @@ class Run:
             row = self.rows[name] = len(self.names)
             self.names.append(name)
             if row >= len(self._radii):
-                self._centres = np.concatenate([self._centres, np.zeros_like(self._centres)])
-                self._radii = np.concatenate([self._radii, np.zeros_like(self._radii)])
+                grown = [
+                    np.concatenate([a, np.zeros_like(a)]) for a in (self._centres, self._radii, self._lo, self._hi)
+                ]
+                self._centres, self._radii, self._lo, self._hi = grown
         self._centres[row] = placed.world_com
         self._radii[row] = placed.geom.radius
+        self._lo[row], self._hi[row] = box
 
     def spheres(self) -> tuple[FloatArray, FloatArray]:
         """The placed parts' bounding spheres, in the order of `names`: world centres (n, 3) and radii
         (n,), m (views: valid until the next part is placed or moved)."""
         n = len(self.names)
         return self._centres[:n], self._radii[:n]
+
+    def bounds(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The placed parts' world bounding boxes and spheres, in the order of `names`: box corners lo, hi
+        (n, 3), sphere centres (n, 3) and radii (n,), m (views: valid until the next part is placed or
+        moved)."""
+        n = len(self.names)
+        return self._lo[:n], self._hi[:n], self._centres[:n], self._radii[:n]
 
 
 def turn_coupled(part: Placed, mates: list[Mate], placed: Mapping[str, Placed]) -> dict[str, Placed]:
