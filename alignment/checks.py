@@ -1,6 +1,6 @@
 """Feasibility of one hypothesis in the scene being built: a plane contact, support under gravity
 (`feasibility.supported`), and no interpenetration with its targets or with the placed parts its box
-reaches (`feasibility.Collisions`, `feasibility.BroadPhase`); a free spin that collides with a part it
+and sphere reach (`feasibility.Collisions`, `feasibility.near_rows`); a free spin that collides with a part it
 does not mount on is turned off the collision. What holds for every correction of one configuration is
 remembered by the part's table. The reason a hypothesis fails is put into words only when it is
 reported (`reason`). World frame, metres, radians.
@@ -15,14 +15,15 @@ from scipy.spatial.transform import Rotation
 
 from .compile import ANCHOR_FRAME, Configuration, PartTable
 from .feasibility import (
-    BroadPhase,
     Collisions,
     insertion_axes,
+    near_rows,
     path_blocked,
     path_reach,
     seated,
     supported,
     sweep_clear,
+    world_box,
 )
 from .frames import spin
 from .hypotheses import Hypothesis, round_about
@@ -145,9 +146,7 @@ def path(
         return ""
     # most ways are clear of every placed part's box and sphere (a turn moves parts off their bounds)
     lo, hi, centres, radii = run.bounds()
-    if not turns and sweep_clear(
-        part, BroadPhase.world_box(part, plan.shape(inst)), axes, run.rows, (lo, hi), (centres, radii)
-    ):
+    if not turns and sweep_clear(part, world_box(part, plan.shape(inst)), axes, run.rows, (lo, hi), (centres, radii)):
         return ""
     # only the parts whose bounding spheres the sweeps reach (the others cannot block the way), and the
     # turned ones (their spheres move with the turn): the cost of a test does not grow with the assembly
@@ -184,6 +183,7 @@ def _check_pose(
         if hit is not None:
             h.feasible, h.why, h.why_part = False, COLLIDES, hit
             return
+        known = {**(known or {}), **{t.name: False for t in targets}}  # each was just tested at this pose
     if not structure:
         if not any(m.line is None for m in h.mates):
             h.mates = plane_mates(Placed(inst, geom, h.rotation, h.position), targets, least=True) + h.mates
@@ -245,6 +245,7 @@ def target_hit(
     gripped = turn_coupled(part, h.mates, {t.name: t for t in targets})
     tested = [gripped.get(t.name, t) for t in targets]
     for o in sorted(tested, key=lambda o: o.spin_axis is not None and plan.shape(o.name).axis is None):
+        WORK.collision_pairs += 1  # (`collision` then takes the targets as tested)
         if COLLISIONS.penetrates(part, shape, o, plan.shape(o.name), penetration):
             return o.name
     return None
@@ -269,7 +270,7 @@ def collision(
     remember: tuple[dict[tuple[object, ...], bool], dict[str, tuple[object, ...]]] | None = None,
 ) -> str:
     """COLLIDES if the part at this pose would penetrate a target or a placed part, else "". The placed
-    parts tested are those whose boxes its box reaches, plus any turned with a target's spin group.
+    parts tested are those whose world boxes and spheres its own reach, plus any turned with a target's spin group.
     h.why_part becomes a target if any target is penetrated (the reference tests targets first), else
     the part penetrated; with `record`, what the sentence needs is kept for `reason`."""
     plan, scene = run.plan, run.scene
@@ -283,9 +284,10 @@ def collision(
         return COLLIDES
     targets = [t for t in targets if t.name not in known]  # the rest are known to be clear
     gripped = turn_coupled(part, h.mates, {t.name: t for t in targets}) if targets else {}
-    lo, hi = BroadPhase.world_box(part, shape)
     exclude = set(onto)
-    near = [n for n in run.broad.near(lo, hi) if n not in exclude]
+    lo, hi, centres, radii = run.bounds()
+    rows = near_rows(world_box(part, shape), (part.world_com, part.geom.radius), (lo, hi), (centres, radii))
+    near = [n for n in map(run.names.__getitem__, rows.tolist()) if n not in exclude]
     turned_names = {m for t in turns for m in scene.groups.get(t, [t])} - exclude
     if turned_names - set(near):
         pos = {n: i for i, n in enumerate(scene.placed)}

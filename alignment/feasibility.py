@@ -6,8 +6,8 @@ other part's mesh, with open3d's occupancy and distance queries: the depth is ho
 either part lies inside the other. `Collisions` answers the same question as the reference `Collider`
 but asks the mesh only where cheap bounds cannot: oriented bounding boxes first, then only the samples
 inside the other part's box, and it remembers each answer by the two parts' relative pose (so a pin next
-to a bracket is tested once, whatever the pin's spin). `BroadPhase` finds the placed parts whose boxes a
-part can reach at all, so that the cost of a placement does not grow with the assembly.
+to a bracket is tested once, whatever the pin's spin). `near_rows` finds the placed parts whose boxes and
+spheres a part can reach at all, so that few pairs are tested however large the assembly.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ INTERIOR_SAMPLES = 2000  # about this many grid points over the part's box, befo
 OCCUPANCY_RAYS = 3  # rays per occupancy query (a majority vote)
 POSE_KEY_RESOLUTION = 1e-6  # m and quaternion units: relative poses this close share a cached depth
 CACHE_LIMIT = 200_000  # cached depths kept (oldest dropped first)
-BROADPHASE_MAX_CELLS = 4096  # a part spanning more grid cells than this is tested against every part
+SWEEP_TOL = 1e-6  # m: boxes and spheres this far apart still count as met (`near_rows`, `sweep_spans`)
 SAMPLE_CLUSTERS = 4  # per axis of a part's box: its samples are grouped in up to 4^3 clusters
 
 
@@ -585,62 +585,49 @@ class Collisions:
         return d
 
 
-class BroadPhase:
-    """A uniform grid over the world bounding boxes of the placed parts: which of them a box can reach.
+_Box = tuple[tuple[float, float, float], tuple[float, float, float]]
 
-    `cell` (m): the grid step, about the size of a typical part."""
 
-    def __init__(self, cell: float) -> None:
-        self.cell = max(cell, 1e-6)
-        self._cells: dict[tuple[int, int, int], list[str]] = {}
-        self._large: list[str] = []
-        self._order: dict[str, int] = {}
+def world_box(p: Placed, s: CollisionShape) -> _Box:
+    """The world bounding box (corners lo, hi, m, plain floats) of the part's oriented box, from its
+    quaternion (the rotation matrix is not needed by a cached collision verdict)."""
+    x, y, z, w = p.quat.tolist()
+    rows = (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
+        (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
+        (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
+    )
+    (c0, c1, c2), (h0, h1, h2) = s.center_t, s.half_t
+    lo, hi = [], []
+    for (r0, r1, r2), q in zip(rows, p.position.tolist(), strict=True):
+        c = q + r0 * c0 + r1 * c1 + r2 * c2
+        e = abs(r0) * h0 + abs(r1) * h1 + abs(r2) * h2
+        lo.append(c - e)
+        hi.append(c + e)
+    return (lo[0], lo[1], lo[2]), (hi[0], hi[1], hi[2])
 
-    @staticmethod
-    def world_box(p: Placed, s: CollisionShape) -> tuple[FloatArray, FloatArray]:
-        r = p.matrix  # (the same floats as rotation.as_matrix(), kept on the Placed)
-        c = p.position + r @ s.center
-        e = np.abs(r) @ s.half
-        return floats(c - e), floats(c + e)
 
-    def _range(self, lo: FloatArray, hi: FloatArray) -> tuple[IntArray, IntArray]:
-        return np.floor(lo / self.cell).astype(np.int64), np.floor(hi / self.cell).astype(np.int64)
-
-    def add(self, name: str, lo: FloatArray, hi: FloatArray) -> None:
-        self._order.setdefault(name, len(self._order))
-        a, b = self._range(lo, hi)
-        if np.prod(b - a + 1) > BROADPHASE_MAX_CELLS:
-            self._large.append(name)
-            return
-        for i in range(a[0], b[0] + 1):
-            for j in range(a[1], b[1] + 1):
-                for k in range(a[2], b[2] + 1):
-                    self._cells.setdefault((i, j, k), []).append(name)
-
-    def remove(self, name: str, lo: FloatArray, hi: FloatArray) -> None:
-        if name in self._large:
-            self._large.remove(name)
-            return
-        a, b = self._range(lo, hi)
-        for i in range(a[0], b[0] + 1):
-            for j in range(a[1], b[1] + 1):
-                for k in range(a[2], b[2] + 1):
-                    cell = self._cells.get((i, j, k))
-                    if cell is not None and name in cell:
-                        cell.remove(name)
-
-    def near(self, lo: FloatArray, hi: FloatArray) -> list[str]:
-        """The parts whose boxes may overlap the box (lo, hi), in the order they were first added."""
-        a, b = self._range(lo, hi)
-        found: set[str] = set(self._large)
-        if np.prod(b - a + 1) > BROADPHASE_MAX_CELLS:
-            found.update(n for c in self._cells.values() for n in c)
-        else:
-            for i in range(a[0], b[0] + 1):
-                for j in range(a[1], b[1] + 1):
-                    for k in range(a[2], b[2] + 1):
-                        found.update(self._cells.get((i, j, k), ()))
-        return sorted(found, key=self._order.__getitem__)
+def near_rows(
+    box: _Box,
+    sphere: tuple[FloatArray, float],
+    boxes: tuple[FloatArray, FloatArray],
+    spheres: tuple[FloatArray, FloatArray],
+) -> IntArray:
+    """The rows (in order) of the parts whose world boxes and bounding spheres (`boxes`: corners lo, hi
+    as (3, n) coordinate rows; `spheres`: centres (n, 3), radii (n,), m) both meet the part's (`box`:
+    `world_box`; `sphere`: centre (3,), radius), SWEEP_TOL wider: the meshes of the others are apart from
+    the part's. A few passes over arrays: cheaper than a grid's cells up to thousands of parts."""
+    (l0, l1, l2), (h0, h1, h2) = box
+    com, radius = sphere
+    blo, bhi = boxes
+    t = SWEEP_TOL
+    rows = np.flatnonzero((blo[0] <= h0 + t) & (bhi[0] >= l0 - t) & (blo[1] <= h1 + t) & (bhi[1] >= l1 - t))
+    if len(rows):
+        rows = rows[(blo[2, rows] <= h2 + t) & (bhi[2, rows] >= l2 - t)]
+    if len(rows):
+        d = spheres[0][rows] - com
+        rows = rows[np.einsum("ij,ij->i", d, d) <= (spheres[1][rows] + (radius + t)) ** 2]
+    return rows
 
 
 def ordered(names: Iterable[str], first: str) -> list[str]:
@@ -816,77 +803,74 @@ def path_reach(
     return reach
 
 
-SWEEP_TOL = 1e-6  # m: boxes and spheres this far apart still count as met by `sweep_spans` (float slack)
-
-
 def sweep_spans(
-    box: tuple[FloatArray, FloatArray],
+    box: _Box,
     sphere: tuple[FloatArray, float],
     u: FloatArray,
     boxes: tuple[FloatArray, FloatArray],
     spheres: tuple[FloatArray, FloatArray],
-) -> tuple[FloatArray, FloatArray]:
-    """For each of n parts, an interval (lo (n,), hi (n,)) of t (m) outside which a part moved by t u
-    (world, unit) meets neither the other's world bounding box nor its bounding sphere: (inf, -inf) when
-    never. `box`: the moving part's world box corners (lo, hi) (3,); `sphere`: its world centre (3,) and
-    radius (m); `boxes`: the others' corners (n, 3) each; `spheres`: their centres (n, 3) and radii (n,).
-    Both tests are widened by SWEEP_TOL: a pose outside the interval provably keeps the parts' meshes
-    apart (world boxes hold the oriented ones, spheres hold the meshes)."""
+) -> list[tuple[int, float, float]]:
+    """The parts a part moved by t u (world, unit) may meet, each with an interval of t (m) outside which
+    it meets neither their world bounding box nor their bounding sphere: (row, lo, hi), rows in order,
+    lo > hi when never. `box`: the moving part's `world_box`; `sphere`: its world centre (3,) and radius
+    (m); `boxes`: the others' corners lo, hi as (3, n) coordinate rows; `spheres`: their centres (n, 3)
+    and radii (n,). Both tests are widened by SWEEP_TOL: a pose outside the interval provably keeps the
+    parts' meshes apart (world boxes hold the oriented ones, spheres hold the meshes). The spheres the
+    line of the sweep meets are found over arrays, their few intervals in plain floats."""
     (plo, phi), (com, radius) = box, sphere
-    blo, bhi = boxes
     centres, radii = spheres
-    moving = np.abs(u) > 1e-12
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1 = (blo - phi - SWEEP_TOL) / u
-        t2 = (bhi - plo + SWEEP_TOL) / u
-    fixed = ((blo - phi <= SWEEP_TOL) & (bhi - plo >= -SWEEP_TOL)) | moving  # a fixed axis overlaps always or never
-    lo = np.where(moving, np.minimum(t1, t2), -np.inf).max(1)
-    hi = np.where(moving, np.maximum(t1, t2), np.inf).min(1)
     d = centres - com
     du = d @ u
     s2 = (radii + (radius + SWEEP_TOL)) ** 2 - (np.einsum("ij,ij->i", d, d) - du**2)
-    s = np.sqrt(np.maximum(s2, 0.0))
-    lo, hi = np.maximum(lo, du - s), np.minimum(hi, du + s)
-    never = (s2 < 0) | ~fixed.all(1) | (lo > hi)
-    return floats(np.where(never, np.inf, lo)), floats(np.where(never, -np.inf, hi))
+    rows = np.flatnonzero(s2 >= 0)
+    if not len(rows):
+        return []
+    blo, bhi = boxes[0][:, rows].T.tolist(), boxes[1][:, rows].T.tolist()
+    uu = u.tolist()
+    out = []
+    for r, c, s2r, bl, bh in zip(rows.tolist(), du[rows].tolist(), s2[rows].tolist(), blo, bhi, strict=True):
+        s = math.sqrt(s2r)
+        lo, hi = c - s, c + s
+        for ui, pl, ph, ql, qh in zip(uu, plo, phi, bl, bh, strict=True):  # the slabs, axis by axis
+            a, b = ql - (ph + SWEEP_TOL), qh - (pl - SWEEP_TOL)
+            if abs(ui) > 1e-12:
+                a, b = a / ui, b / ui
+                lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+            elif a > 0 or b < 0:  # this axis does not move: the slabs overlap at every t or at none
+                lo, hi = math.inf, -math.inf
+        out.append((r, lo, hi))
+    return out
 
 
-def sweep_met(lo: FloatArray, hi: FloatArray, step: float, sense: float) -> FloatArray:
-    """(n,) bool: whether the interval (lo, hi) (`sweep_spans`) holds a step of the sweep, t = sense k step
-    for some k >= 1 (SWEEP_TOL wider)."""
+def sweep_met(lo: float, hi: float, step: float, sense: float) -> bool:
+    """Whether the interval (lo, hi) (`sweep_spans`) holds a step of the sweep, t = sense k step for some
+    k >= 1 (SWEEP_TOL wider)."""
     a, b = (lo, hi) if sense > 0 else (-hi, -lo)
-    with np.errstate(invalid="ignore"):
-        k1 = np.floor((b + SWEEP_TOL) / step)
-        k0 = np.maximum(1.0, np.ceil((a - SWEEP_TOL) / step))
-    return np.asarray(k1 >= k0)
+    if a > b or b + SWEEP_TOL < step:
+        return False
+    return math.floor((b + SWEEP_TOL) / step) >= max(1, math.ceil((a - SWEEP_TOL) / step))
 
 
 def sweep_clear(
     part: Placed,
-    box: tuple[FloatArray, FloatArray],
+    box: _Box,
     axes: list[tuple[FloatArray, frozenset[str]]],
-    rows: Mapping[str, int],
+    rows_of: Mapping[str, int],
     boxes: tuple[FloatArray, FloatArray],
     spheres: tuple[FloatArray, FloatArray],
 ) -> bool:
-    """Whether the part at its own pose (world box `box`, `BroadPhase.world_box`) can be slid along one of
-    its insertion `axes` (`insertion_axes`), one way or the other, without its box and bounding sphere
-    meeting those of any placed part other than the axis's guides and itself: the placed parts' world
-    `boxes` and `spheres` as `sweep_spans` takes them, their rows by name in `rows`. Then `path_blocked`
-    finds the way clear too: each step it would test keeps the meshes apart."""
-    if not len(spheres[1]):
-        return True
+    """Whether the part at its own pose (`world_box` `box`) can be slid along one of its insertion `axes`
+    (`insertion_axes`), one way or the other, without its box and bounding sphere meeting those of any
+    placed part other than the axis's guides and itself: the placed parts' world `boxes` and `spheres` as
+    `sweep_spans` takes them, their rows by name in `rows_of`. Then `path_blocked` finds the way clear
+    too: each step it would test keeps the meshes apart."""
     sphere = (part.world_com, part.geom.radius)
     for u, guides in axes:
-        t_lo, t_hi = sweep_spans(box, sphere, u, boxes, spheres)
+        skip = {rows_of[n] for n in (*guides, part.name) if n in rows_of}
+        spans = [(lo, hi) for r, lo, hi in sweep_spans(box, sphere, u, boxes, spheres) if r not in skip]
         step = path_step(part, u)
         for sense in (1.0, -1.0):
-            met = sweep_met(t_lo, t_hi, step, sense)
-            for name in (*guides, part.name):
-                r = rows.get(name)
-                if r is not None:
-                    met[r] = False
-            if not met.any():
+            if not any(sweep_met(lo, hi, step, sense) for lo, hi in spans):
                 return True
     return False
 

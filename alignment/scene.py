@@ -3,8 +3,9 @@
 A part whose spin stays free (a shaft in a round hole) starts a spin group about its free line. A later
 part joins the group when it grips the group by a polygon (a pendulum's square hole on the shaft's
 square) or sits on a feature of it off the line (a weight on the pendulum's pin); its observation then
-turns the whole group. `Run` is one correction's scene with the broad phase over its placed parts'
-boxes. World frame, metres, radians.
+turns the whole group. `Run` is one correction's scene with its placed parts' world bounding boxes and
+spheres kept as arrays (what the collision and insertion-path tests ask first). World frame, metres,
+radians.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import Pose
 
-from .feasibility import BroadPhase
+from .feasibility import world_box
 from .frames import spin, twist_angle
 from .hypotheses import Hypothesis, turned
 from .mates import Mate, Placed
@@ -121,21 +122,19 @@ class Scene:
 
 
 class Run:
-    """One correction: the scene, and the broad phase over the placed parts' boxes."""
+    """One correction: the scene, and the placed parts' world bounding boxes and spheres as arrays."""
 
     def __init__(self, plan: AssemblyPlan, observations: Mapping[str, Observation]) -> None:
         self.plan = plan
         self.scene = Scene(observations)
         self.scene.on_move = self.moved
-        self.broad = BroadPhase(plan.cell)
-        self.boxes: dict[str, tuple[FloatArray, FloatArray]] = {}
         # the placed parts' bounding spheres, one row each in placement order (the order of scene.placed)
         self.names: list[str] = []
         self.rows: dict[str, int] = {}
         self._centres = np.zeros((max(len(plan.order), 1), 3))
         self._radii = np.zeros(max(len(plan.order), 1))
-        self._lo = np.zeros_like(self._centres)  # and their world bounding boxes (`BroadPhase.world_box`)
-        self._hi = np.zeros_like(self._centres)
+        self._lo = np.zeros((3, len(self._radii)))  # and their world bounding boxes (`world_box`), by columns
+        self._hi = np.zeros_like(self._lo)
         self.pending: dict[int, tuple[Placed, list[Placed], dict[str, float]]] = {}  # for `checks.reason`, by id(h)
 
     def put(self, name: str, placed: Placed) -> None:
@@ -143,25 +142,20 @@ class Run:
         self.moved(name)
 
     def moved(self, name: str) -> None:
-        old = self.boxes.get(name)
-        if old is not None:
-            self.broad.remove(name, *old)
         placed = self.scene.placed[name]
-        box = BroadPhase.world_box(placed, self.plan.shape(name))
-        self.boxes[name] = box
-        self.broad.add(name, *box)
+        box = world_box(placed, self.plan.shape(name))
         row = self.rows.get(name)
         if row is None:
             row = self.rows[name] = len(self.names)
             self.names.append(name)
             if row >= len(self._radii):
-                grown = [
-                    np.concatenate([a, np.zeros_like(a)]) for a in (self._centres, self._radii, self._lo, self._hi)
-                ]
-                self._centres, self._radii, self._lo, self._hi = grown
+                self._centres, self._radii = (
+                    np.concatenate([a, np.zeros_like(a)]) for a in (self._centres, self._radii)
+                )
+                self._lo, self._hi = (np.concatenate([a, np.zeros_like(a)], axis=1) for a in (self._lo, self._hi))
         self._centres[row] = placed.world_com
         self._radii[row] = placed.geom.radius
-        self._lo[row], self._hi[row] = box
+        self._lo[:, row], self._hi[:, row] = box
 
     def spheres(self) -> tuple[FloatArray, FloatArray]:
         """The placed parts' bounding spheres, in the order of `names`: world centres (n, 3) and radii
@@ -171,10 +165,10 @@ class Run:
 
     def bounds(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """The placed parts' world bounding boxes and spheres, in the order of `names`: box corners lo, hi
-        (n, 3), sphere centres (n, 3) and radii (n,), m (views: valid until the next part is placed or
-        moved)."""
+        as (3, n) coordinate rows, sphere centres (n, 3) and radii (n,), m (views: valid until the next
+        part is placed or moved)."""
         n = len(self.names)
-        return self._lo[:n], self._hi[:n], self._centres[:n], self._radii[:n]
+        return self._lo[:, :n], self._hi[:, :n], self._centres[:n], self._radii[:n]
 
 
 def turn_coupled(part: Placed, mates: list[Mate], placed: Mapping[str, Placed]) -> dict[str, Placed]:
