@@ -80,8 +80,6 @@ class AssemblyPlan:
         self.options = options
         self.key = key
         self.tables: dict[tuple[object, ...], PartTable] = {}
-        diag = [float(np.linalg.norm(shapes[assembly.parts[i]].half)) * 2 for i in self.order]
-        self.cell = float(np.median(diag)) if diag else 0.1
 
     def targets(self, instance: str) -> tuple[str, ...]:
         """`Assembly.targets` by a dict (the assembly's is a search of its sequence)."""
