@@ -151,23 +151,43 @@ def _euler_xyz_quats(q: FloatArray) -> FloatArray:
     """xyz (extrinsic) Euler angles (n, 3) in rad of quaternions (n, 4), as `Rotation.as_euler("xyz")`
     computes them (Bernardes and Viollet's direct quaternion method, the quaternions normalised first; at
     gimbal lock the third angle is 0), without building a Rotation. Equal to scipy's to a few ulps."""
-    q = q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    a, b, c, d = w - y, x + z, y + w, z - x
-    mid = 2 * np.arctan2(np.hypot(c, d), np.hypot(a, b))
-    half_sum, half_diff = np.arctan2(b, a), np.arctan2(d, c)
-    lock0, lock_pi = np.abs(mid) <= _GIMBAL_EPS, np.abs(mid - np.pi) <= _GIMBAL_EPS
-    lock = lock0 | lock_pi
-    first = np.where(lock0, 2 * half_sum, np.where(lock_pi, -2 * half_diff, half_sum - half_diff))
-    third = np.where(lock, 0.0, half_sum + half_diff)
-    e = np.stack([first, mid - np.pi / 2, third], 1)
-    return floats(np.where(e < -np.pi, e + _TWO_PI, np.where(e > np.pi, e - _TWO_PI, e)))
+    return floats(_euler_xyz_rows(q).T)
+
+
+def _euler_xyz_rows(q: FloatArray) -> FloatArray:
+    """`_euler_xyz_quats` as rows (3, n): the x, y and z angles."""
+    n = len(q)
+    q = (q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]).T
+    x, y, z, w = q
+    # arctan2(ab[1], ab[0]): the half sum, the half difference and half the middle angle
+    ab = np.empty((2, 3, n))
+    den, num = ab
+    np.subtract(w, y, out=den[0])
+    np.add(x, z, out=num[0])
+    np.add(y, w, out=den[1])
+    np.subtract(z, x, out=num[1])
+    np.hypot(den[:2], num[:2], out=ab[:, 2])  # |(a, b)| under, |(c, d)| over
+    half_sum, half_diff, mid = np.arctan2(num, den)
+    mid *= 2  # in [0, pi]
+    e = np.empty((3, n))
+    np.subtract(mid, np.pi / 2, out=e[1])
+    if mid.min() <= 2 * _GIMBAL_EPS or mid.max() >= np.pi - 2 * _GIMBAL_EPS:  # some may be locked
+        lock0, lock_pi = np.abs(mid) <= _GIMBAL_EPS, np.abs(mid - np.pi) <= _GIMBAL_EPS
+        e[0] = np.where(lock0, 2 * half_sum, np.where(lock_pi, -2 * half_diff, half_sum - half_diff))
+        e[2] = np.where(lock0 | lock_pi, 0.0, half_sum + half_diff)
+    else:
+        np.subtract(half_sum, half_diff, out=e[0])
+        np.add(half_sum, half_diff, out=e[2])
+    outer = e[::2]  # the middle angle is in [-pi/2, pi/2] already
+    np.add(outer, _TWO_PI, out=outer, where=outer < -np.pi)
+    np.subtract(outer, _TWO_PI, out=outer, where=outer > np.pi)
+    return e
 
 
 @dataclass(frozen=True)
 class _Constants:
     """What `_euler_log_density_quats` needs of a model, computed once: the pairs' means, 1 / std and
-    log std shaped to broadcast over (axis, pair, wrap, n, solution), the assignments, and the constant."""
+    log std shaped to broadcast over (wrap, axis, pair, solution, n), the assignments, and the constant."""
 
     mean: FloatArray
     inv: FloatArray
@@ -177,7 +197,8 @@ class _Constants:
 
 
 _CONSTANTS: dict[tuple[bytes, bool], _Constants] = {}
-_WRAP3: FloatArray = np.array([0.0, -_TWO_PI, _TWO_PI]).reshape(1, 1, 3, 1, 1)
+_WRAP3: FloatArray = np.array([0.0, -_TWO_PI, _TWO_PI]).reshape(3, 1, 1, 1, 1)
+_ALT_SIGN: FloatArray = np.array([1.0, -1.0, 1.0]).reshape(3, 1)  # the other solution: a + pi, pi - b, c + pi
 
 
 def _constants(pairs: FloatArray, permute: bool) -> _Constants:
@@ -186,9 +207,9 @@ def _constants(pairs: FloatArray, permute: bool) -> _Constants:
     if c is None:
         perms = _PERMS if permute else _PERMS[:1]
         c = _CONSTANTS[key] = _Constants(
-            pairs[:, 0].reshape(1, 3, 1, 1, 1).copy(),
-            (1.0 / pairs[:, 1]).reshape(1, 3, 1, 1, 1),
-            np.log(pairs[:, 1]).reshape(1, 3, 1, 1),
+            pairs[:, 0].reshape(3, 1, 1).copy(),
+            (1.0 / pairs[:, 1]).reshape(3, 1, 1),
+            np.log(pairs[:, 1]).reshape(3, 1, 1),
             perms,
             float(np.log(len(perms)) + 1.5 * _LOG_2PI),
         )
@@ -202,23 +223,44 @@ def _euler_log_density_quats(q: FloatArray, c: _Constants) -> FloatArray:
     n = len(q)
     if n == 0:
         return np.zeros(0)
-    e = _euler_xyz_quats(q)
-    alt = np.empty((3, n, 2))  # per axis: both solutions
-    alt[:, :, 0] = e.T
-    alt[0, :, 1] = (e[:, 0] + _TWO_PI) % _TWO_PI - np.pi
-    alt[1, :, 1] = (_TWO_PI - e[:, 1]) % _TWO_PI - np.pi
-    alt[2, :, 1] = (e[:, 2] + _TWO_PI) % _TWO_PI - np.pi
-    d = alt[:, None, None] - c.mean + _WRAP3  # (3 axes, 3 pairs, 3 wraps, n, 2)
-    qd = -0.5 * (d * c.inv) ** 2
-    q0, qm, qp = qd[:, :, 0], qd[:, :, 1], qd[:, :, 2]  # (reductions along a 3-long axis are slow)
-    top = np.maximum(np.maximum(q0, qm), qp)
-    w = top + np.log(np.exp(q0 - top) + np.exp(qm - top) + np.exp(qp - top)) - c.log_std  # (3, 3, n, 2)
+    alt = np.empty((3, 2, n))  # per axis: both solutions
+    e = alt[:, 0]
+    e[...] = _euler_xyz_rows(q)
+    other = alt[:, 1]
+    np.multiply(e, _ALT_SIGN, out=other)
+    other += _TWO_PI
+    np.remainder(other, _TWO_PI, out=other)
+    other -= np.pi
+    # (3 wraps, 3 axes, 3 pairs, 2 solutions, n): -0.5 ((angle - mean + wrap) / std)^2
+    qd = np.add(alt[:, None] - c.mean, _WRAP3, out=np.empty((3, 3, 3, 2, n)))
+    qd *= c.inv
+    np.square(qd, out=qd)
+    qd *= -0.5
+    top = np.maximum(qd[0], qd[1])
+    np.maximum(top, qd[2], out=top)
+    qd -= top
+    np.exp(qd, out=qd)
+    w = np.add(qd[0], qd[1])
+    w += qd[2]
+    np.log(w, out=w)
+    np.add(top, w, out=w)
+    w -= c.log_std  # (3 axes, 3 pairs, 2, n)
     p = c.perms
-    terms = (w[0, p[:, 0]] + w[1, p[:, 1]] + w[2, p[:, 2]]).transpose(0, 2, 1).reshape(-1, n)  # (2 k, n)
+    terms = w[0, p[:, 0]]
+    terms += w[1, p[:, 1]]
+    terms += w[2, p[:, 2]]
+    terms = terms.reshape(-1, n)  # (2 k, n), C-ordered: summed row after row, assignment-major then solution
     tt = terms.max(0)
-    total = tt + np.log(np.exp(terms - tt).sum(0)) - c.offset
-    jac = np.maximum(np.abs(np.cos(e[:, 1])), 1e-9)
-    return floats(total - np.log(jac))
+    terms -= tt
+    np.exp(terms, out=terms)
+    total: FloatArray = np.log(terms.sum(0))
+    np.add(tt, total, out=total)
+    total -= c.offset
+    jac = np.cos(e[1])
+    np.abs(jac, out=jac)
+    np.maximum(jac, 1e-9, out=jac)
+    total -= np.log(jac)
+    return total
 
 
 def _euler_log_density_direct(err: Rotation, pairs: FloatArray, permute: bool) -> FloatArray:
