@@ -27,6 +27,7 @@ _PERMS: IntArray = np.array(list(itertools.permutations(range(3))), dtype=np.int
 _WRAPS: FloatArray = np.array(list(itertools.product((-1, 0, 1), repeat=3)), dtype=np.float64) * 2 * np.pi
 _TWO_PI = 2 * np.pi
 _LOG_2PI = float(np.log(2 * np.pi))
+_LOG_POSITION_STD: dict[bytes, np.float64] = {}  # per position_std: the sum of its logs
 
 
 @dataclass(frozen=True)
@@ -79,9 +80,20 @@ class NoiseModel:
     # ---------------------------------------------------------------------------------- likelihood
     def position_log_density(self, p_obs: FloatArray, p_hyp: FloatArray) -> FloatArray:
         """The position factor of `log_density`: (n,) for n hypothesised positions (n, 3)."""
-        dp = floats(p_obs) - floats(p_hyp).reshape(-1, 3)
-        z = (dp - self.position_mean) / self.position_std
-        return floats(-0.5 * (z**2).sum(-1) - np.log(self.position_std).sum() - 1.5 * _LOG_2PI)
+        z = floats(p_obs) - floats(p_hyp).reshape(-1, 3)
+        z -= self.position_mean
+        z /= self.position_std
+        np.square(z, out=z)
+        out: FloatArray = z.sum(-1)
+        out *= -0.5
+        std = self.position_std
+        key = std.tobytes()
+        log_std = _LOG_POSITION_STD.get(key)
+        if log_std is None:
+            log_std = _LOG_POSITION_STD[key] = np.log(std).sum()
+        out -= log_std
+        out -= 1.5 * _LOG_2PI
+        return out
 
     def log_density(self, r_obs: Rotation, p_obs: FloatArray, r_hyp: Rotation, p_hyp: FloatArray) -> FloatArray:
         """Log density of the observation given each hypothesised true pose; (n,) for n hypotheses.

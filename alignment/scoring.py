@@ -144,14 +144,14 @@ def _spun(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """The free hypotheses' twins on the spin grid: rotations (f, k, j, 4) (spin-major, then twin, as the
     reference), positions (f, k j, 3), the lines' directions (f, 3) and the grid angles (k,) in rad."""
-    th = np.linspace(0, 2 * np.pi, n_spin, endpoint=False)
+    th = _grid(n_spin)[0]
     free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
     q = np.array([ln[0] for ln in free_lines])[:, None, None, :]
     u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
     s = quat.about(u, th[None, :, None])  # (f, k, 1, 4)
     r_all = quat.mul(s, reps[free][:, None])  # (f, k, j, 4)
     p_all = (q + quat.rotate(s, pos[free][:, None] - q)).reshape(len(free), -1, 3)
-    return r_all, p_all, floats(u[:, 0, 0]), floats(th)
+    return r_all, p_all, floats(u[:, 0, 0]), th
 
 
 def _spun_positions(
@@ -160,16 +160,29 @@ def _spun_positions(
     """The free hypotheses' twin positions on the spin grid (f, k j, 3) (spin-major, then twin, as the
     reference), the lines' directions (f, 3) and the grid angles (k,) in rad: each position turned about
     its line as v_along + cos(theta) v_across + sin(theta) u x v."""
-    th = np.linspace(0, 2 * np.pi, n_spin, endpoint=False)
+    th, cos, sin = _grid(n_spin)
     free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
     q = np.array([ln[0] for ln in free_lines])[:, None, None, :]  # (f, 1, 1, 3)
     u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
     v = pos[free][:, None] - q  # (f, 1, j, 3)
     along = (v[..., 0] * u[..., 0] + v[..., 1] * u[..., 1] + v[..., 2] * u[..., 2])[..., None] * u
     across, w = v - along, quat.cross(u, v)
-    cos, sin = np.cos(th)[None, :, None, None], np.sin(th)[None, :, None, None]
-    p_all = (q + along) + cos * across + sin * w  # (f, k, j, 3)
-    return floats(p_all.reshape(len(free), -1, 3)), floats(u[:, 0, 0]), floats(th)
+    p_all = np.multiply(cos, across, out=np.empty((len(free), len(th), *v.shape[2:])))  # (f, k, j, 3)
+    p_all += q + along  # (q + along) + cos across + sin w
+    p_all += sin * w
+    return p_all.reshape(len(free), -1, 3), floats(u[:, 0, 0]), th
+
+
+def _grid(n_spin: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The spin grid's angles (k,) in rad, and their cosines and sines shaped (1, k, 1, 1)."""
+    found = _GRIDS.get(n_spin)
+    if found is None:
+        th = np.linspace(0, 2 * np.pi, n_spin, endpoint=False)
+        found = _GRIDS[n_spin] = (th, np.cos(th)[None, :, None, None], np.sin(th)[None, :, None, None])
+    return found
+
+
+_GRIDS: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
 
 
 def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntArray, IntArray]:
@@ -181,18 +194,30 @@ def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntA
     k = len(th)
     if j == 1 or k == 0:
         return np.tile(np.arange(j), (n_l, 1)), np.zeros((n_l, j), dtype=np.int64)
-    # g = reps[j] reps[j0]^-1: a turn about u by m steps iff its vector part lies along u
-    g = quat.mul(reps[:, :, None], quat.conj(reps[:, None, :]))  # (l, j, j0, 4)
+    # g = reps[j] reps[j0]^-1 for each earlier j0 (a later one is never the first): a turn about u by m
+    # steps iff its vector part lies along u
+    tri = _TRIANGLES.get(j)
+    if tri is None:
+        tri = _TRIANGLES[j] = np.tril_indices(j, -1)
+    later, earlier = tri
+    g = quat.mul(reps[:, later], quat.conj(reps[:, earlier]))  # (l, pairs, 4)
     g = g * np.where(g[..., 3:4] < 0, -1.0, 1.0)
-    along = np.einsum("ljmi,li->ljm", g[..., :3], u)
-    across = g[..., :3] - along[..., None] * u[:, None, None, :]
+    along = np.einsum("lpi,li->lp", g[..., :3], u)
+    across = g[..., :3] - along[..., None] * u[:, None, :]
     steps = 2 * np.arctan2(along, g[..., 3]) / (2 * np.pi / k)
     whole = np.round(steps)
-    same = (np.abs(across).max(-1) <= SPIN_CLASS_TOL) & (np.abs(steps - whole) <= SPIN_CLASS_TOL)
-    same |= np.eye(j, dtype=bool)  # every twin is itself turned by 0
+    same = np.zeros((n_l, j, j), dtype=bool)
+    same[:, later, earlier] = (np.abs(across).max(-1) <= SPIN_CLASS_TOL) & (np.abs(steps - whole) <= SPIN_CLASS_TOL)
+    diagonal = np.arange(j)
+    same[:, diagonal, diagonal] = True  # every twin is itself turned by 0
     rep = same.argmax(2)  # the first twin it turns into
-    shift = np.take_along_axis(whole, rep[..., None], 2)[..., 0].astype(np.int64) % k
+    turns = np.zeros((n_l, j, j))  # the diagonal's 0
+    turns[:, later, earlier] = whole
+    shift = np.take_along_axis(turns, rep[..., None], 2)[..., 0].astype(np.int64) % k
     return rep, shift
+
+
+_TRIANGLES: dict[int, tuple[IntArray, IntArray]] = {}
 
 
 def _groups(keys: FloatArray) -> IntArray:
@@ -221,8 +246,13 @@ def _gaussian_marginal(
 
 
 def _log_mean_exp(ld: FloatArray) -> FloatArray:
+    """log mean exp along axis 1 of ld (h, m), which it overwrites."""
     m = ld.max(1)
-    return floats(m + np.log(np.exp(ld - m[:, None]).mean(1)))
+    ld -= m[:, None]
+    np.exp(ld, out=ld)
+    out: FloatArray = np.log(ld.mean(1))
+    np.add(m, out, out=out)
+    return out
 
 
 def confidence(log_likelihoods: FloatArray) -> tuple[float, FloatArray]:
