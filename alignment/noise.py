@@ -211,6 +211,11 @@ class _Constants:
 _CONSTANTS: dict[tuple[bytes, bool], _Constants] = {}
 _WRAP3: FloatArray = np.array([0.0, -_TWO_PI, _TWO_PI]).reshape(3, 1, 1, 1, 1)
 _ALT_SIGN: FloatArray = np.array([1.0, -1.0, 1.0]).reshape(3, 1)  # the other solution: a + pi, pi - b, c + pi
+# Below this the wraps' exponents (relative to their largest) are raised to it before exp, whose subnormal
+# results are slow. The same sum: one of the three terms is 1, and a raised term is under 2^-288 either way,
+# so it vanishes against 1, or against the other term if that is 2^-200 or more, or the sum before the 1 is
+# added is under 2^-199 and vanishes against it.
+_FLOOR = -200.0
 
 
 def _constants(pairs: FloatArray, permute: bool) -> _Constants:
@@ -251,6 +256,7 @@ def _euler_log_density_quats(q: FloatArray, c: _Constants) -> FloatArray:
     top = np.maximum(qd[0], qd[1])
     np.maximum(top, qd[2], out=top)
     qd -= top
+    np.maximum(qd, _FLOOR, out=qd)
     np.exp(qd, out=qd)
     w = np.add(qd[0], qd[1])
     w += qd[2]
