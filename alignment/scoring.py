@@ -105,7 +105,11 @@ def log_likelihoods(
         cls = np.unique(rep)  # the twins some lead's class is represented by
         # E = R_obs (S_k R)^-1 = (R_obs R^-1) S_k^-1, and S_k^-1 is the turn by -theta_k
         e0 = quat.mul(q_obs, quat.conj(lead_reps[:, cls]))[:, None]  # (l, 1, c, 4)
-        back = quat.about(u[flead][:, None, None, :], -th[None, :, None])  # (l, k, 1, 4)
+        # quat.about(u, -theta_k): the sines and cosines of the half turns are the grid's
+        half_sin, half_cos = _grid(n_spin)[3:]
+        back = np.empty((len(flead), len(th), 1, 4))
+        np.multiply(half_sin, u[flead][:, None, None, :], out=back[..., :3])
+        back[..., 3:] = half_cos
     if len(fixed):
         err = quat.mul(q_obs, quat.conj(wanted[0]))
         if len(free):
@@ -160,7 +164,7 @@ def _spun_positions(
     """The free hypotheses' twin positions on the spin grid (f, k j, 3) (spin-major, then twin, as the
     reference), the lines' directions (f, 3) and the grid angles (k,) in rad: each position turned about
     its line as v_along + cos(theta) v_across + sin(theta) u x v."""
-    th, cos, sin = _grid(n_spin)
+    th, cos, sin = _grid(n_spin)[:3]
     free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
     q = np.array([ln[0] for ln in free_lines])[:, None, None, :]  # (f, 1, 1, 3)
     u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
@@ -173,16 +177,24 @@ def _spun_positions(
     return p_all.reshape(len(free), -1, 3), floats(u[:, 0, 0]), th
 
 
-def _grid(n_spin: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The spin grid's angles (k,) in rad, and their cosines and sines shaped (1, k, 1, 1)."""
+def _grid(n_spin: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The spin grid's angles theta (k,) in rad; cos theta and sin theta shaped (1, k, 1, 1); and
+    sin(-theta / 2) and cos(-theta / 2) shaped (1, k, 1, 1), as `quat.about` computes them."""
     found = _GRIDS.get(n_spin)
     if found is None:
         th = np.linspace(0, 2 * np.pi, n_spin, endpoint=False)
-        found = _GRIDS[n_spin] = (th, np.cos(th)[None, :, None, None], np.sin(th)[None, :, None, None])
+        half = 0.5 * (-th[None, :, None])[..., None]
+        found = _GRIDS[n_spin] = (
+            th,
+            np.cos(th)[None, :, None, None],
+            np.sin(th)[None, :, None, None],
+            np.sin(half),
+            np.cos(half),
+        )
     return found
 
 
-_GRIDS: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
+_GRIDS: dict[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = {}
 
 
 def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntArray, IntArray]:
@@ -211,9 +223,9 @@ def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntA
     diagonal = np.arange(j)
     same[:, diagonal, diagonal] = True  # every twin is itself turned by 0
     rep = same.argmax(2)  # the first twin it turns into
-    turns = np.zeros((n_l, j, j))  # the diagonal's 0
+    turns = np.zeros((n_l, j, j), dtype=np.int64)  # the diagonal's 0
     turns[:, later, earlier] = whole
-    shift = np.take_along_axis(turns, rep[..., None], 2)[..., 0].astype(np.int64) % k
+    shift = turns[np.arange(n_l)[:, None], diagonal, rep] % k
     return rep, shift
 
 
