@@ -105,7 +105,11 @@ def log_likelihoods(
         cls = np.unique(rep)  # the twins some lead's class is represented by
         # E = R_obs (S_k R)^-1 = (R_obs R^-1) S_k^-1, and S_k^-1 is the turn by -theta_k
         e0 = quat.mul(q_obs, quat.conj(lead_reps[:, cls]))[:, None]  # (l, 1, c, 4)
-        back = quat.about(u[flead][:, None, None, :], -th[None, :, None])  # (l, k, 1, 4)
+        # quat.about(u, -theta_k): the sines and cosines of the half turns are the grid's
+        half_sin, half_cos = _grid(n_spin)[3:]
+        back = np.empty((len(flead), len(th), 1, 4))
+        np.multiply(half_sin, u[flead][:, None, None, :], out=back[..., :3])
+        back[..., 3:] = half_cos
     if len(fixed):
         err = quat.mul(q_obs, quat.conj(wanted[0]))
         if len(free):
@@ -144,14 +148,14 @@ def _spun(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """The free hypotheses' twins on the spin grid: rotations (f, k, j, 4) (spin-major, then twin, as the
     reference), positions (f, k j, 3), the lines' directions (f, 3) and the grid angles (k,) in rad."""
-    th = np.linspace(0, 2 * np.pi, n_spin, endpoint=False)
+    th = _grid(n_spin)[0]
     free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
     q = np.array([ln[0] for ln in free_lines])[:, None, None, :]
     u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
     s = quat.about(u, th[None, :, None])  # (f, k, 1, 4)
     r_all = quat.mul(s, reps[free][:, None])  # (f, k, j, 4)
     p_all = (q + quat.rotate(s, pos[free][:, None] - q)).reshape(len(free), -1, 3)
-    return r_all, p_all, floats(u[:, 0, 0]), floats(th)
+    return r_all, p_all, floats(u[:, 0, 0]), th
 
 
 def _spun_positions(
@@ -160,16 +164,37 @@ def _spun_positions(
     """The free hypotheses' twin positions on the spin grid (f, k j, 3) (spin-major, then twin, as the
     reference), the lines' directions (f, 3) and the grid angles (k,) in rad: each position turned about
     its line as v_along + cos(theta) v_across + sin(theta) u x v."""
-    th = np.linspace(0, 2 * np.pi, n_spin, endpoint=False)
+    th, cos, sin = _grid(n_spin)[:3]
     free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
     q = np.array([ln[0] for ln in free_lines])[:, None, None, :]  # (f, 1, 1, 3)
     u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
     v = pos[free][:, None] - q  # (f, 1, j, 3)
     along = (v[..., 0] * u[..., 0] + v[..., 1] * u[..., 1] + v[..., 2] * u[..., 2])[..., None] * u
     across, w = v - along, quat.cross(u, v)
-    cos, sin = np.cos(th)[None, :, None, None], np.sin(th)[None, :, None, None]
-    p_all = (q + along) + cos * across + sin * w  # (f, k, j, 3)
-    return floats(p_all.reshape(len(free), -1, 3)), floats(u[:, 0, 0]), floats(th)
+    p_all = np.multiply(cos, across, out=np.empty((len(free), len(th), *v.shape[2:])))  # (f, k, j, 3)
+    p_all += q + along  # (q + along) + cos across + sin w
+    p_all += sin * w
+    return p_all.reshape(len(free), -1, 3), floats(u[:, 0, 0]), th
+
+
+def _grid(n_spin: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The spin grid's angles theta (k,) in rad; cos theta and sin theta shaped (1, k, 1, 1); and
+    sin(-theta / 2) and cos(-theta / 2) shaped (1, k, 1, 1), as `quat.about` computes them."""
+    found = _GRIDS.get(n_spin)
+    if found is None:
+        th = np.linspace(0, 2 * np.pi, n_spin, endpoint=False)
+        half = 0.5 * (-th[None, :, None])[..., None]
+        found = _GRIDS[n_spin] = (
+            th,
+            np.cos(th)[None, :, None, None],
+            np.sin(th)[None, :, None, None],
+            np.sin(half),
+            np.cos(half),
+        )
+    return found
+
+
+_GRIDS: dict[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]] = {}
 
 
 def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntArray, IntArray]:
@@ -181,18 +206,30 @@ def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntA
     k = len(th)
     if j == 1 or k == 0:
         return np.tile(np.arange(j), (n_l, 1)), np.zeros((n_l, j), dtype=np.int64)
-    # g = reps[j] reps[j0]^-1: a turn about u by m steps iff its vector part lies along u
-    g = quat.mul(reps[:, :, None], quat.conj(reps[:, None, :]))  # (l, j, j0, 4)
+    # g = reps[j] reps[j0]^-1 for each earlier j0 (a later one is never the first): a turn about u by m
+    # steps iff its vector part lies along u
+    tri = _TRIANGLES.get(j)
+    if tri is None:
+        tri = _TRIANGLES[j] = np.tril_indices(j, -1)
+    later, earlier = tri
+    g = quat.mul(reps[:, later], quat.conj(reps[:, earlier]))  # (l, pairs, 4)
     g = g * np.where(g[..., 3:4] < 0, -1.0, 1.0)
-    along = np.einsum("ljmi,li->ljm", g[..., :3], u)
-    across = g[..., :3] - along[..., None] * u[:, None, None, :]
+    along = np.einsum("lpi,li->lp", g[..., :3], u)
+    across = g[..., :3] - along[..., None] * u[:, None, :]
     steps = 2 * np.arctan2(along, g[..., 3]) / (2 * np.pi / k)
     whole = np.round(steps)
-    same = (np.abs(across).max(-1) <= SPIN_CLASS_TOL) & (np.abs(steps - whole) <= SPIN_CLASS_TOL)
-    same |= np.eye(j, dtype=bool)  # every twin is itself turned by 0
+    same = np.zeros((n_l, j, j), dtype=bool)
+    same[:, later, earlier] = (np.abs(across).max(-1) <= SPIN_CLASS_TOL) & (np.abs(steps - whole) <= SPIN_CLASS_TOL)
+    diagonal = np.arange(j)
+    same[:, diagonal, diagonal] = True  # every twin is itself turned by 0
     rep = same.argmax(2)  # the first twin it turns into
-    shift = np.take_along_axis(whole, rep[..., None], 2)[..., 0].astype(np.int64) % k
+    turns = np.zeros((n_l, j, j), dtype=np.int64)  # the diagonal's 0
+    turns[:, later, earlier] = whole
+    shift = turns[np.arange(n_l)[:, None], diagonal, rep] % k
     return rep, shift
+
+
+_TRIANGLES: dict[int, tuple[IntArray, IntArray]] = {}
 
 
 def _groups(keys: FloatArray) -> IntArray:
@@ -221,8 +258,13 @@ def _gaussian_marginal(
 
 
 def _log_mean_exp(ld: FloatArray) -> FloatArray:
+    """log mean exp along axis 1 of ld (h, m), which it overwrites."""
     m = ld.max(1)
-    return floats(m + np.log(np.exp(ld - m[:, None]).mean(1)))
+    ld -= m[:, None]
+    np.exp(ld, out=ld)
+    out: FloatArray = np.log(ld.mean(1))
+    np.add(m, out, out=out)
+    return out
 
 
 def confidence(log_likelihoods: FloatArray) -> tuple[float, FloatArray]:
