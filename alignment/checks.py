@@ -11,10 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .compile import ANCHOR_FRAME, Configuration, PartTable
 from .feasibility import (
+    Box,
     Collisions,
     insertion_axes,
     near_rows,
@@ -126,27 +126,32 @@ def check(
     `verdict_only`: only h.feasible will be read (h.why is reported for the first hypothesis tested
     alone), so the cheap test that decides most of them, penetrating a target, goes first. A hypothesis
     feasible at its pose must also have a way along its fit's axis onto it (`feasibility.path_blocked`)."""
-    _check_pose(run, h, geom, inst, onto, turns, options, known, remember, structure, verdict_only)
+    part = Placed(inst, geom, h.rotation, floats(h.position))  # one for every test at h's pose
+    box = world_box(part, run.plan.shape(inst))
+    _check_pose(run, h, part, box, onto, turns, options, known, remember, structure, verdict_only)
     if h.feasible:
-        why = path(run, h, geom, inst, onto, turns, options.penetration)
+        if h.rotation is not part.rotation:  # its spin was pushed off a collision
+            part = Placed(inst, geom, h.rotation, floats(h.position))
+            box = world_box(part, run.plan.shape(inst))
+        why = path(run, h, part, box, onto, turns, options.penetration)
         if why:
             h.feasible, h.why = False, why
 
 
 def path(
-    run: Run, h: Hypothesis, geom: PartGeometry, inst: str, onto: list[str], turns: dict[str, float], penetration: float
+    run: Run, h: Hypothesis, part: Placed, box: Box, onto: list[str], turns: dict[str, float], penetration: float
 ) -> str:
-    """Why the part could not be slid along its fit's axis onto h's pose among the parts placed (the
-    targets and the others, turned as the collision test sees them), or "" if it could."""
-    scene, plan = run.scene, run.plan
-    part = Placed(inst, geom, h.rotation, floats(h.position))
+    """Why the part (`part` at h's pose, `box` its `world_box`) could not be slid along its fit's axis onto
+    h's pose among the parts placed (the targets and the others, turned as the collision test sees
+    them), or "" if it could."""
+    scene, plan, inst = run.scene, run.plan, part.name
     targets = scene.view(onto, turns)
     axes = insertion_axes(part, h.mates, targets)
     if not axes:
         return ""
     # most ways are clear of every placed part's box and sphere (a turn moves parts off their bounds)
     lo, hi, centres, radii = run.bounds()
-    if not turns and sweep_clear(part, world_box(part, plan.shape(inst)), axes, run.rows, (lo, hi), (centres, radii)):
+    if not turns and sweep_clear(part, box, axes, run.rows, (lo, hi), (centres, radii)):
         return ""
     # only the parts whose bounding spheres the sweeps reach (the others cannot block the way), and the
     # turned ones (their spheres move with the turn): the cost of a test does not grow with the assembly
@@ -165,8 +170,8 @@ def path(
 def _check_pose(
     run: Run,
     h: Hypothesis,
-    geom: PartGeometry,
-    inst: str,
+    part: Placed,
+    box: Box,
     onto: list[str],
     turns: dict[str, float],
     options: CorrectionOptions,
@@ -175,25 +180,26 @@ def _check_pose(
     structure: bool,
     verdict_only: bool,
 ) -> None:
-    """`check` at the hypothesis's pose (and its spin pushed off a collision), without the path."""
-    scene = run.scene
+    """`check` at the hypothesis's pose (`part`, `box` its `world_box`; and its spin pushed off a
+    collision), without the path."""
+    scene, geom, inst = run.scene, part.geom, part.name
     targets = scene.view(onto, turns)
     if verdict_only and not structure:
-        hit = target_hit(run, h, geom, inst, targets, options.penetration)
+        hit = target_hit(run, h, part, targets, options.penetration)
         if hit is not None:
             h.feasible, h.why, h.why_part = False, COLLIDES, hit
             return
         known = {**(known or {}), **{t.name: False for t in targets}}  # each was just tested at this pose
     if not structure:
         if not any(m.line is None for m in h.mates):
-            h.mates = plane_mates(Placed(inst, geom, h.rotation, h.position), targets, least=True) + h.mates
+            h.mates = plane_mates(part, targets, least=True) + h.mates
         if not seated(h.mates, h.source):
             h.feasible, h.why = False, "no face of it would touch a face of its targets"
             return
         if not supported(h.mates, run.plan.assembly.gravity):
             h.feasible, h.why = False, "it would not be supported: no upward contact and no horizontal pin"
             return
-    why = collision(run, h.rotation, h.position, h, geom, inst, onto, targets, turns, options, True, known, remember)
+    why = collision(run, part, box, h, onto, targets, turns, options, True, known, remember)
     # turn a free spin off a collision only with a part it does not mount on: against its own targets
     # a collision means the mates are wrong, not that the spin needs moving
     if (
@@ -206,14 +212,12 @@ def _check_pose(
         step = SPIN_PUSH_STEP
         for k in range(1, SPIN_PUSH_STEPS + 1):
             for sgn in (1.0, -1.0):
-                r, p = spin(h.rotation, h.position, q, u, sgn * k * step)
-                if collision(run, r[0], p[0], h, geom, inst, onto, targets, turns, options):
+                if _collides_spun(run, part, h, sgn * k * step, onto, targets, turns, options):
                     continue
                 lo, hi = (k - 1) * step, k * step  # refine towards the observed spin
                 for _ in range(SPIN_PUSH_BISECTIONS):
                     mid = 0.5 * (lo + hi)
-                    rm, pm = spin(h.rotation, h.position, q, u, sgn * mid)
-                    if collision(run, rm[0], pm[0], h, geom, inst, onto, targets, turns, options):
+                    if _collides_spun(run, part, h, sgn * mid, onto, targets, turns, options):
                         lo = mid
                     else:
                         hi = mid
@@ -231,17 +235,31 @@ def _check_pose(
     h.feasible, h.why = not why, why
 
 
-def target_hit(
-    run: Run, h: Hypothesis, geom: PartGeometry, inst: str, targets: list[Placed], penetration: float
-) -> str | None:
-    """A target the part at h's pose penetrates (gripped targets turned to the grip), if any: such a
+def _collides_spun(
+    run: Run,
+    part: Placed,
+    h: Hypothesis,
+    angle: float,
+    onto: list[str],
+    targets: list[Placed],
+    turns: dict[str, float],
+    options: CorrectionOptions,
+) -> bool:
+    """Whether the part (`part` at h's pose) turned by `angle` (rad) about h's free spin line would collide."""
+    assert h.spin_line is not None
+    r, p = spin(h.rotation, h.position, *h.spin_line, angle)
+    moved = Placed(part.name, part.geom, r[0], floats(p[0]))
+    return bool(collision(run, moved, world_box(moved, run.plan.shape(part.name)), h, onto, targets, turns, options))
+
+
+def target_hit(run: Run, h: Hypothesis, part: Placed, targets: list[Placed], penetration: float) -> str | None:
+    """A target the part at h's pose (`part`) penetrates (gripped targets turned to the grip), if any: such a
     hypothesis is infeasible whatever its support, and its spin is not pushed off a target. Only the
     verdict is read (`check`'s verdict_only), so the targets whose verdicts are cached by relative pose
     are tested first: those that do not spin, or are round about their spin (a spinning part that is not
     round meets a new relative pose at each observed spin)."""
     plan = run.plan
-    part = Placed(inst, geom, h.rotation, floats(h.position))
-    shape = plan.shape(inst)
+    shape = plan.shape(part.name)
     gripped = turn_coupled(part, h.mates, {t.name: t for t in targets})
     tested = [gripped.get(t.name, t) for t in targets]
     for o in sorted(tested, key=lambda o: o.spin_axis is not None and plan.shape(o.name).axis is None):
@@ -256,11 +274,9 @@ COLLIDES = "\x00collides"  # h.why until the sentence is needed (`reason`): its 
 
 def collision(
     run: Run,
-    rotation: Rotation,
-    position: FloatArray,
+    part: Placed,
+    box: Box,
     h: Hypothesis,
-    geom: PartGeometry,
-    inst: str,
     onto: list[str],
     targets: list[Placed],
     turns: dict[str, float],
@@ -269,13 +285,13 @@ def collision(
     known: dict[str, bool] | None = None,
     remember: tuple[dict[tuple[object, ...], bool], dict[str, tuple[object, ...]]] | None = None,
 ) -> str:
-    """COLLIDES if the part at this pose would penetrate a target or a placed part, else "". The placed
-    parts tested are those whose world boxes and spheres its own reach, plus any turned with a target's spin group.
+    """COLLIDES if the part at this pose (`box` its `world_box`) would penetrate a target or a placed
+    part, else "". The placed parts tested are those whose world boxes and spheres its own reach, plus
+    any turned with a target's spin group.
     h.why_part becomes a target if any target is penetrated (the reference tests targets first), else
     the part penetrated; with `record`, what the sentence needs is kept for `reason`."""
     plan, scene = run.plan, run.scene
-    part = Placed(inst, geom, rotation, floats(position))
-    shape = plan.shape(inst)
+    shape = plan.shape(part.name)
     known = known or {}
     if record:  # what the sentence needs: every target (as the test sees it), then the placed parts
         run.pending[id(h)] = (part, list(targets), turns)
@@ -286,7 +302,7 @@ def collision(
     gripped = turn_coupled(part, h.mates, {t.name: t for t in targets}) if targets else {}
     exclude = set(onto)
     lo, hi, centres, radii = run.bounds()
-    rows = near_rows(world_box(part, shape), (part.world_com, part.geom.radius), (lo, hi), (centres, radii))
+    rows = near_rows(box, (part.world_com, part.geom.radius), (lo, hi), (centres, radii))
     near = [n for n in map(run.names.__getitem__, rows.tolist()) if n not in exclude]
     turned_names = {m for t in turns for m in scene.groups.get(t, [t])} - exclude
     if turned_names - set(near):

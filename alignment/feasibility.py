@@ -585,10 +585,11 @@ class Collisions:
         return d
 
 
-_Box = tuple[tuple[float, float, float], tuple[float, float, float]]
+Box = tuple[tuple[float, float, float], tuple[float, float, float]]
+"""A world bounding box: corners lo, hi (m), plain floats."""
 
 
-def world_box(p: Placed, s: CollisionShape) -> _Box:
+def world_box(p: Placed, s: CollisionShape) -> Box:
     """The world bounding box (corners lo, hi, m, plain floats) of the part's oriented box, from its
     quaternion (the rotation matrix is not needed by a cached collision verdict)."""
     x, y, z, w = p.quat.tolist()
@@ -608,7 +609,7 @@ def world_box(p: Placed, s: CollisionShape) -> _Box:
 
 
 def near_rows(
-    box: _Box,
+    box: Box,
     sphere: tuple[FloatArray, float],
     boxes: tuple[FloatArray, FloatArray],
     spheres: tuple[FloatArray, FloatArray],
@@ -804,7 +805,7 @@ def path_reach(
 
 
 def sweep_spans(
-    box: _Box,
+    box: Box,
     sphere: tuple[FloatArray, float],
     u: FloatArray,
     boxes: tuple[FloatArray, FloatArray],
@@ -853,7 +854,7 @@ def sweep_met(lo: float, hi: float, step: float, sense: float) -> bool:
 
 def sweep_clear(
     part: Placed,
-    box: _Box,
+    box: Box,
     axes: list[tuple[FloatArray, frozenset[str]]],
     rows_of: Mapping[str, int],
     boxes: tuple[FloatArray, FloatArray],

@@ -55,27 +55,26 @@ def constraints(h: Hypothesis) -> tuple[Constraint, ...]:
 
 def output_pose(geom: PartGeometry, h: Hypothesis, r_obs: Rotation) -> tuple[Rotation, FloatArray]:
     """The representative of the hypothesis nearest the observation, among the symmetric twins of every
-    candidate merged into it; a free spin keeps its observed value."""
+    candidate merged into it; a free spin keeps its observed value. Every twin's rotation takes part in
+    the choice, only the chosen one's position is made (one rotation gives the same bits as many)."""
     members = [(floats(h.rotation.as_quat()), h.position)] + ([] if h.spin_pushed else h.twins)
     qm = floats(np.array([q for q, _ in members])).reshape(-1, 1, 4)
-    pm = floats(np.array([p for _, p in members])).reshape(-1, 1, 3)
-    c = geom.sym_center
-    if geom.sym_identity:  # q * identity == q exactly: one rotation of the centre serves both terms
-        reps = qm.reshape(-1, 4)
-        rc = quat.rotate(qm, c)
-        pos = (pm + rc - rc).reshape(-1, 3)
-    else:
-        twins = quat.mul(qm, geom.sym_quats.reshape(1, -1, 4))
-        reps = twins.reshape(-1, 4)  # member-major, then twin: the reference's order
-        pos = (pm + quat.rotate(qm, c) - quat.rotate(twins, c)).reshape(-1, 3)
+    k = len(geom.sym_quats)
+    twins = qm if geom.sym_identity else quat.mul(qm, geom.sym_quats.reshape(1, -1, 4))
+    reps = twins.reshape(-1, 4)  # member-major, then twin: the reference's order
     q_obs = floats(r_obs.as_quat())
-    if h.spin_line is not None and not h.spin_pushed:
-        q, u = h.spin_line
-        s = quat.about(u, quat.twist(quat.mul(q_obs, quat.conj(reps)), u))
+    line = h.spin_line if not h.spin_pushed else None
+    if line is not None:
+        s = quat.about(line[1], quat.twist(quat.mul(q_obs, quat.conj(reps)), line[1]))
         reps = quat.mul(s, reps)
-        pos = q + quat.rotate(s, pos - q)
-    best = int(np.argmin(quat.angle(quat.mul(reps, quat.conj(q_obs)))))
-    return Rotation.from_quat(reps[best]), floats(pos[best])
+    best = int(np.argmin(quat.angle(quat.mul(reps, quat.conj(q_obs))))) if len(reps) > 1 else 0
+    qb, pb = members[best // k]
+    rc = quat.rotate(qb, geom.sym_center)
+    # q * identity == q exactly: one rotation of the centre serves both terms
+    pos = floats(pb) + rc - (rc if geom.sym_identity else quat.rotate(twins[best // k, best % k], geom.sym_center))
+    if line is not None:
+        pos = line[0] + quat.rotate(s[best], pos - line[0])
+    return Rotation.from_quat(reps[best]), floats(pos)
 
 
 def part_result(
