@@ -608,6 +608,15 @@ def world_box(p: Placed, s: CollisionShape) -> Box:
     return (lo[0], lo[1], lo[2]), (hi[0], hi[1], hi[2])
 
 
+FEW_ROWS = 48  # parts: up to this many, `near_rows` and `sweep_spans` loop over plain floats
+
+
+def _within(c: list[float], q0: float, q1: float, q2: float, r: float) -> bool:
+    """Whether point c is within r of (q0, q1, q2)."""
+    d0, d1, d2 = c[0] - q0, c[1] - q1, c[2] - q2
+    return d0 * d0 + d1 * d1 + d2 * d2 <= r * r
+
+
 def near_rows(
     box: Box,
     sphere: tuple[FloatArray, float],
@@ -617,11 +626,25 @@ def near_rows(
     """The rows (in order) of the parts whose world boxes and bounding spheres (`boxes`: corners lo, hi
     as (3, n) coordinate rows; `spheres`: centres (n, 3), radii (n,), m) both meet the part's (`box`:
     `world_box`; `sphere`: centre (3,), radius), SWEEP_TOL wider: the meshes of the others are apart from
-    the part's. A few passes over arrays: cheaper than a grid's cells up to thousands of parts."""
+    the part's. A few passes over arrays: cheaper than a grid's cells up to thousands of parts; up to
+    FEW_ROWS parts, a loop over plain floats (whose sums of squares may round otherwise than numpy's:
+    a row may differ only at the margin, where the meshes are apart either way)."""
     (l0, l1, l2), (h0, h1, h2) = box
     com, radius = sphere
     blo, bhi = boxes
     t = SWEEP_TOL
+    if len(spheres[1]) <= FEW_ROWS:
+        a0, a1, a2, b0, b1, b2 = h0 + t, h1 + t, h2 + t, l0 - t, l1 - t, l2 - t
+        (lo0, lo1, lo2), (hi0, hi1, hi2) = blo.tolist(), bhi.tolist()
+        near = [
+            k
+            for k in range(len(lo0))
+            if lo0[k] <= a0 and hi0[k] >= b0 and lo1[k] <= a1 and hi1[k] >= b1 and lo2[k] <= a2 and hi2[k] >= b2
+        ]
+        if near:
+            (q0, q1, q2), centres, radii, reach = com.tolist(), spheres[0].tolist(), spheres[1].tolist(), radius + t
+            near = [k for k in near if _within(centres[k], q0, q1, q2, radii[k] + reach)]
+        return np.array(near, dtype=np.int64)
     rows = np.flatnonzero((blo[0] <= h0 + t) & (bhi[0] >= l0 - t) & (blo[1] <= h1 + t) & (bhi[1] >= l1 - t))
     if len(rows):
         rows = rows[(blo[2, rows] <= h2 + t) & (bhi[2, rows] >= l2 - t)]
@@ -817,19 +840,33 @@ def sweep_spans(
     (m); `boxes`: the others' corners lo, hi as (3, n) coordinate rows; `spheres`: their centres (n, 3)
     and radii (n,). Both tests are widened by SWEEP_TOL: a pose outside the interval provably keeps the
     parts' meshes apart (world boxes hold the oriented ones, spheres hold the meshes). The spheres the
-    line of the sweep meets are found over arrays, their few intervals in plain floats."""
+    line of the sweep meets are found over arrays (up to FEW_ROWS parts, in plain floats: a row may
+    round otherwise, at the margin), their few intervals in plain floats."""
     (plo, phi), (com, radius) = box, sphere
     centres, radii = spheres
-    d = centres - com
-    du = d @ u
-    s2 = (radii + (radius + SWEEP_TOL)) ** 2 - (np.einsum("ij,ij->i", d, d) - du**2)
-    rows = np.flatnonzero(s2 >= 0)
-    if not len(rows):
+    uu = u.tolist()
+    met: list[tuple[int, float, float]] = []  # (row, t of the centre nearest the line, half chord squared)
+    if len(radii) <= FEW_ROWS:
+        (q0, q1, q2), (u0, u1, u2), reach = com.tolist(), uu, radius + SWEEP_TOL
+        for r, ((c0, c1, c2), rad) in enumerate(zip(centres.tolist(), radii.tolist(), strict=True)):
+            d0, d1, d2 = c0 - q0, c1 - q1, c2 - q2
+            du = d0 * u0 + d1 * u1 + d2 * u2
+            s2r = (rad + reach) ** 2 - ((d0 * d0 + d1 * d1 + d2 * d2) - du * du)
+            if s2r >= 0:
+                met.append((r, du, s2r))
+        rows = [r for r, _, _ in met]
+    else:
+        d = centres - com
+        dus = d @ u
+        s2 = (radii + (radius + SWEEP_TOL)) ** 2 - (np.einsum("ij,ij->i", d, d) - dus**2)
+        found = np.flatnonzero(s2 >= 0)
+        rows = found.tolist()
+        met = list(zip(rows, dus[found].tolist(), s2[found].tolist(), strict=True))
+    if not met:
         return []
     blo, bhi = boxes[0][:, rows].T.tolist(), boxes[1][:, rows].T.tolist()
-    uu = u.tolist()
     out = []
-    for r, c, s2r, bl, bh in zip(rows.tolist(), du[rows].tolist(), s2[rows].tolist(), blo, bhi, strict=True):
+    for (r, c, s2r), bl, bh in zip(met, blo, bhi, strict=True):
         s = math.sqrt(s2r)
         lo, hi = c - s, c + s
         for ui, pl, ph, ql, qh in zip(uu, plo, phi, bl, bh, strict=True):  # the slabs, axis by axis
