@@ -128,24 +128,31 @@ def check(
     feasible at its pose must also have a way along its fit's axis onto it (`feasibility.path_blocked`)."""
     part = Placed(inst, geom, h.rotation, floats(h.position))  # one for every test at h's pose
     box = world_box(part, run.plan.shape(inst))
-    _check_pose(run, h, part, box, onto, turns, options, known, remember, structure, verdict_only)
+    targets = run.scene.view(onto, turns)
+    _check_pose(run, h, part, box, onto, targets, turns, options, known, remember, structure, verdict_only)
     if h.feasible:
         if h.rotation is not part.rotation:  # its spin was pushed off a collision
             part = Placed(inst, geom, h.rotation, floats(h.position))
             box = world_box(part, run.plan.shape(inst))
-        why = path(run, h, part, box, onto, turns, options.penetration)
+        why = path(run, h, part, box, onto, targets, turns, options.penetration)
         if why:
             h.feasible, h.why = False, why
 
 
 def path(
-    run: Run, h: Hypothesis, part: Placed, box: Box, onto: list[str], turns: dict[str, float], penetration: float
+    run: Run,
+    h: Hypothesis,
+    part: Placed,
+    box: Box,
+    onto: list[str],
+    targets: list[Placed],
+    turns: dict[str, float],
+    penetration: float,
 ) -> str:
     """Why the part (`part` at h's pose, `box` its `world_box`) could not be slid along its fit's axis onto
-    h's pose among the parts placed (the targets and the others, turned as the collision test sees
-    them), or "" if it could."""
+    h's pose among the parts placed (the `targets`, `onto`, and the others, turned as the collision test
+    sees them), or "" if it could."""
     scene, plan, inst = run.scene, run.plan, part.name
-    targets = scene.view(onto, turns)
     axes = insertion_axes(part, h.mates, targets)
     if not axes:
         return ""
@@ -173,6 +180,7 @@ def _check_pose(
     part: Placed,
     box: Box,
     onto: list[str],
+    targets: list[Placed],
     turns: dict[str, float],
     options: CorrectionOptions,
     known: dict[str, bool] | None,
@@ -181,9 +189,8 @@ def _check_pose(
     verdict_only: bool,
 ) -> None:
     """`check` at the hypothesis's pose (`part`, `box` its `world_box`; and its spin pushed off a
-    collision), without the path."""
-    scene, geom, inst = run.scene, part.geom, part.name
-    targets = scene.view(onto, turns)
+    collision), without the path. `targets`: the parts `onto`, turned by `turns`."""
+    geom, inst = part.geom, part.name
     if verdict_only and not structure:
         hit = target_hit(run, h, part, targets, options.penetration)
         if hit is not None:

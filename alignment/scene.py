@@ -176,8 +176,10 @@ def turn_coupled(part: Placed, mates: list[Mate], placed: Mapping[str, Placed]) 
     axis, by the smallest angle) so that the polygon sections line up with the part's."""
     out: dict[str, Placed] = {}
     for m in mates:
+        if m.kind != "polygon":
+            continue
         t = placed.get(m.target)
-        if m.kind != "polygon" or t is None or t.spin_axis is None or m.target in out:
+        if t is None or t.spin_axis is None or m.target in out:
             continue
         f = next(a for a in part.geom.axes if a.id == m.feature)
         g = next(a for a in t.geom.axes if a.id == m.target_feature)
