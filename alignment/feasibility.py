@@ -438,8 +438,8 @@ def relative_key(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -
     qb_inv: _Q = (-bx, -by, -bz, bw)
     ax_, ay_, az_, aw_ = a.quat.tolist()
     q = _qmul(qb_inv, (ax_, ay_, az_, aw_))  # a in b's frame: x -> q x + p
-    d = (a.position - b.position).tolist()
-    p = _qrot(qb_inv, (d[0], d[1], d[2]))
+    (pa0, pa1, pa2), (pb0, pb1, pb2) = a.position.tolist(), b.position.tolist()
+    p = _qrot(qb_inv, (pa0 - pb0, pa1 - pb1, pa2 - pb2))
     if sb.spin is not None:  # b turns about its axis: x -> S x on the left
         cb, ub = sb.spin
         if sa.spin is not None:  # a's centre, else its axis, as it turns about b's axis
@@ -683,9 +683,17 @@ def _local_box(geom: PartGeometry) -> tuple[FloatArray, FloatArray]:
     return box
 
 
+_ROLES: dict[str, dict[str, str]] = {}  # per process: the roles of each part's axis features, by feature id
+
+
 def _axis_role(geom: PartGeometry, feature: str) -> str | None:
-    """The role ("peg" or "hole") of the part's axis feature with this id."""
-    return next((f.role for f in geom.axes if f.id == feature), None)
+    """The role ("peg" or "hole") of the part's axis feature with this id (the first, if ids repeat)."""
+    roles = _ROLES.get(geom.id)
+    if roles is None:
+        roles = _ROLES[geom.id] = {}
+        for f in geom.axes:
+            roles.setdefault(f.id, f.role)
+    return roles.get(feature)
 
 
 def insertion_axes(

@@ -136,12 +136,14 @@ class Run:
         self._lo = np.zeros((3, len(self._radii)))  # and their world bounding boxes (`world_box`), by columns
         self._hi = np.zeros_like(self._lo)
         self.pending: dict[int, tuple[Placed, list[Placed], dict[str, float]]] = {}  # for `checks.reason`, by id(h)
+        self._bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None  # until a part moves
 
     def put(self, name: str, placed: Placed) -> None:
         self.scene.placed[name] = placed
         self.moved(name)
 
     def moved(self, name: str) -> None:
+        self._bounds = None
         placed = self.scene.placed[name]
         box = world_box(placed, self.plan.shape(name))
         row = self.rows.get(name)
@@ -167,8 +169,10 @@ class Run:
         """The placed parts' world bounding boxes and spheres, in the order of `names`: box corners lo, hi
         as (3, n) coordinate rows, sphere centres (n, 3) and radii (n,), m (views: valid until the next
         part is placed or moved)."""
-        n = len(self.names)
-        return self._lo[:, :n], self._hi[:, :n], self._centres[:n], self._radii[:n]
+        if self._bounds is None:
+            n = len(self.names)
+            self._bounds = self._lo[:, :n], self._hi[:, :n], self._centres[:n], self._radii[:n]
+        return self._bounds
 
 
 def turn_coupled(part: Placed, mates: list[Mate], placed: Mapping[str, Placed]) -> dict[str, Placed]:
