@@ -608,7 +608,7 @@ def world_box(p: Placed, s: CollisionShape) -> Box:
     return (lo[0], lo[1], lo[2]), (hi[0], hi[1], hi[2])
 
 
-FEW_ROWS = 48  # parts: up to this many, `near_rows` and `sweep_spans` loop over plain floats
+FEW_ROWS = 32  # parts: up to this many, `near_rows` and `sweep_spans` loop over plain floats
 
 
 def _within(c: list[float], q0: float, q1: float, q2: float, r: float) -> bool:
