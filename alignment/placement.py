@@ -7,6 +7,8 @@ radians.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -131,7 +133,12 @@ def resolve(
         qs[spun], ps[spun] = quat.mul(s, qs[spun]), lq + quat.rotate(s, ps[spun] - lq)
     # only the members within the gate are tried, so only their generation order matters: a member's
     # turn breaks a tie of its order with another tried member's, and those tie in both sets alike
-    near = np.flatnonzero(np.linalg.norm(p_obs - ps, axis=1) <= gate).tolist()
+    ox, oy, oz = p_obs.tolist()  # numpy's norm of a 3-vector sums its squares in this order
+    near = [
+        n
+        for n, (x, y, z) in enumerate(ps.tolist())
+        if math.sqrt((ox - x) * (ox - x) + (oy - y) * (oy - y) + (oz - z) * (oz - z)) <= gate
+    ]
     if not near:
         return None
     turn = where.turns[r]
@@ -204,13 +211,16 @@ def _close_pairs(
     if not geom.axes or not ids:
         return out
     mt = floats(rots.as_matrix()).reshape(-1, 3, 3).transpose(0, 2, 1)
-    fp, fd = geom.axis_points @ mt + ps[:, None], geom.axis_directions @ mt  # (k, a, 3)
-    off = fp[:, :, None] - gp  # (k, a, n, 3)
-    along = np.einsum("kanj,nj->kan", off, gd)
-    dist = np.linalg.norm(off - along[..., None] * gd, axis=3)
-    close = (np.abs(fd @ gd.T) > _COS_ANGLE) & (dist < max_clearance + 1e-6)
-    for k, i, j in zip(*np.nonzero(close), strict=True):
-        out[int(k)].add((int(i), *ids[j]))
+    fd = geom.axis_directions @ mt  # (k, a, 3)
+    # the distance only of the parallel pairs (few): each is the same sums of products as over all pairs
+    k, i, j = np.nonzero(np.abs(fd @ gd.T) > _COS_ANGLE)
+    if not len(k):
+        return out
+    off = (geom.axis_points[i, None] @ mt[k])[:, 0] + ps[k] - gp[j]  # (m, 3)
+    g = gd[j]
+    dist = np.linalg.norm(off - np.einsum("mj,mj->m", off, g)[:, None] * g, axis=1)
+    for kk, ii, jj in zip(*(x[dist < max_clearance + 1e-6].tolist() for x in (k, i, j)), strict=True):
+        out[kk].add((ii, *ids[jj]))
     return out
 
 
