@@ -4,14 +4,16 @@ work per instance that does not grow with the assembly (the times are in benchma
 from __future__ import annotations
 
 import dataclasses
+import math
 
+import numpy as np
 import pytest
 
 from cadloc.alignment import correction, reference
 from cadloc.alignment.experiment import draw_observations
 from cadloc.alignment.plan import compile_plan, correct_planned
 
-from .scale import relative_errors, scale_assembly, scale_features, scale_layout
+from .scale import PITCH, _grid, relative_errors, scale_assembly, scale_features, scale_layout, stations_for
 from .test_equivalence import assert_equivalent
 
 pytest.importorskip("OCP")  # the generated parts are built and read by the kernel
@@ -50,12 +52,25 @@ def test_a_generated_assembly_is_corrected_right_and_as_the_reference(built):
         assert_equivalent(c, reference.correct(asm, built[n], o))
 
 
+def _reach(n: int) -> float:
+    """The mean number of stations within a station's reach (itself and its neighbours, diagonals
+    included: a part off its station by the noise can touch only those) in an n-instance assembly."""
+    _, centres = _grid(stations_for(n))
+    return float(np.mean([sum(math.dist(a, b) <= math.sqrt(2) * PITCH + 1e-6 for b in centres) for a in centres]))
+
+
 def test_the_work_per_instance_does_not_grow_with_the_assembly(built):
     """Each part is tested only against the parts its box can reach and scores only the hypotheses near
-    its observation: from 37 to 163 instances (4 and 18 whole stations), the work per instance stays
-    (within 30%) the same."""
-    small, large = _work(37, built[37]), _work(163, built[163])
-    for field in ("hypotheses", "checks", "collision_pairs"):
+    its observation: from 37 to 163 instances (4 and 18 whole stations), the hypotheses and checks per
+    instance stay (within 30%) the same, and the parts tested for collision per instance grow at most
+    as the stations within reach do (4 in a 2 x 2 grid, 6.3 on average in the larger one, 9 at most,
+    whatever the size), not as the assembly (4.4 times the instances)."""
+    small, large = _work(37, built[37], draws=4), _work(163, built[163], draws=4)
+    for field, allowance in (
+        ("hypotheses", 1.3),
+        ("checks", 1.3),
+        ("collision_pairs", 1.3 * _reach(163) / _reach(37)),
+    ):
         per_small = getattr(small, field) / small.parts
         per_large = getattr(large, field) / large.parts
-        assert per_large <= 1.3 * per_small, (field, per_small, per_large)
+        assert per_large <= allowance * per_small, (field, per_small, per_large)
