@@ -8,7 +8,7 @@ B-spline faces that are in fact planes, cylinders or cones are recognised as suc
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal, TypeAlias, TypeVar
@@ -185,6 +185,13 @@ _NO_POINTS.flags.writeable = False
 Vec3: TypeAlias = tuple[float, float, float]
 
 
+def _pieces(a: np.ndarray, counts: Sequence[int] | np.ndarray) -> list[np.ndarray]:
+    """`a` cut into consecutive pieces of `counts` rows, as views: what `np.split` gives at the
+    counts' running sums (whose per-piece cost shows with thousands of pieces)."""
+    ends = np.cumsum(counts).tolist()
+    return [a[i:j] for i, j in zip([0, *ends[:-1]], ends, strict=True)]
+
+
 def need(value: T | None, what: str) -> T:
     """`value`, which the record's kind guarantees is set (a cylinder's axis, a circle's centre)."""
     if value is None:
@@ -252,7 +259,7 @@ class _EdgeSampler:
         owner = np.repeat(np.arange(len(sizes)), sizes)
         k = np.arange(int(sizes.sum())) - np.repeat(np.cumsum(sizes) - sizes, sizes)
         points = table[np.array(first, dtype=np.int64)[owner] + np.array(step, dtype=np.int64)[owner] * k]
-        for (loop, _), pts in zip(self.loops, np.split(points, np.cumsum(per_loop)[:-1]), strict=True):
+        for (loop, _), pts in zip(self.loops, _pieces(points, per_loop), strict=True):
             loop.points = pts
         self.loops = []
         return points
@@ -261,7 +268,8 @@ class _EdgeSampler:
         """The ends (m) and unit direction of all the lines recorded so far, in one pass."""
         if not self._segments:
             return
-        ends = np.array([self.lines[rec.index] for rec in self._segments])  # (n, 2, 3), kernel units
+        lines = self.lines
+        ends = np.array([a + b for a, b in (lines[rec.index] for rec in self._segments)]).reshape(-1, 2, 3)  # mm
         d = ends[:, 1] - ends[:, 0]
         length = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
         direction = d / np.where(length > 0, length, 1.0)[:, None]
@@ -276,12 +284,15 @@ class _EdgeSampler:
         and their centres (m) and axes."""
         if not self._arcs:
             return
-        frames = np.array([self.circles[rec.index][:4] for rec, _ in self._arcs])  # (n, 4, 3): c, x, y, axis
+        circles = self.circles
+        # (n, 4, 3): c, x, y, axis (from flat rows: numpy reads nested tuples slowly)
+        frames = np.array([c + x + y + a for c, x, y, a, *_ in (circles[rec.index] for rec, _ in self._arcs)])
+        frames = frames.reshape(-1, 4, 3)
         centres = frames[:, 0] * MM
         for k, (rec, _) in enumerate(self._arcs):
             rec.center, rec.axis = centres[k], frames[k, 3]
         rows = frames[:, :3].reshape(-1, 9)
-        params = np.array([self.circles[rec.index][4:] for rec, _ in self._arcs])  # r, t0, t1
+        params = np.array([circles[rec.index][4:] for rec, _ in self._arcs])  # r, t0, t1
         ks = np.array([k for _, k in self._arcs])
         owner = np.repeat(np.arange(len(ks)), ks)
         j = np.arange(int(ks.sum())) - np.repeat(np.cumsum(ks) - ks, ks)
@@ -289,7 +300,7 @@ class _EdgeSampler:
         t = np.where(j == ks[owner] - 1, t1, t0 + j * ((t1 - t0) / (ks[owner] - 1)))
         c, xd, yd = rows[owner, 0:3], rows[owner, 3:6], rows[owner, 6:9]
         pts = (c + (r * np.cos(t))[:, None] * xd + (r * np.sin(t))[:, None] * yd) * MM
-        for (rec, _), p in zip(self._arcs, np.split(pts, np.cumsum(ks)[:-1]), strict=True):
+        for (rec, _), p in zip(self._arcs, _pieces(pts, ks), strict=True):
             rec.points = p
         self._arcs = []
 
@@ -553,12 +564,12 @@ def _straight(poles: list[tuple[float, float]], tol: float = 1e-12) -> bool:
     (x0, y0), (x1, y1) = poles[0], poles[-1]
     dx, dy = x1 - x0, y1 - y0
     length = float(np.hypot(dx, dy))
-    xs, ys = [p[0] for p in poles], [p[1] for p in poles]
-    extent = max(max(xs) - min(xs), max(ys) - min(ys))
-    if length <= tol * max(extent, 1.0):
+    xs, ys = zip(*poles, strict=True)
+    bound = tol * max(max(xs) - min(xs), max(ys) - min(ys), 1.0)
+    if length <= bound:
         return False
-    off = max(abs((x - x0) * dy - (y - y0) * dx) / length for x, y in poles)
-    return off <= tol * max(extent, 1.0)
+    # every pole's offset within the bound (stops at the first one beyond it)
+    return all(abs((x - x0) * dy - (y - y0) * dx) / length <= bound for x, y in poles)
 
 
 def _span_nodes(bounds: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -636,7 +647,7 @@ class _PcurveBatch:
         counts = [len(t) for t in ts]
         pts, der = evaluate(np.repeat(np.arange(len(jobs)), counts), np.concatenate(ts))
         uvd_all = np.column_stack([pts, der * np.concatenate(ws)[:, None]])
-        for job, uvd in zip(jobs, np.split(uvd_all, np.cumsum(counts)[:-1]), strict=True):
+        for job, uvd in zip(jobs, _pieces(uvd_all, counts), strict=True):
             job.uv.nodes[job.slot] = uvd
 
     @staticmethod
@@ -669,6 +680,9 @@ class _PcurveBatch:
         return evaluate
 
 
+#: a surface without knots to cut its boundary at
+_NO_BREAKS = np.zeros(0)
+_NO_BREAKS.flags.writeable = False
 #: a slot for nodes still to compute
 _NO_NODES = np.zeros((0, 4))
 _NO_NODES.flags.writeable = False
@@ -688,7 +702,7 @@ def _crossings(
     counts = [len(g) for g in grids]
     every = points(np.repeat(np.arange(len(grids)), counts), np.concatenate(grids))
     brackets: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-    for c, (grid, values, brk) in enumerate(zip(grids, np.split(every, np.cumsum(counts)[:-1]), breaks, strict=True)):
+    for c, (grid, values, brk) in enumerate(zip(grids, _pieces(every, counts), breaks, strict=True)):
         at: list[np.ndarray] = []  # grid indices where the curve crosses a break, before the crossing
         axis: list[np.ndarray] = []
         level: list[np.ndarray] = []
@@ -1107,7 +1121,7 @@ def _finish_boundaries(pending: list[_PendingBoundary]) -> list[FaceBoundary]:
         x, w = pending[members[0]].uv.line_nodes
         nodes = _one_rule_nodes(np.array([s for i in members for s in planned[i][0]]), x, w)
         counts = [n * len(planned[i][0]) for i in members]
-        for i, part in zip(members, np.split(nodes, np.cumsum(counts)[:-1]), strict=True):
+        for i, part in zip(members, _pieces(nodes, counts), strict=True):
             one_rule[i] = part
     return [p.finish(lines, one_rule[i]) for i, (p, (lines, _)) in enumerate(zip(pending, planned, strict=True))]
 
@@ -1120,8 +1134,7 @@ def _face_record(
     reversed_face = face.Orientation().value == _REVERSED
     # The surface, read once: its frame for the integrals (`cad.integrals`) and what the record
     # keeps of it (axis, radii).
-    none = np.zeros(0)
-    breaks_u = breaks_v = none
+    breaks_u = breaks_v = _NO_BREAKS
     geometry: Frame | BSplineSurface | SurfaceEvaluator
     analytic: tuple[FaceKind, _AnalyticSurface] | None = None
     if stype == _PLANE:

@@ -5,7 +5,10 @@ Runs in the calling process; `cad.sandbox` runs the same in a child process with
 
 from __future__ import annotations
 
+import gc
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -67,18 +70,36 @@ def extract_step_bytes(
 def extract_document(doc: StepDocument, source: str, options: ExtractOptions = ExtractOptions()) -> list[PartFeatures]:
     cache: dict[int, PartFeatures] = {}
     out = []
-    for inst in doc.instances:
-        proto = cache.get(inst.prototype_key)
-        try:
-            if proto is None:
-                proto = extract_shape(inst.shape, options)
-                cache[inst.prototype_key] = proto
-        except CadError:
-            raise
-        except Exception as exc:  # a kernel algorithm failing on odd geometry
-            raise FeatureExtractionError(source, f"feature extraction failed on part {inst.name!r}: {exc}") from exc
-        out.append(_instance_features(proto, inst, doc))
+    with cyclic_gc_paused():
+        for inst in doc.instances:
+            proto = cache.get(inst.prototype_key)
+            try:
+                if proto is None:
+                    proto = extract_shape(inst.shape, options)
+                    cache[inst.prototype_key] = proto
+            except CadError:
+                raise
+            except Exception as exc:  # a kernel algorithm failing on odd geometry
+                raise FeatureExtractionError(source, f"feature extraction failed on part {inst.name!r}: {exc}") from exc
+            out.append(_instance_features(proto, inst, doc))
     return out
+
+
+@contextmanager
+def cyclic_gc_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off for the duration (as it was before, after).
+
+    Extraction allocates tens of thousands of small objects per part (records, tuples, arrays), which
+    set off collections of the whole heap (every library loaded, a few hundred thousand objects) for
+    nothing: its records are freed by reference counting when the part is done. That was about a tenth
+    of the extraction of the larger NIST files."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def _instance_features(proto: PartFeatures, inst: StepInstance, doc: StepDocument) -> PartFeatures:
