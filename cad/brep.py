@@ -274,9 +274,9 @@ class _EdgeSampler:
         length = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
         direction = d / np.where(length > 0, length, 1.0)[:, None]
         points = ends * MM
-        for k, rec in enumerate(self._segments):
-            rec.points = points[k]
-            rec.direction = direction[k] if length[k] > 0 else None
+        for rec, p, d, some in zip(self._segments, points, direction, (length > 0).tolist(), strict=True):
+            rec.points = p
+            rec.direction = d if some else None
         self._segments = []
 
     def _sample_arcs(self) -> None:
@@ -289,8 +289,8 @@ class _EdgeSampler:
         frames = np.array([c + x + y + a for c, x, y, a, *_ in (circles[rec.index] for rec, _ in self._arcs)])
         frames = frames.reshape(-1, 4, 3)
         centres = frames[:, 0] * MM
-        for k, (rec, _) in enumerate(self._arcs):
-            rec.center, rec.axis = centres[k], frames[k, 3]
+        for (rec, _), c, a in zip(self._arcs, centres, frames[:, 3], strict=True):
+            rec.center, rec.axis = c, a
         rows = frames[:, :3].reshape(-1, 9)
         params = np.array([circles[rec.index][4:] for rec, _ in self._arcs])  # r, t0, t1
         ks = np.array([k for _, k in self._arcs])
@@ -754,6 +754,7 @@ def _crossings(
 def _wire_loop(
     wire: TopoDS_Wire,
     face: TopoDS_Face,
+    face_index: int,
     face_reversed: bool,
     sampler: _EdgeSampler,
     outer: bool,
@@ -761,8 +762,9 @@ def _wire_loop(
 ) -> LoopRec:
     """One boundary loop of `face` in order. Each edge's use is appended to `uses`: its index,
     whether the forward face runs it backwards (its own orientation, turned once more when the face
-    is reversed: the side the material is on), and the edge itself. The loop's points are filled in
-    later, for all loops at once (`_EdgeSampler.fill_loops`)."""
+    is reversed: the side the material is on), and the edge itself; each edge's record gets
+    `face_index` among its faces (once). The loop's points are filled in later, for all loops at
+    once (`_EdgeSampler.fill_loops`)."""
     edges: list[int] = []
     travel: list[bool] = []
     add, records, record = sampler.map.Add, sampler.records, sampler.record
@@ -770,8 +772,12 @@ def _wire_loop(
     while exp.More():
         edge = exp.Current()
         index = add(edge)  # the edge's index, new or not
-        if index not in records:
-            record(edge, index)
+        rec = records.get(index)
+        if rec is None:
+            rec = record(edge, index)
+        faces = rec.faces
+        if not faces or faces[-1] != face_index:
+            faces.append(face_index)
         edges.append(index)
         travel.append(exp.Orientation().value == _REVERSED)
         uses.append((index, (edge.Orientation().value == _REVERSED) != face_reversed, edge))
@@ -1189,7 +1195,7 @@ def _face_record(
     for wire in wires:
         uses.append([])
         outer = outer_wire is None or wire.IsSame(outer_wire)
-        loops.append(_wire_loop(wire, face, reversed_face, sampler, outer, uses[-1]))
+        loops.append(_wire_loop(wire, face, index, reversed_face, sampler, outer, uses[-1]))
     if not _walk_boundary(uv, kind, geometry, uses, sampler):
         # The pcurves, as the forward face sees them: an edge's own orientation, turned once more
         # when the face is reversed.
@@ -1208,12 +1214,6 @@ def _face_record(
         mine = sampler.loops[-len(loops) :]
         mine.sort(key=lambda x: order[id(x[0])])
         sampler.loops[-len(loops) :] = mine
-    records = sampler.records
-    for lp in loops:
-        for e in lp.edges:
-            faces = records[e].faces
-            if not faces or faces[-1] != index:
-                faces.append(index)
     angular = kind in ("cylinder", "cone", "sphere", "torus"), kind in ("sphere", "torus")
     inner_v = len(breaks_v) < len(breaks_u)  # the inner rule restarts at each knot: the fewer, the cheaper
     boundary = _PendingBoundary(

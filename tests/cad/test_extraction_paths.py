@@ -1,6 +1,6 @@
 """The cheaper bookkeeping behind `brep_records` and `extract_document` gives what the plain one gives:
-pieces of an array as `np.split` cuts them, the straightness test of a pcurve's poles; and the cyclic
-garbage collector is paused only while extracting."""
+pieces of an array as `np.split` cuts them, the straightness test of a pcurve's poles, the faces of each
+edge; and the cyclic garbage collector is paused only while extracting."""
 
 import gc
 
@@ -70,3 +70,23 @@ def test_the_cyclic_gc_is_paused_while_extracting_and_restored(monkeypatch):
         assert not gc.isenabled()  # left as it was
     finally:
         gc.enable()
+
+
+def test_each_edge_lists_the_faces_whose_loops_hold_it_once_in_face_order():
+    from build123d import Box, Cylinder
+
+    from cadloc.cad.brep import brep_records
+
+    from .builders import plate_with_holes
+
+    for shape in (plate_with_holes(), Cylinder(5.0, 12.0), Box(3.0, 4.0, 5.0)):
+        rec = brep_records(shape.wrapped)
+        expected: dict[int, list[int]] = {e.index: [] for e in rec.edges}
+        for f in rec.faces:
+            for e in sorted({e for lp in f.loops for e in lp.edges}):
+                expected[e].append(f.index)
+        assert {e.index: e.faces for e in rec.edges} == expected
+        if isinstance(shape, Cylinder):  # its seam: one edge twice in the side face's loop, that face once
+            seam = [e for f in rec.faces for lp in f.loops for e in set(lp.edges) if lp.edges.count(e) == 2]
+            (side,) = [f.index for f in rec.faces if f.kind == "cylinder"]
+            assert len(seam) == 1 and expected[seam[0]] == [side]
