@@ -16,17 +16,22 @@ from .test_paths import _arrays, _meet, _random_scene
 LOOPS, ARRAYS = 10**6, -1  # FEW_ROWS for each path whatever the scene's size
 
 
+def _scene(cranfield_features, rng, n):
+    """A random scene of n parts, a part among them at a random position, the scene's bound arrays and
+    the part's box and sphere."""
+    geoms, shapes, placed = _random_scene(cranfield_features, rng, n)
+    g = geoms[rng.choice(list(geoms))]
+    part = Placed("part", g, placed[0].rotation, rng.normal(0, 0.08, 3))
+    return g, shapes, placed, part, _arrays(placed, shapes), (world_box(part, shapes[g.id]), (part.world_com, g.radius))
+
+
 @pytest.mark.parametrize("n", [9, FEW_ROWS + 20])
 def test_the_near_rows_are_the_same_over_plain_floats_and_arrays(cranfield_features, monkeypatch, n):
     rng = np.random.default_rng(11)
     found = 0
     for _ in range(15):
-        geoms, shapes, placed = _random_scene(cranfield_features, rng, n)
-        g = geoms[rng.choice(list(geoms))]
-        part = Placed("part", g, placed[0].rotation, rng.normal(0, 0.08, 3))
-        boxes, spheres = _arrays(placed, shapes)
+        g, shapes, placed, part, (boxes, spheres), (box, sphere) = _scene(cranfield_features, rng, n)
         want = [r for r, o in enumerate(placed) if _meet(part, shapes[g.id], o, shapes[o.geom.id])]
-        box, sphere = world_box(part, shapes[g.id]), (part.world_com, g.radius)
         for few in (LOOPS, ARRAYS):
             monkeypatch.setattr(feasibility, "FEW_ROWS", few)
             rows = near_rows(box, sphere, boxes, spheres)
@@ -40,13 +45,9 @@ def test_the_sweep_spans_are_the_same_over_plain_floats_and_arrays(cranfield_fea
     rng = np.random.default_rng(12)
     met = 0
     for _ in range(15):
-        geoms, shapes, placed = _random_scene(cranfield_features, rng, n)
-        g = geoms[rng.choice(list(geoms))]
-        part = Placed("part", g, placed[0].rotation, rng.normal(0, 0.08, 3))
+        g, shapes, placed, part, (boxes, spheres), (box, sphere) = _scene(cranfield_features, rng, n)
         u = rng.normal(size=3)
         u /= np.linalg.norm(u)
-        boxes, spheres = _arrays(placed, shapes)
-        box, sphere = world_box(part, shapes[g.id]), (part.world_com, g.radius)
         spans = []
         for few in (LOOPS, ARRAYS):
             monkeypatch.setattr(feasibility, "FEW_ROWS", few)
