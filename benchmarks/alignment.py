@@ -17,9 +17,11 @@ Also measured in the same run:
 
 Warm timings are medians over `--runs` observations (CPU time of this process, so that other work on
 the machine counts less; wall time is printed too), after `--warm` corrections that compile the
-configurations the draws meet.
+configurations the draws meet. Some measured draws still meet new configurations (compiled then), so
+the steady figure runs the same draws `--repeats` times more and takes the fastest batch's mean: every
+configuration compiled, and the least disturbed by a machine whose speed varies from minute to minute.
 
-    .venv/bin/python benchmarks/alignment.py [--runs 30] [--warm 30] [--seed 1] [--noise table1]
+    .venv/bin/python benchmarks/alignment.py [--runs 30] [--warm 30] [--repeats 3] [--seed 1] [--noise table1]
 """
 
 from __future__ import annotations
@@ -137,6 +139,7 @@ def main() -> None:
     ap.add_argument("--warm", type=int, default=30)
     ap.add_argument("--reference-runs", type=int, default=3)
     ap.add_argument("--cadquery-runs", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=3, help="batches of the measured draws for the steady figure")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--noise", default="table1")
     args = ap.parse_args()
@@ -164,6 +167,13 @@ def main() -> None:
         results.append(correct_planned(plan, obs))
         cpu.append(time.process_time() - c0)
         wall.append(time.perf_counter() - w0)
+    batches = []  # the same draws again: the fastest batch's mean, once their configurations are all compiled
+    for _ in range(args.repeats):
+        c0 = time.process_time()
+        for obs in measured:
+            correct_planned(plan, obs)
+        batches.append((time.process_time() - c0) / len(measured))
+    steady = min(batches)
     t0, n = time.perf_counter(), 0
     while n < len(measured) or time.perf_counter() - t0 < 3.0:  # in-process throughput
         correct_planned(plan, measured[n % len(measured)])
@@ -206,6 +216,9 @@ def main() -> None:
     )
     print(f"                              wall     {wall_med * 1e3:9.2f} ms (median)")
     print(
+        f"  steady (same draws again)            {steady * 1e3:9.2f} ms  CPU, fastest of {len(batches)} batches' means"
+    )
+    print(
         f"  first correction, compilation incl.  {t_first * 1e3:9.1f} ms wall, {c_first * 1e3:.1f} ms CPU"
         f"  (compile_plan {t_compile * 1e3:.1f} ms wall; target < 1000 ms)"
     )
@@ -218,6 +231,7 @@ def main() -> None:
         f"  cadquery Assembly.constrain+solve  {base * 1e3:9.1f} ms  [{blo * 1e3:.1f}, {bhi * 1e3:.1f}], mates by hand"
     )
     print(f"  ratio cadquery / compiled            {base / ours:9.2f}   (target {TARGET:g}, aim 50)")
+    print(f"  ratio cadquery / steady              {base / steady:9.2f}   (the target is on the ratio above)")
     print(f"  ratio reference / compiled           {ref / ours:9.2f}")
     for label, errs in (("compiled", e_ours), ("cadquery", e_cq)):
         pos = np.array([e[1] for e in errs])
@@ -238,6 +252,7 @@ def main() -> None:
                 "target": TARGET,
                 "first_correction_s": t_first,
                 "first_correction_cpu_s": c_first,
+                "steady_s": steady,
             }
         )
     )
