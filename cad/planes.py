@@ -67,10 +67,10 @@ def resting_planes(groups: list[PlaneGroup], rec: BrepRecords, center_of_mass: n
     centre of mass projects inside the convex hull of the contact (the group's boundary) with a margin.
     """
     all_pts = rec.points  # every face's boundary
+    beyond = _beyond(all_pts, groups, tol)
     out = []
     for k, g in enumerate(groups):
-        offset = float(g.normal @ g.point)
-        if (all_pts @ g.normal).max() > offset + tol:
+        if beyond[k]:
             continue
         u, v = perpendicular_basis(g.normal)
         contact = np.vstack(g.loops)
@@ -84,4 +84,38 @@ def resting_planes(groups: list[PlaneGroup], rec: BrepRecords, center_of_mass: n
         margin = STABILITY_MARGIN * size
         if np.all(hull.equations[:, :2] @ c + hull.equations[:, 2] <= -margin):
             out.append(k)
+    return out
+
+
+#: every how many-th point the first screen of `_beyond` takes
+_SCREEN_STEP = 8
+
+
+def _beyond(points: np.ndarray, groups: list[PlaneGroup], tol: float) -> list[bool]:
+    """For each group, whether some point lies more than `tol` beyond its plane: `(points @ normal).max()
+    > offset + tol`, each plane's own test, settled by screens where they are clear: first every
+    `_SCREEN_STEP`-th point for all planes at once (most planes of a part have material beyond
+    them), then all points for the planes left. The screens take the products term by term (no BLAS
+    call: OpenBLAS's threads cost more than these small products, on a busy machine most of all),
+    which may differ from the test's own in the last digits: a plane whose screened maximum comes
+    within rounding of its threshold takes the test itself, so the answer is always the test's."""
+    thresholds = np.array([float(g.normal @ g.point) + tol for g in groups])
+    if not groups or not len(points):
+        return [bool((points @ g.normal).max() > t) for g, t in zip(groups, thresholds.tolist(), strict=True)]
+    normals = np.array([g.normal for g in groups])
+    # |p . n| <= |p|_1 for a unit normal; the products differ by a few ulps of that at most
+    slack = 1e-12 * (3.0 * float(np.abs(points).max()) + 1.0)
+    sample = points[::_SCREEN_STEP]
+    screened = _max_along(sample, normals)
+    out: list[bool] = (screened > thresholds + slack).tolist()
+    for k in np.flatnonzero(~np.array(out)).tolist():
+        m, t = float(_max_along(points, normals[k : k + 1])[0]), float(thresholds[k])
+        out[k] = m > t if abs(m - t) > slack else bool((points @ groups[k].normal).max() > t)
+    return out
+
+
+def _max_along(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """max over the points of p . n for each normal (m,): the products term by term."""
+    x, y, z = points[:, 0:1], points[:, 1:2], points[:, 2:3]
+    out: np.ndarray = (x * normals[:, 0] + y * normals[:, 1] + z * normals[:, 2]).max(axis=0)
     return out

@@ -1,0 +1,46 @@
+"""The cheaper forms behind feature extraction give the answers of the plain forms they replace."""
+
+import numpy as np
+import pytest
+
+from cadloc.cad.planes import PlaneGroup, _beyond
+
+
+def _group(normal: np.ndarray, point: np.ndarray) -> PlaneGroup:
+    return PlaneGroup(normal, point, 1.0, (), (), ())
+
+
+def _plain_beyond(points: np.ndarray, groups: list[PlaneGroup], tol: float) -> list[bool]:
+    """The test `_beyond` screens: each plane on its own, over all the points."""
+    return [bool((points @ g.normal).max() > float(g.normal @ g.point) + tol) for g in groups]
+
+
+@pytest.mark.parametrize("tol", [0.0, 1e-6, 0.3])
+def test_the_screened_supporting_plane_test_is_the_plain_test(tol):
+    rng = np.random.default_rng(7)
+    points = rng.normal(size=(2001, 3)) * 0.05 + 0.01
+    normals = rng.normal(size=(60, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    normals = np.vstack([normals, np.eye(3), -np.eye(3)])
+    groups = []
+    for k, n in enumerate(normals):
+        values = points @ n
+        # planes through the outermost point (the plain test's own maximum: the threshold's edge),
+        # through a point not in the screen's sample, further out than all points, and well inside
+        top = points[int(np.argmax(values))]
+        groups.append(_group(n, top - tol * n))
+        groups.append(_group(n, top))
+        groups.append(_group(n, points[8 * k + 3]))
+        groups.append(_group(n, top + (0.01 + tol) * n))
+        groups.append(_group(n, np.zeros(3)))
+    assert _beyond(points, groups, tol) == _plain_beyond(points, groups, tol)
+    # the edge cases are there: planes just supporting, planes clearly beyond
+    assert any(_plain_beyond(points, groups, tol)) and not all(_plain_beyond(points, groups, tol))
+
+
+def test_the_screened_test_on_a_few_points_and_no_planes():
+    points = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+    up = np.array([0.0, 0.0, 1.0])
+    groups = [_group(up, np.array([0.0, 0.0, 1.0])), _group(up, np.array([0.0, 0.0, 0.5]))]
+    assert _beyond(points, groups, 1e-9) == _plain_beyond(points, groups, 1e-9) == [False, True]
+    assert _beyond(points, [], 1e-9) == []
