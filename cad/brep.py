@@ -1388,8 +1388,16 @@ class SegmentProbe:
             from .geometry import perpendicular_basis
 
             u, v = perpendicular_basis(f.normal)
-            loops = [np.column_stack([lp.points @ u, lp.points @ v]) for lp in f.loops if len(lp.points) >= 3]
-            edges = np.vstack([np.hstack([lp, np.roll(lp, -1, axis=0)]) for lp in loops]) if loops else np.zeros((0, 4))
+            loops = [lp.points for lp in f.loops if len(lp.points) >= 3]
+            edges = np.zeros((0, 4))
+            if loops:
+                # each loop's points in the plane, and after each its successor (the loop's first
+                # after its last): the edges of every loop, in one table
+                xy = np.column_stack([np.concatenate([p @ u for p in loops]), np.concatenate([p @ v for p in loops])])
+                sizes = np.array([len(p) for p in loops])
+                successor = np.arange(1, len(xy) + 1)
+                successor[np.cumsum(sizes) - 1] = np.cumsum(sizes) - sizes
+                edges = np.hstack([xy, xy[successor]])
             cached = (u, v, edges)
             self._planar_loops[f.index] = cached
         return cached

@@ -44,3 +44,23 @@ def test_the_screened_test_on_a_few_points_and_no_planes():
     groups = [_group(up, np.array([0.0, 0.0, 1.0])), _group(up, np.array([0.0, 0.0, 0.5]))]
     assert _beyond(points, groups, 1e-9) == _plain_beyond(points, groups, 1e-9) == [False, True]
     assert _beyond(points, [], 1e-9) == []
+
+
+def test_the_planar_outline_table_of_the_segment_probe_is_the_plain_one():
+    from cadloc.cad.brep import SegmentProbe, brep_records
+    from cadloc.cad.geometry import perpendicular_basis
+
+    from .builders import plate_with_holes
+
+    shape = plate_with_holes().wrapped
+    rec = brep_records(shape)
+    probe = SegmentProbe(shape, rec)
+    planes = [f for f in rec.faces if f.kind == "plane"]
+    assert any(sum(len(lp.points) >= 3 for lp in f.loops) > 1 for f in planes)  # faces with holes among them
+    for f in planes:
+        u, v = perpendicular_basis(f.normal)
+        loops = [np.column_stack([lp.points @ u, lp.points @ v]) for lp in f.loops if len(lp.points) >= 3]
+        plain = np.vstack([np.hstack([lp, np.roll(lp, -1, axis=0)]) for lp in loops]) if loops else np.zeros((0, 4))
+        ou, ov, edges = probe._loops2d(f)
+        assert np.array_equal(ou, u) and np.array_equal(ov, v)
+        assert edges.shape == plain.shape and np.array_equal(edges, plain)
