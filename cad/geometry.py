@@ -120,12 +120,17 @@ def cluster_lines(points: np.ndarray, directions: np.ndarray, tol: float) -> np.
     next_label = 0
     for lo in range(0, n, _ROWS):
         rows = slice(lo, min(n, lo + _ROWS))
-        pi, di = p[rows], d[rows]
-        along = _gram(di, p) - np.einsum("ij,ij->i", pi, di)[:, None]  # [i, j] = (p_j - p_i) . d_i
-        dist2 = sq[rows, None] + sq[None, :] - 2.0 * _gram(pi, p) - along**2
+        # only the rows still free take their pairs (a labelled line labels nothing more); each
+        # entry is the same product, in the same order, whichever rows are taken
+        todo = np.flatnonzero(free[rows])
+        if not len(todo):
+            continue
+        pi, di = p[rows][todo], d[rows][todo]
+        along = _gram(di, p) - np.einsum("ij,ij->i", p[rows], d[rows])[todo, None]  # [i, j] = (p_j - p_i) . d_i
+        dist2 = sq[rows][todo, None] + sq[None, :] - 2.0 * _gram(pi, p) - along**2
         coincide = (np.abs(_gram(di, d)) > cos_tol) & (dist2 < tol * tol)
-        for k in range(coincide.shape[0]):
-            if not free[lo + k]:
+        for k, row in enumerate((lo + todo).tolist()):
+            if not free[row]:
                 continue
             same = coincide[k] & free
             labels[same] = next_label

@@ -64,3 +64,46 @@ def test_the_planar_outline_table_of_the_segment_probe_is_the_plain_one():
         ou, ov, edges = probe._loops2d(f)
         assert np.array_equal(ou, u) and np.array_equal(ov, v)
         assert edges.shape == plain.shape and np.array_equal(edges, plain)
+
+
+def _plain_cluster_lines(points: np.ndarray, directions: np.ndarray, tol: float) -> np.ndarray:
+    """`cluster_lines` over every row of every block (the form before rows already labelled were left out)."""
+    from cadloc.cad.geometry import ANGLE_TOL, _gram
+
+    n = len(points)
+    labels = -np.ones(n, dtype=int)
+    p, d = np.asarray(points, dtype=float), np.asarray(directions, dtype=float)
+    d = d / np.linalg.norm(d, axis=1)[:, None]
+    cos_tol = np.sqrt(1.0 - ANGLE_TOL**2)
+    sq = np.einsum("ij,ij->i", p, p)
+    free = np.ones(n, dtype=bool)
+    next_label = 0
+    for lo in range(0, n, 128):
+        rows = slice(lo, min(n, lo + 128))
+        pi, di = p[rows], d[rows]
+        along = _gram(di, p) - np.einsum("ij,ij->i", pi, di)[:, None]
+        dist2 = sq[rows, None] + sq[None, :] - 2.0 * _gram(pi, p) - along**2
+        coincide = (np.abs(_gram(di, d)) > cos_tol) & (dist2 < tol * tol)
+        for k in range(coincide.shape[0]):
+            if not free[lo + k]:
+                continue
+            same = coincide[k] & free
+            labels[same] = next_label
+            free &= ~same
+            next_label += 1
+    return labels
+
+
+@pytest.mark.parametrize("n", [5, 130, 400])
+def test_line_clusters_leaving_out_labelled_rows_are_the_plain_ones(n):
+    from cadloc.cad.geometry import cluster_lines
+
+    rng = np.random.default_rng(n)
+    base_p, base_d = rng.normal(size=(max(2, n // 6), 3)), rng.normal(size=(max(2, n // 6), 3))
+    base_d[: len(base_d) // 2] = [0.0, 0.0, 1.0]  # many parallel lines, as holes in a plate
+    pick = rng.integers(0, len(base_p), n)
+    d = base_d[pick] * rng.choice([-1.0, 1.0], n)[:, None]  # either sense
+    p = base_p[pick] + rng.normal(size=(n, 1)) * d + rng.normal(size=(n, 3)) * 1e-7  # along the line, jittered
+    labels = cluster_lines(p, d, 1e-6)
+    assert np.array_equal(labels, _plain_cluster_lines(p, d, 1e-6))
+    assert labels.max() + 1 < n  # lines did coincide
