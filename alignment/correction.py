@@ -30,12 +30,12 @@ from .model import Assembly, Correction, Observation, PartCorrection
 from .nearest import nearest_pose
 from .options import LOG_LIKELIHOOD_CUTOFF, CorrectionOptions
 from .parts import PartGeometry
-from .placement import gate_distance, place, resolve, table_hypothesis, table_mates, table_twins
+from .placement import gate_distance, place, resolve_all, table_hypothesis, table_mates, table_twins
 from .plan import AssemblyPlan, compile_plan, features_digest, plan_key
 from .results import infeasible, part_result, residual, unobserved, unplaced
 from .scene import Run
 from .scoring import confidence, log_likelihoods, noise_for, position_gate
-from .types import FloatArray, floats
+from .types import floats
 
 __all__ = ["WORK", "PlanCache", "Work", "correct", "correct_many", "correct_planned"]
 
@@ -177,15 +177,8 @@ def _correct_part(
     where = place(table, table.near(local, gate), config, targets, onto, r_obs, p_obs)
     WORK.parts += 1
     WORK.hypotheses += len(where.index)
-    resolved: dict[int, Hypothesis] = {}
-    tilts: dict[tuple[bytes, bytes], FloatArray] = {}
-    for r, i in enumerate(where.index):  # free spins whose mates depend on the spin: snapped again here
-        if table.members[i] is not None:
-            found = resolve(
-                run, table, int(i), r, where, geom, inst, onto, config.perms, r_obs, p_obs, gate, config.perm_key, tilts
-            )
-            if found is not None:
-                resolved[int(i)] = found
+    # free spins whose mates depend on the spin: snapped again here, all in one pass
+    resolved = resolve_all(run, table, where, geom, inst, onto, config.perms, r_obs, p_obs, gate, config.perm_key)
     rows = np.nonzero(gate_distance(where, geom, p_obs) <= gate)[0]
     rows = rows[[table.members[where.index[r]] is None or int(where.index[r]) in resolved for r in rows]]
     hyps: list[Hypothesis]

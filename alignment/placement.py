@@ -201,16 +201,183 @@ def resolve(
     return found
 
 
+def resolve_all(
+    run: Run,
+    table: PartTable,
+    where: Placements,
+    geom: PartGeometry,
+    inst: str,
+    onto: list[str],
+    perms: list[dict[str, str]],
+    r_obs: Rotation,
+    p_obs: FloatArray,
+    gate: float,
+    config_key: object = None,
+) -> dict[int, Hypothesis]:
+    """`resolve` of every row of `where` whose hypothesis has members, by table index (those it finds):
+    the same results, with the members of all of them posed, ordered and tested for close pairs in one
+    pass. Every batched step is a row-by-row operation on C-ordered stacks (numpy's matmul of a stack
+    gives each item the bits of that item alone, as its elementwise ufuncs do), so each row gets the
+    bits `resolve` gives it."""
+    rows = [(r, i) for r, i in enumerate(where.index.tolist()) if table.members[i] is not None]
+    if not rows:
+        return {}
+    frames = [where.frames[r] for r, _ in rows]
+    if not all(fm.flags.c_contiguous for _, fm, _ in frames):  # another layout may round otherwise
+        each: dict[int, Hypothesis] = {}
+        tilts: dict[tuple[bytes, bytes], FloatArray] = {}
+        for r, i in rows:
+            one = resolve(run, table, i, r, where, geom, inst, onto, perms, r_obs, p_obs, gate, config_key, tilts)
+            if one is not None:
+                each[i] = one
+        return each
+    arrays = [table.member_arrays(i) for _, i in rows]
+    sizes = [len(a[0]) for a in arrays]
+    starts = np.cumsum([0, *sizes]).tolist()
+    owner = np.repeat(np.arange(len(rows)), sizes)  # each member's row in `rows`
+    fq_all = floats(np.array([f[0] for f in frames])).reshape(-1, 4)
+    fm_all = floats(np.array([f[1] for f in frames])).reshape(-1, 3, 3)
+    fp_all = floats(np.array([f[2] for f in frames])).reshape(-1, 3)
+    fm = fm_all[owner]  # (N, 3, 3), C-ordered
+    fp = fp_all[owner]
+    qs = quat.mul(fq_all[owner], np.concatenate([a[0] for a in arrays]))
+    ps = np.matmul(fm, np.concatenate([a[1] for a in arrays])[..., None])[..., 0] + fp
+    spun = np.concatenate([a[2] + s for a, s in zip(arrays, starts, strict=False)]).astype(np.int64)
+    if len(spun):
+        q_obs = floats(r_obs.as_quat())
+        fs = fm[spun]
+        lp = np.concatenate([a[3] for a in arrays])
+        ld = np.concatenate([a[4] for a in arrays])
+        lq, lu = np.matmul(fs, lp[..., None])[..., 0] + fp[spun], np.matmul(fs, ld[..., None])[..., 0]
+        s = quat.about(lu, quat.twist(quat.mul(q_obs, quat.conj(qs[spun])), lu))
+        qs[spun], ps[spun] = quat.mul(s, qs[spun]), lq + quat.rotate(s, ps[spun] - lq)
+    ox, oy, oz = p_obs.tolist()  # numpy's norm of a 3-vector sums its squares in this order
+    inside = [
+        math.sqrt((ox - x) * (ox - x) + (oy - y) * (oy - y) + (oz - z) * (oz - z)) <= gate for x, y, z in ps.tolist()
+    ]
+    views: dict[tuple[str, float] | None, list[Placed]] = {}
+    # every row's members in the gate and their generation order (see `resolve`); ties noted for turns
+    todo: list[tuple[int, list[int], list[tuple[float, ...]]]] = []  # (row in rows, near, keys)
+    tied: list[tuple[int, int, int]] = []  # (row in rows, member, global member) needing member_turn
+    for h, (r, i) in enumerate(rows):
+        s0 = starts[h]
+        near = [n for n in range(sizes[h]) if inside[s0 + n]]
+        if not near:
+            continue
+        members = table.members[i]
+        assert members is not None
+        turn = where.turns[r]
+        view = views.get(turn)
+        if view is None:
+            view = views[turn] = run.scene.view(onto, dict([turn]) if turn is not None else {})
+        keys: list[tuple[float, ...]] = []
+        for n in near:
+            memo = (i, n, config_key)
+            key = table.orders.get(memo)
+            if key is None:
+                key = min(
+                    (
+                        generation_order(o, qs[s0 + n], ps[s0 + n], frames[h][1], view, perms)
+                        for o in members[n].origins
+                    ),
+                    default=(-1, -1, -1, -1, 0.0),
+                )
+                if config_key is not None:
+                    table.orders[memo] = key
+            keys.append(key)
+        if len(set(keys)) < len(keys):
+            tied += [(h, n, s0 + n) for k, n in zip(keys, near, strict=True) if keys.count(k) > 1]
+        todo.append((h, near, keys))
+    turns = _member_turns(table, rows, tied, qs, fm_all, r_obs)
+    # the members tried, in order, for every row: their rotations in one stack, as `resolve` makes them
+    tried_of: list[list[int]] = []
+    for h, near, keys in todo:
+        if len(set(keys)) < len(keys):
+            keys = [(*k, turns[(h, n)]) if keys.count(k) > 1 else (*k, 0.0) for k, n in zip(keys, near, strict=True)]
+        tried_of.append([n for _, n in sorted(zip(keys, near, strict=True), key=lambda x: x[0])])
+    if not todo:
+        return {}
+    flat = [starts[h] + n for (h, _, _), tried in zip(todo, tried_of, strict=True) for n in tried]
+    rots = Rotation.from_quat(qs[flat])
+    unit_q = floats(rots.as_quat())
+    t0 = np.cumsum([0, *(len(t) for t in tried_of)]).tolist()
+    options = run.plan.options
+    # close pairs for every row with a member whose spin may change them, grouped by view
+    close: dict[int, list[set[tuple[int, int, str]]]] = {}
+    groups: dict[tuple[str, float] | None, list[int]] = {}
+    for x, ((h, _, _), tried) in enumerate(zip(todo, tried_of, strict=True)):
+        members = table.members[rows[h][1]]
+        assert members is not None
+        if not all(members[n].spin_free for n in tried):
+            groups.setdefault(where.turns[rows[h][0]], []).append(x)
+    mats = floats(rots.as_matrix()).reshape(-1, 3, 3) if groups else np.zeros((0, 3, 3))
+    for turn, xs in groups.items():
+        sel = [t for x in xs for t in range(t0[x], t0[x + 1])]
+        stack = target_axes(views[turn])
+        pairs = _close_pairs_at(geom, mats[sel], ps[[flat[t] for t in sel]], stack, options.max_clearance)
+        at = 0
+        for x in xs:
+            close[x] = pairs[at : at + t0[x + 1] - t0[x]]
+            at += t0[x + 1] - t0[x]
+    plain = not any(perms)
+    out: dict[int, Hypothesis] = {}
+    for x, ((h, _, _), tried) in enumerate(zip(todo, tried_of, strict=True)):
+        r, i = rows[h]
+        members = table.members[i]
+        assert members is not None
+        turn = where.turns[r]
+        view = views[turn]
+        _, fm_h, fp_h = frames[h]
+        s0 = starts[h]
+        twins: list[tuple[FloatArray, FloatArray]] = []
+        best: tuple[int, int, Hypothesis | None] | None = None
+        for j, n in enumerate(tried):
+            m, p = members[n], ps[s0 + n]
+            same = m.spin_free
+            if not same:
+                same = (m.close if plain else {(a, k, perms[k].get(g, g)) for a, k, g in m.close}) == close[x][j]
+            hyp: Hypothesis | None = None
+            if same and not any(t.kind == "polygon" for t in m.mates):
+                count = len(m.mates)
+                twins.append((unit_q[t0[x] + j], p))
+            else:
+                c = Candidate(rots[t0[x] + j], p, m.source, turn)
+                hyp = evaluate(geom, inst, c, view, options.max_clearance, planes=False)
+                count = len(hyp.mates)
+                twins.append((floats(hyp.rotation.as_quat()), hyp.position))
+            if best is None or count > best[0]:
+                best = (count, j, hyp)
+        assert best is not None
+        _, j, found = best
+        if found is None:
+            n = tried[j]
+            found = _member_hypothesis(members[n], rots[t0[x] + j], ps[s0 + n], fm_h, fp_h, onto, view, perms, turn)
+        if not any(mt.line is not None for mt in found.mates):
+            continue
+        found.twins = twins
+        found.index = i
+        where.quat[r], where.pos[r], where.lines[r] = floats(found.rotation.as_quat()), found.position, found.spin_line
+        out[i] = found
+    return out
+
+
 def _close_pairs(
     geom: PartGeometry, rots: Rotation, ps: FloatArray, stack: AxesStack, max_clearance: float
 ) -> list[set[tuple[int, int, str]]]:
     """`compile.close_pairs` of the part at each of k poses (rots, positions ps (k, 3)), in one pass:
     its axes in the world as `Placed.world_axes` puts them, against the targets' (`stack`)."""
+    return _close_pairs_at(geom, floats(rots.as_matrix()).reshape(-1, 3, 3), ps, stack, max_clearance)
+
+
+def _close_pairs_at(
+    geom: PartGeometry, mats: FloatArray, ps: FloatArray, stack: AxesStack, max_clearance: float
+) -> list[set[tuple[int, int, str]]]:
+    """`_close_pairs` with the poses' rotation matrices (k, 3, 3), C-ordered."""
     gp, gd, ids = stack
     out: list[set[tuple[int, int, str]]] = [set() for _ in range(len(ps))]
     if not geom.axes or not ids:
         return out
-    mt = floats(rots.as_matrix()).reshape(-1, 3, 3).transpose(0, 2, 1)
+    mt = mats.transpose(0, 2, 1)
     fd = geom.axis_directions @ mt  # (k, a, 3)
     # the distance only of the parallel pairs (few): each is the same sums of products as over all pairs
     k, i, j = np.nonzero(np.abs(fd @ gd.T) > _COS_ANGLE)
@@ -308,6 +475,44 @@ def member_turn(
         if memo is not None:
             memo[key] = r1
     return round(float(quat.twist(quat.mul(q, quat.conj(r1)), lu)), 7)
+
+
+def _member_turns(
+    table: PartTable,
+    rows: list[tuple[int, int]],
+    tied: list[tuple[int, int, int]],
+    qs: FloatArray,
+    fm_all: FloatArray,
+    r_obs: Rotation,
+) -> dict[tuple[int, int], float]:
+    """`member_turn` of each tied member (row h of `rows`, member n, its row in `qs`), by (h, n): the
+    lines of all of them in one stacked product, their twists in one call (the same bits, row by row)."""
+    out: dict[tuple[int, int], float] = {}
+    todo: list[tuple[int, int, int, Origin]] = []
+    for h, n, g in tied:
+        members = table.members[rows[h][1]]
+        assert members is not None
+        m = members[n]
+        if m.from_obs or not m.origins:
+            out[(h, n)] = 0.0
+        else:
+            todo.append((h, n, g, m.origins[0]))
+    if not todo:
+        return out
+    lines = floats(np.array([o.line[1] for *_, o in todo]))
+    lu = np.matmul(fm_all[[h for h, *_ in todo]], lines[..., None])[..., 0]
+    memo: dict[tuple[bytes, bytes], FloatArray] = {}
+    r1 = np.empty((len(todo), 4))
+    for t, (*_, o) in enumerate(todo):
+        key = (o.direction.tobytes(), lu[t].tobytes())
+        found = memo.get(key)
+        if found is None:
+            found = memo[key] = floats((rotation_between(r_obs.apply(o.direction), lu[t]) * r_obs).as_quat())
+        r1[t] = found
+    tw = quat.twist(quat.mul(qs[[g for _, _, g, _ in todo]], quat.conj(r1)), lu).tolist()
+    for (h, n, _, _), x in zip(todo, tw, strict=True):
+        out[(h, n)] = round(x, 7)
+    return out
 
 
 def gate_distance(where: Placements, geom: PartGeometry, p_obs: FloatArray) -> FloatArray:
