@@ -383,12 +383,30 @@ def _close_pairs_at(
     k, i, j = np.nonzero(np.abs(fd @ gd.T) > _COS_ANGLE)
     if not len(k):
         return out
-    off = (geom.axis_points[i, None] @ mt[k])[:, 0] + ps[k] - gp[j]  # (m, 3)
+    limit = max_clearance + 1e-6
+    # every axis point at every pose in one product, which rounds otherwise than the product of each
+    # pair's own (below, the distance the decision is defined by): it decides every pair farther than
+    # _MARGIN from the limit, and only the others are measured pair by pair
+    a = len(geom.axes)
+    wp = (geom.axis_points @ mats.transpose(2, 0, 1).reshape(3, -1)).reshape(a, -1, 3)
+    off = wp[i, k] + ps[k] - gp[j]  # (m, 3)
     g = gd[j]
     dist = np.linalg.norm(off - np.einsum("mj,mj->m", off, g)[:, None] * g, axis=1)
-    for kk, ii, jj in zip(*(x[dist < max_clearance + 1e-6].tolist() for x in (k, i, j)), strict=True):
+    close = dist < limit
+    near = np.nonzero(np.abs(dist - limit) <= _MARGIN)[0]
+    if len(near):
+        kn, jn = k[near], j[near]
+        off = (geom.axis_points[i[near], None] @ mt[kn])[:, 0] + ps[kn] - gp[jn]
+        g = gd[jn]
+        close[near] = np.linalg.norm(off - np.einsum("mj,mj->m", off, g)[:, None] * g, axis=1) < limit
+    for kk, ii, jj in zip(*(x[close].tolist() for x in (k, i, j)), strict=True):
         out[kk].add((ii, *ids[jj]))
     return out
+
+
+_MARGIN = 1e-9
+"""m: far more than the two products' rounding can differ by (a few ulps of a point's coordinates: under
+1e-12 m for points within a kilometre), far less than a clearance."""
 
 
 _COS_ANGLE = float(np.cos(ANGLE_TOL))
