@@ -87,6 +87,40 @@ class TableMate:
         )
 
 
+def mates_to_world(
+    mates: Sequence[TableMate],
+    matrix: FloatArray,
+    position: FloatArray,
+    onto: Sequence[str],
+    perms: Sequence[Mapping[str, str]],
+) -> list[Mate]:
+    """`TableMate.to_world` of each mate, their vectors turned in one stacked product (numpy's matmul of
+    a matrix and a stack of vectors gives each vector the bits of `matrix @ vector`)."""
+    vecs: list[FloatArray] = []
+    for m in mates:
+        if m.line is not None:
+            vecs += m.line
+        if m.normal is not None:
+            vecs.append(m.normal)
+    if len(vecs) < 2:
+        return [m.to_world(matrix, position, onto, perms) for m in mates]
+    w = np.matmul(matrix, floats(np.array(vecs))[..., None])[..., 0]
+    out: list[Mate] = []
+    at = 0
+    for m in mates:
+        line = None
+        if m.line is not None:
+            line = (floats(w[at] + position), w[at + 1])
+            at += 2
+        normal = None
+        if m.normal is not None:
+            normal = w[at]
+            at += 1
+        target = perms[m.target].get(m.target_feature, m.target_feature)
+        out.append(Mate(m.kind, m.feature, onto[m.target], target, line, m.clearance, m.overlap, normal))
+    return out
+
+
 @dataclass(frozen=True)
 class Origin:
     """Where a candidate came from, as the reference orders its candidates: the part feature (index,

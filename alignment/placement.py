@@ -13,7 +13,17 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import quat
-from .compile import ANCHOR_FRAME, AxesStack, Configuration, Member, Origin, PartTable, close_pairs, target_axes
+from .compile import (
+    ANCHOR_FRAME,
+    AxesStack,
+    Configuration,
+    Member,
+    Origin,
+    PartTable,
+    close_pairs,
+    mates_to_world,
+    target_axes,
+)
 from .frames import rotation_between
 from .hypotheses import Candidate, Hypothesis, evaluate, turned
 from .mates import ANGLE_TOL, Mate, Placed, free_dofs
@@ -424,7 +434,7 @@ def _member_hypothesis(
     turn: tuple[str, float] | None,
 ) -> Hypothesis:
     """A member whose mates are the table's, at its world pose (rotation, p): its mates in the world."""
-    mates = [t.to_world(fm, fp, onto, perms) for t in m.mates]
+    mates = mates_to_world(m.mates, fm, fp, onto, perms)
     coupled = {t.name for t in view if t.spin_axis is not None}
     free, line = free_dofs(mates, coupled)
     return Hypothesis(rotation, p, mates, free, line, turn, source=m.source)
@@ -551,8 +561,7 @@ def table_mates(
 ) -> list[Mate]:
     """Hypothesis i's mates in the world (plane contacts first, as the reference lists them)."""
     _, fm, fp = where.frames[where.row[i]]
-    mates = [m.to_world(fm, fp, onto, perms) for m in table.plane_mates(i)]
-    return mates + [m.to_world(fm, fp, onto, perms) for m in table.axis[i]]
+    return mates_to_world([*table.plane_mates(i), *table.axis[i]], fm, fp, onto, perms)
 
 
 def table_hypothesis(
@@ -576,4 +585,10 @@ def table_hypothesis(
 def table_twins(table: PartTable, i: int, where: Placements) -> list[tuple[FloatArray, FloatArray]]:
     """The world poses of the candidates merged into hypothesis i (for the pose it reports)."""
     fq, fm, fp = where.frames[where.row[i]]
-    return [(quat.mul(fq, q), floats(fm @ p + fp)) for q, p in table.twins[i]]
+    twins = table.twins[i]
+    if len(twins) < 2:
+        return [(quat.mul(fq, q), floats(fm @ p + fp)) for q, p in twins]
+    # all at once: the same products, row by row (quat.mul's rows; matmul's stack, as `fm @ p` each)
+    qs = quat.mul(fq, floats(np.array([q for q, _ in twins])))
+    ps = np.matmul(fm, floats(np.array([p for _, p in twins]))[..., None])[..., 0] + fp
+    return list(zip(qs, ps, strict=True))

@@ -10,10 +10,12 @@ import copy
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
-from cadloc.alignment import correction, placement
+from cadloc.alignment import correction, placement, quat
 from cadloc.alignment.experiment import cranfield_assembly_doc, draw_observations
 from cadloc.alignment.hypotheses import Hypothesis
+from cadloc.alignment.mates import Mate
 from cadloc.alignment.noise import noise_model
 from cadloc.alignment.options import CorrectionOptions
 from cadloc.alignment.plan import compile_plan, correct_planned
@@ -28,7 +30,7 @@ def _bits(x: object) -> object:
         return (
             _bits(x.rotation.as_quat()),
             _bits(x.position),
-            [_bits(vars(m)) for m in x.mates],
+            _bits(x.mates),
             x.free,
             _bits(x.spin_line),
             x.turn,
@@ -36,6 +38,8 @@ def _bits(x: object) -> object:
             x.index,
             _bits(x.twins),
         )
+    if isinstance(x, Mate):
+        return ("mate", _bits(vars(x)))
     if isinstance(x, dict):
         return {k: _bits(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -97,3 +101,36 @@ def test_all_at_once_is_each_alone(cranfield_features, monkeypatch, noise):
         correct_planned(plan, obs)
     assert seen["found"] > 20  # the case is exercised: many hypotheses snapped again,
     assert seen["tied"] > 0  # with ties broken by the members' turns
+
+
+def test_mates_and_twins_at_once_are_each_alone(cranfield_features, monkeypatch):
+    """Every hypothesis's world mates (`compile.mates_to_world`) and twins (`placement.table_twins`) met
+    in Cranfield corrections, as one mate or twin at a time gives them; also in a frame turned at random
+    and with its matrix in Fortran order."""
+    instances, sequence = cranfield_layout()
+    asm = cranfield_assembly_doc(instances, sequence)
+    plan = compile_plan(asm, cranfield_features, CorrectionOptions(noise=noise_model("table1")))
+    to_world, twins_of = placement.mates_to_world, placement.table_twins
+    rng = np.random.default_rng(4)
+    seen = {"mates": 0, "twins": 0}
+
+    def mates(mates, fm, fp, onto, perms):
+        other = np.asfortranarray(Rotation.random(random_state=rng.integers(1 << 30)).as_matrix())
+        for m, p in ((fm, fp), (other, fp + 0.01), (np.ascontiguousarray(other), fp)):
+            assert _bits(to_world(mates, m, p, onto, perms)) == _bits([t.to_world(m, p, onto, perms) for t in mates])
+        seen["mates"] += len(mates)
+        return to_world(mates, fm, fp, onto, perms)
+
+    def twins(table, i, where):
+        fq, fm, fp = where.frames[where.row[i]]
+        plain = [(quat.mul(fq, q), fm @ p + fp) for q, p in table.twins[i]]
+        got = twins_of(table, i, where)
+        assert _bits(got) == _bits(plain)
+        seen["twins"] += len(got)
+        return got
+
+    monkeypatch.setattr(placement, "mates_to_world", mates)
+    monkeypatch.setattr(correction, "table_twins", twins)
+    for obs in draw_observations(instances, asm.base, "table1", 8, 4):
+        correct_planned(plan, obs)
+    assert seen["mates"] > 100 and seen["twins"] > 10
