@@ -72,37 +72,45 @@ def place(
     fm = np.broadcast_to(am, (n, 3, 3)).copy()
     fp = np.broadcast_to(config.position, (n, 3)).copy()
     frame = table.frame[index]
+    faced: dict[tuple[int, bytes, bytes], tuple[Placed, tuple[str, float] | None]] = {}
     for r in np.nonzero(frame != ANCHOR_FRAME)[0].tolist():
         i = int(index[r])
         k = int(frame[r])
         t = targets[k]
         spec = table.turn[i]
         if spec is not None and t.spin_axis is not None:
-            q, u = t.spin_axis
-            gp = t.to_world(spec.target_point)
-            xf = r_obs.apply(spec.part_point) + p_obs
-            a, b = gp - q - ((gp - q) @ u) * u, xf - q - ((xf - q) @ u) * u
-            if np.linalg.norm(a) > 1e-6 and np.linalg.norm(b) > 1e-6:
-                ang = float(np.arctan2(u @ quat.cross(a, b), a @ b))
-                t = turned(t, ang)
-                out.turns[r] = (onto[k], ang)
+            memo = (k, spec.part_point.tobytes(), spec.target_point.tobytes())  # hypotheses often share one
+            found = faced.get(memo)
+            if found is None:
+                turn = None
+                q, u = t.spin_axis
+                gp = t.to_world(spec.target_point)
+                xf = r_obs.apply(spec.part_point) + p_obs
+                a, b = gp - q - ((gp - q) @ u) * u, xf - q - ((xf - q) @ u) * u
+                if np.linalg.norm(a) > 1e-6 and np.linalg.norm(b) > 1e-6:
+                    ang = float(np.arctan2(u @ quat.cross(a, b), a @ b))
+                    t = turned(t, ang)
+                    turn = (onto[k], ang)
+                found = faced[memo] = (t, turn)
+            t, out.turns[r] = found
         frames[r] = (t.quat, t.matrix, t.position)
         fq[r], fm[r], fp[r] = t.quat, t.matrix, t.position
     out.frames = frames
     out.quat = quat.mul(fq, table.quat[index])
     out.pos = floats(np.einsum("nij,nj->ni", fm, table.pos[index]) + fp)
     has = table.has_line[index]
-    if has.any():
-        rows = np.nonzero(has)[0]
-        lp = np.matmul(fm[rows], table.line_points[index[rows], :, None])[..., 0] + fp[rows]
-        ld = np.matmul(fm[rows], table.line_directions[index[rows], :, None])[..., 0]
-        for j, r in enumerate(rows.tolist()):
-            out.lines[r] = (lp[j], ld[j])
+    if not has.any():
+        return out
+    rows = np.nonzero(has)[0]
+    lp = np.matmul(fm[rows], table.line_points[index[rows], :, None])[..., 0] + fp[rows]
+    ld = np.matmul(fm[rows], table.line_directions[index[rows], :, None])[..., 0]
+    for j, r in enumerate(rows.tolist()):
+        out.lines[r] = (lp[j], ld[j])
     free = np.nonzero(table.from_obs[index])[0]
-    if len(free):
-        lines = [out.lines[r] for r in free]
-        u = np.array([ln[1] for ln in lines if ln is not None])
-        q = np.array([ln[0] for ln in lines if ln is not None])
+    if len(free):  # each has a line (its spin is free): its rows of lp and ld
+        assert has[free].all()
+        at = np.searchsorted(rows, free)
+        u, q = ld[at], lp[at]
         qe = quat.mul(floats(r_obs.as_quat()), quat.conj(out.quat[free]))
         s = quat.about(u, quat.twist(qe, u))
         out.quat[free] = quat.mul(s, out.quat[free])

@@ -13,8 +13,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cadloc.alignment import correction, placement, quat
+from cadloc.alignment.compile import ANCHOR_FRAME
 from cadloc.alignment.experiment import cranfield_assembly_doc, draw_observations
-from cadloc.alignment.hypotheses import Hypothesis
+from cadloc.alignment.hypotheses import Hypothesis, turned
 from cadloc.alignment.mates import Mate
 from cadloc.alignment.noise import noise_model
 from cadloc.alignment.options import CorrectionOptions
@@ -134,3 +135,75 @@ def test_mates_and_twins_at_once_are_each_alone(cranfield_features, monkeypatch)
     for obs in draw_observations(instances, asm.base, "table1", 8, 4):
         correct_planned(plan, obs)
     assert seen["mates"] > 100 and seen["twins"] > 10
+
+
+def _place_plainly(table, index, config, targets, onto, r_obs, p_obs):
+    """`placement.place` as it was, one turned target and one free line at a time (the reference)."""
+    out = placement.Placements(index)
+    n = len(index)
+    aq, am = config.rotation.as_quat(), config.rotation.as_matrix()
+    frames = [(aq, am, config.position)] * n
+    fq = np.broadcast_to(aq, (n, 4)).copy()
+    fm = np.broadcast_to(am, (n, 3, 3)).copy()
+    fp = np.broadcast_to(config.position, (n, 3)).copy()
+    frame = table.frame[index]
+    for r in np.nonzero(frame != ANCHOR_FRAME)[0].tolist():
+        i, k = int(index[r]), int(frame[r])
+        t, spec = targets[k], table.turn[i]
+        if spec is not None and t.spin_axis is not None:
+            q, u = t.spin_axis
+            gp = t.to_world(spec.target_point)
+            xf = r_obs.apply(spec.part_point) + p_obs
+            a, b = gp - q - ((gp - q) @ u) * u, xf - q - ((xf - q) @ u) * u
+            if np.linalg.norm(a) > 1e-6 and np.linalg.norm(b) > 1e-6:
+                ang = float(np.arctan2(u @ quat.cross(a, b), a @ b))
+                t = turned(t, ang)
+                out.turns[r] = (onto[k], ang)
+        frames[r] = (t.quat, t.matrix, t.position)
+        fq[r], fm[r], fp[r] = t.quat, t.matrix, t.position
+    out.frames = frames
+    out.quat = quat.mul(fq, table.quat[index])
+    out.pos = np.einsum("nij,nj->ni", fm, table.pos[index]) + fp
+    has = table.has_line[index]
+    if has.any():
+        rows = np.nonzero(has)[0]
+        lp = np.matmul(fm[rows], table.line_points[index[rows], :, None])[..., 0] + fp[rows]
+        ld = np.matmul(fm[rows], table.line_directions[index[rows], :, None])[..., 0]
+        for j, r in enumerate(rows.tolist()):
+            out.lines[r] = (lp[j], ld[j])
+    free = np.nonzero(table.from_obs[index])[0]
+    if len(free):
+        lines = [out.lines[r] for r in free]
+        u = np.array([ln[1] for ln in lines if ln is not None])
+        q = np.array([ln[0] for ln in lines if ln is not None])
+        qe = quat.mul(r_obs.as_quat(), quat.conj(out.quat[free]))
+        s = quat.about(u, quat.twist(qe, u))
+        out.quat[free] = quat.mul(s, out.quat[free])
+        out.pos[free] = q + quat.rotate(s, out.pos[free] - q)
+    return out
+
+
+def test_placed_as_plainly(cranfield_features, monkeypatch):
+    """`placement.place` (targets turned once for the hypotheses that share a turn, free lines taken from
+    the lines placed) places every part of Cranfield corrections as the plain form does, bit for bit."""
+    instances, sequence = cranfield_layout()
+    asm = cranfield_assembly_doc(instances, sequence)
+    plan = compile_plan(asm, cranfield_features, CorrectionOptions(noise=noise_model("table1")))
+    place = placement.place
+    seen = {"shared": 0, "free": 0}
+
+    def check(table, index, *rest):
+        got, want = place(table, index, *rest), _place_plainly(table, index, *rest)
+        for a, b in ((got, want), (want, got)):
+            assert _bits([a.index, a.quat, a.pos, a.lines, a.turns, a.frames]) == _bits(
+                [b.index, b.quat, b.pos, b.lines, b.turns, b.frames]
+            )
+        turns = [t for t in got.turns if t is not None]
+        seen["shared"] += len(turns) - len(set(turns))
+        seen["free"] += int(table.from_obs[index].sum())
+        return got
+
+    monkeypatch.setattr(correction, "place", check)
+    for obs in draw_observations(instances, asm.base, "table1", 9, 4):
+        correct_planned(plan, obs)
+    assert seen["shared"] > 0 and seen["free"] > 0
