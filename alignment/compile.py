@@ -315,6 +315,26 @@ class PartTable:
     def _members(self) -> dict[int, tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray]]:
         return {}
 
+    def member_facts(self, i: int) -> list[tuple[bool, int, bool]]:
+        """Of each member of hypothesis i: whether its spin is free (`Member.spin_free`), how many axis
+        mates it has, and whether one of them is a polygon fit."""
+        found = self._facts.get(i)
+        if found is None:
+            ms = self.members[i]
+            assert ms is not None
+            found = [(m.spin_free, len(m.mates), any(t.kind == "polygon" for t in m.mates)) for m in ms]
+            self._facts[i] = found
+        return found
+
+    @cached_property
+    def _facts(self) -> dict[int, list[tuple[bool, int, bool]]]:
+        return {}
+
+    @cached_property
+    def orders_by_perms(self) -> dict[object, dict[tuple[int, int], tuple[float, ...]]]:
+        """Where each member (i, n) is generated (`placement.generation_order`), by the perms' key."""
+        return {}
+
     @property
     def has_line(self) -> BoolArray:
         """(n,): which hypotheses have a free spin line (`lines`)."""

@@ -274,6 +274,8 @@ def resolve_all(
         math.sqrt((ox - x) * (ox - x) + (oy - y) * (oy - y) + (oz - z) * (oz - z)) <= gate for x, y, z in ps.tolist()
     ]
     views: dict[tuple[str, float] | None, list[Placed]] = {}
+    # (resolve's memo, by (i, n) for this configuration's perms: kept with the table if it is kept)
+    orders = table.orders_by_perms.setdefault(config_key, {}) if config_key is not None else {}
     # every row's members in the gate and their generation order (see `resolve`); ties noted for turns
     todo: list[tuple[int, list[int], list[tuple[float, ...]]]] = []  # (row in rows, near, keys)
     tied: list[tuple[int, int, int]] = []  # (row in rows, member, global member) needing member_turn
@@ -290,8 +292,8 @@ def resolve_all(
             view = views[turn] = run.scene.view(onto, dict([turn]) if turn is not None else {})
         keys: list[tuple[float, ...]] = []
         for n in near:
-            memo = (i, n, config_key)
-            key = table.orders.get(memo)
+            memo = (i, n)
+            key = orders.get(memo)
             if key is None:
                 key = min(
                     (
@@ -300,8 +302,7 @@ def resolve_all(
                     ),
                     default=(-1, -1, -1, -1, 0.0),
                 )
-                if config_key is not None:
-                    table.orders[memo] = key
+                orders[memo] = key
             keys.append(key)
         if len(set(keys)) < len(keys):
             tied += [(h, n, s0 + n) for k, n in zip(keys, near, strict=True) if keys.count(k) > 1]
@@ -326,7 +327,8 @@ def resolve_all(
     for x, ((h, _, _), tried) in enumerate(zip(todo, tried_of, strict=True)):
         members = table.members[rows[h][1]]
         assert members is not None
-        if not all(members[n].spin_free for n in tried):
+        facts = table.member_facts(rows[h][1])
+        if not all(facts[n][0] for n in tried):
             groups.setdefault(where.turns[rows[h][0]], []).append(x)
     mats = floats(rots.as_matrix()).reshape(-1, 3, 3) if groups else np.zeros((0, 3, 3))
     for turn, xs in groups.items():
@@ -349,14 +351,15 @@ def resolve_all(
         s0 = starts[h]
         twins: list[tuple[FloatArray, FloatArray]] = []
         best: tuple[int, int, Hypothesis | None] | None = None
+        facts = table.member_facts(i)
         for j, n in enumerate(tried):
             m, p = members[n], ps[s0 + n]
-            same = m.spin_free
+            spin_free, count, polygon = facts[n]
+            same = spin_free
             if not same:
                 same = (m.close if plain else {(a, k, perms[k].get(g, g)) for a, k, g in m.close}) == close[x][j]
             hyp: Hypothesis | None = None
-            if same and not any(t.kind == "polygon" for t in m.mates):
-                count = len(m.mates)
+            if same and not polygon:
                 twins.append((unit_q[t0[x] + j], p))
             else:
                 c = Candidate(rots[t0[x] + j], p, m.source, turn)
