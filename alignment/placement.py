@@ -325,8 +325,6 @@ def resolve_all(
     close: dict[int, list[set[tuple[int, int, str]]]] = {}
     groups: dict[tuple[str, float] | None, list[int]] = {}
     for x, ((h, _, _), tried) in enumerate(zip(todo, tried_of, strict=True)):
-        members = table.members[rows[h][1]]
-        assert members is not None
         facts = table.member_facts(rows[h][1])
         if not all(facts[n][0] for n in tried):
             groups.setdefault(where.turns[rows[h][0]], []).append(x)
