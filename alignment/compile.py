@@ -87,6 +87,40 @@ class TableMate:
         )
 
 
+def mates_to_world(
+    mates: Sequence[TableMate],
+    matrix: FloatArray,
+    position: FloatArray,
+    onto: Sequence[str],
+    perms: Sequence[Mapping[str, str]],
+) -> list[Mate]:
+    """`TableMate.to_world` of each mate, their vectors turned in one stacked product (numpy's matmul of
+    a matrix and a stack of vectors gives each vector the bits of `matrix @ vector`)."""
+    vecs: list[FloatArray] = []
+    for m in mates:
+        if m.line is not None:
+            vecs += m.line
+        if m.normal is not None:
+            vecs.append(m.normal)
+    if len(vecs) < 2:
+        return [m.to_world(matrix, position, onto, perms) for m in mates]
+    w = np.matmul(matrix, floats(np.array(vecs))[..., None])[..., 0]
+    out: list[Mate] = []
+    at = 0
+    for m in mates:
+        line = None
+        if m.line is not None:
+            line = (floats(w[at] + position), w[at + 1])
+            at += 2
+        normal = None
+        if m.normal is not None:
+            normal = w[at]
+            at += 1
+        target = perms[m.target].get(m.target_feature, m.target_feature)
+        out.append(Mate(m.kind, m.feature, onto[m.target], target, line, m.clearance, m.overlap, normal))
+    return out
+
+
 @dataclass(frozen=True)
 class Origin:
     """Where a candidate came from, as the reference orders its candidates: the part feature (index,
@@ -279,6 +313,26 @@ class PartTable:
 
     @cached_property
     def _members(self) -> dict[int, tuple[FloatArray, FloatArray, IntArray, FloatArray, FloatArray]]:
+        return {}
+
+    def member_facts(self, i: int) -> list[tuple[bool, int, bool]]:
+        """Of each member of hypothesis i: whether its spin is free (`Member.spin_free`), how many axis
+        mates it has, and whether one of them is a polygon fit."""
+        found = self._facts.get(i)
+        if found is None:
+            ms = self.members[i]
+            assert ms is not None
+            found = [(m.spin_free, len(m.mates), any(t.kind == "polygon" for t in m.mates)) for m in ms]
+            self._facts[i] = found
+        return found
+
+    @cached_property
+    def _facts(self) -> dict[int, list[tuple[bool, int, bool]]]:
+        return {}
+
+    @cached_property
+    def orders_by_perms(self) -> dict[object, dict[tuple[int, int], tuple[float, ...]]]:
+        """Where each member (i, n) is generated (`placement.generation_order`), by the perms' key."""
         return {}
 
     @property

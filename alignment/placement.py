@@ -13,7 +13,17 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import quat
-from .compile import ANCHOR_FRAME, AxesStack, Configuration, Member, Origin, PartTable, close_pairs, target_axes
+from .compile import (
+    ANCHOR_FRAME,
+    AxesStack,
+    Configuration,
+    Member,
+    Origin,
+    PartTable,
+    close_pairs,
+    mates_to_world,
+    target_axes,
+)
 from .frames import rotation_between
 from .hypotheses import Candidate, Hypothesis, evaluate, turned
 from .mates import ANGLE_TOL, Mate, Placed, free_dofs
@@ -62,37 +72,45 @@ def place(
     fm = np.broadcast_to(am, (n, 3, 3)).copy()
     fp = np.broadcast_to(config.position, (n, 3)).copy()
     frame = table.frame[index]
+    faced: dict[tuple[int, bytes, bytes], tuple[Placed, tuple[str, float] | None]] = {}
     for r in np.nonzero(frame != ANCHOR_FRAME)[0].tolist():
         i = int(index[r])
         k = int(frame[r])
         t = targets[k]
         spec = table.turn[i]
         if spec is not None and t.spin_axis is not None:
-            q, u = t.spin_axis
-            gp = t.to_world(spec.target_point)
-            xf = r_obs.apply(spec.part_point) + p_obs
-            a, b = gp - q - ((gp - q) @ u) * u, xf - q - ((xf - q) @ u) * u
-            if np.linalg.norm(a) > 1e-6 and np.linalg.norm(b) > 1e-6:
-                ang = float(np.arctan2(u @ quat.cross(a, b), a @ b))
-                t = turned(t, ang)
-                out.turns[r] = (onto[k], ang)
+            memo = (k, spec.part_point.tobytes(), spec.target_point.tobytes())  # hypotheses often share one
+            found = faced.get(memo)
+            if found is None:
+                turn = None
+                q, u = t.spin_axis
+                gp = t.to_world(spec.target_point)
+                xf = r_obs.apply(spec.part_point) + p_obs
+                a, b = gp - q - ((gp - q) @ u) * u, xf - q - ((xf - q) @ u) * u
+                if np.linalg.norm(a) > 1e-6 and np.linalg.norm(b) > 1e-6:
+                    ang = float(np.arctan2(u @ quat.cross(a, b), a @ b))
+                    t = turned(t, ang)
+                    turn = (onto[k], ang)
+                found = faced[memo] = (t, turn)
+            t, out.turns[r] = found
         frames[r] = (t.quat, t.matrix, t.position)
         fq[r], fm[r], fp[r] = t.quat, t.matrix, t.position
     out.frames = frames
     out.quat = quat.mul(fq, table.quat[index])
     out.pos = floats(np.einsum("nij,nj->ni", fm, table.pos[index]) + fp)
     has = table.has_line[index]
-    if has.any():
-        rows = np.nonzero(has)[0]
-        lp = np.matmul(fm[rows], table.line_points[index[rows], :, None])[..., 0] + fp[rows]
-        ld = np.matmul(fm[rows], table.line_directions[index[rows], :, None])[..., 0]
-        for j, r in enumerate(rows.tolist()):
-            out.lines[r] = (lp[j], ld[j])
+    if not has.any():
+        return out
+    rows = np.nonzero(has)[0]
+    lp = np.matmul(fm[rows], table.line_points[index[rows], :, None])[..., 0] + fp[rows]
+    ld = np.matmul(fm[rows], table.line_directions[index[rows], :, None])[..., 0]
+    for j, r in enumerate(rows.tolist()):
+        out.lines[r] = (lp[j], ld[j])
     free = np.nonzero(table.from_obs[index])[0]
-    if len(free):
-        lines = [out.lines[r] for r in free]
-        u = np.array([ln[1] for ln in lines if ln is not None])
-        q = np.array([ln[0] for ln in lines if ln is not None])
+    if len(free):  # each has a line (its spin is free): its rows of lp and ld
+        assert has[free].all()
+        at = np.searchsorted(rows, free)
+        u, q = ld[at], lp[at]
         qe = quat.mul(floats(r_obs.as_quat()), quat.conj(out.quat[free]))
         s = quat.about(u, quat.twist(qe, u))
         out.quat[free] = quat.mul(s, out.quat[free])
@@ -201,27 +219,213 @@ def resolve(
     return found
 
 
+def resolve_all(
+    run: Run,
+    table: PartTable,
+    where: Placements,
+    geom: PartGeometry,
+    inst: str,
+    onto: list[str],
+    perms: list[dict[str, str]],
+    r_obs: Rotation,
+    p_obs: FloatArray,
+    gate: float,
+    config_key: object = None,
+) -> dict[int, Hypothesis]:
+    """`resolve` of every row of `where` whose hypothesis has members, by table index (those it finds):
+    the same results, with the members of all of them posed, ordered and tested for close pairs in one
+    pass. Every batched step is a row-by-row operation on C-ordered stacks (numpy's matmul of a stack
+    gives each item the bits of that item alone, as its elementwise ufuncs do), so each row gets the
+    bits `resolve` gives it."""
+    rows = [(r, i) for r, i in enumerate(where.index.tolist()) if table.members[i] is not None]
+    if not rows:
+        return {}
+    frames = [where.frames[r] for r, _ in rows]
+    if not all(fm.flags.c_contiguous for _, fm, _ in frames):  # another layout may round otherwise
+        each: dict[int, Hypothesis] = {}
+        tilts: dict[tuple[bytes, bytes], FloatArray] = {}
+        for r, i in rows:
+            one = resolve(run, table, i, r, where, geom, inst, onto, perms, r_obs, p_obs, gate, config_key, tilts)
+            if one is not None:
+                each[i] = one
+        return each
+    arrays = [table.member_arrays(i) for _, i in rows]
+    sizes = [len(a[0]) for a in arrays]
+    starts = np.cumsum([0, *sizes]).tolist()
+    owner = np.repeat(np.arange(len(rows)), sizes)  # each member's row in `rows`
+    fq_all = floats(np.array([f[0] for f in frames])).reshape(-1, 4)
+    fm_all = floats(np.array([f[1] for f in frames])).reshape(-1, 3, 3)
+    fp_all = floats(np.array([f[2] for f in frames])).reshape(-1, 3)
+    fm = fm_all[owner]  # (N, 3, 3), C-ordered
+    fp = fp_all[owner]
+    qs = quat.mul(fq_all[owner], np.concatenate([a[0] for a in arrays]))
+    ps = np.matmul(fm, np.concatenate([a[1] for a in arrays])[..., None])[..., 0] + fp
+    spun = np.concatenate([a[2] + s for a, s in zip(arrays, starts, strict=False)]).astype(np.int64)
+    if len(spun):
+        q_obs = floats(r_obs.as_quat())
+        fs = fm[spun]
+        lp = np.concatenate([a[3] for a in arrays])
+        ld = np.concatenate([a[4] for a in arrays])
+        lq, lu = np.matmul(fs, lp[..., None])[..., 0] + fp[spun], np.matmul(fs, ld[..., None])[..., 0]
+        s = quat.about(lu, quat.twist(quat.mul(q_obs, quat.conj(qs[spun])), lu))
+        qs[spun], ps[spun] = quat.mul(s, qs[spun]), lq + quat.rotate(s, ps[spun] - lq)
+    ox, oy, oz = p_obs.tolist()  # numpy's norm of a 3-vector sums its squares in this order
+    inside = [
+        math.sqrt((ox - x) * (ox - x) + (oy - y) * (oy - y) + (oz - z) * (oz - z)) <= gate for x, y, z in ps.tolist()
+    ]
+    views: dict[tuple[str, float] | None, list[Placed]] = {}
+    # (resolve's memo, by (i, n) for this configuration's perms: kept with the table if it is kept)
+    orders = table.orders_by_perms.setdefault(config_key, {}) if config_key is not None else {}
+    # every row's members in the gate and their generation order (see `resolve`); ties noted for turns
+    todo: list[tuple[int, list[int], list[tuple[float, ...]]]] = []  # (row in rows, near, keys)
+    tied: list[tuple[int, int, int]] = []  # (row in rows, member, global member) needing member_turn
+    for h, (r, i) in enumerate(rows):
+        s0 = starts[h]
+        near = [n for n in range(sizes[h]) if inside[s0 + n]]
+        if not near:
+            continue
+        members = table.members[i]
+        assert members is not None
+        turn = where.turns[r]
+        view = views.get(turn)
+        if view is None:
+            view = views[turn] = run.scene.view(onto, dict([turn]) if turn is not None else {})
+        keys: list[tuple[float, ...]] = []
+        for n in near:
+            memo = (i, n)
+            key = orders.get(memo)
+            if key is None:
+                key = min(
+                    (
+                        generation_order(o, qs[s0 + n], ps[s0 + n], frames[h][1], view, perms)
+                        for o in members[n].origins
+                    ),
+                    default=(-1, -1, -1, -1, 0.0),
+                )
+                orders[memo] = key
+            keys.append(key)
+        if len(set(keys)) < len(keys):
+            tied += [(h, n, s0 + n) for k, n in zip(keys, near, strict=True) if keys.count(k) > 1]
+        todo.append((h, near, keys))
+    turns = _member_turns(table, rows, tied, qs, fm_all, r_obs)
+    # the members tried, in order, for every row: their rotations in one stack, as `resolve` makes them
+    tried_of: list[list[int]] = []
+    for h, near, keys in todo:
+        if len(set(keys)) < len(keys):
+            keys = [(*k, turns[(h, n)]) if keys.count(k) > 1 else (*k, 0.0) for k, n in zip(keys, near, strict=True)]
+        tried_of.append([n for _, n in sorted(zip(keys, near, strict=True), key=lambda x: x[0])])
+    if not todo:
+        return {}
+    flat = [starts[h] + n for (h, _, _), tried in zip(todo, tried_of, strict=True) for n in tried]
+    rots = Rotation.from_quat(qs[flat])
+    unit_q = floats(rots.as_quat())
+    t0 = np.cumsum([0, *(len(t) for t in tried_of)]).tolist()
+    options = run.plan.options
+    # close pairs for every row with a member whose spin may change them, grouped by view
+    close: dict[int, list[set[tuple[int, int, str]]]] = {}
+    groups: dict[tuple[str, float] | None, list[int]] = {}
+    for x, ((h, _, _), tried) in enumerate(zip(todo, tried_of, strict=True)):
+        facts = table.member_facts(rows[h][1])
+        if not all(facts[n][0] for n in tried):
+            groups.setdefault(where.turns[rows[h][0]], []).append(x)
+    mats = floats(rots.as_matrix()).reshape(-1, 3, 3) if groups else np.zeros((0, 3, 3))
+    for turn, xs in groups.items():
+        sel = [t for x in xs for t in range(t0[x], t0[x + 1])]
+        stack = target_axes(views[turn])
+        pairs = _close_pairs_at(geom, mats[sel], ps[[flat[t] for t in sel]], stack, options.max_clearance)
+        at = 0
+        for x in xs:
+            close[x] = pairs[at : at + t0[x + 1] - t0[x]]
+            at += t0[x + 1] - t0[x]
+    plain = not any(perms)
+    out: dict[int, Hypothesis] = {}
+    for x, ((h, _, _), tried) in enumerate(zip(todo, tried_of, strict=True)):
+        r, i = rows[h]
+        members = table.members[i]
+        assert members is not None
+        turn = where.turns[r]
+        view = views[turn]
+        _, fm_h, fp_h = frames[h]
+        s0 = starts[h]
+        twins: list[tuple[FloatArray, FloatArray]] = []
+        best: tuple[int, int, Hypothesis | None] | None = None
+        facts = table.member_facts(i)
+        for j, n in enumerate(tried):
+            m, p = members[n], ps[s0 + n]
+            spin_free, count, polygon = facts[n]
+            same = spin_free
+            if not same:
+                same = (m.close if plain else {(a, k, perms[k].get(g, g)) for a, k, g in m.close}) == close[x][j]
+            hyp: Hypothesis | None = None
+            if same and not polygon:
+                twins.append((unit_q[t0[x] + j], p))
+            else:
+                c = Candidate(rots[t0[x] + j], p, m.source, turn)
+                hyp = evaluate(geom, inst, c, view, options.max_clearance, planes=False)
+                count = len(hyp.mates)
+                twins.append((floats(hyp.rotation.as_quat()), hyp.position))
+            if best is None or count > best[0]:
+                best = (count, j, hyp)
+        assert best is not None
+        _, j, found = best
+        if found is None:
+            n = tried[j]
+            found = _member_hypothesis(members[n], rots[t0[x] + j], ps[s0 + n], fm_h, fp_h, onto, view, perms, turn)
+        if not any(mt.line is not None for mt in found.mates):
+            continue
+        found.twins = twins
+        found.index = i
+        where.quat[r], where.pos[r], where.lines[r] = floats(found.rotation.as_quat()), found.position, found.spin_line
+        out[i] = found
+    return out
+
+
 def _close_pairs(
     geom: PartGeometry, rots: Rotation, ps: FloatArray, stack: AxesStack, max_clearance: float
 ) -> list[set[tuple[int, int, str]]]:
     """`compile.close_pairs` of the part at each of k poses (rots, positions ps (k, 3)), in one pass:
     its axes in the world as `Placed.world_axes` puts them, against the targets' (`stack`)."""
+    return _close_pairs_at(geom, floats(rots.as_matrix()).reshape(-1, 3, 3), ps, stack, max_clearance)
+
+
+def _close_pairs_at(
+    geom: PartGeometry, mats: FloatArray, ps: FloatArray, stack: AxesStack, max_clearance: float
+) -> list[set[tuple[int, int, str]]]:
+    """`_close_pairs` with the poses' rotation matrices (k, 3, 3), C-ordered."""
     gp, gd, ids = stack
     out: list[set[tuple[int, int, str]]] = [set() for _ in range(len(ps))]
     if not geom.axes or not ids:
         return out
-    mt = floats(rots.as_matrix()).reshape(-1, 3, 3).transpose(0, 2, 1)
+    mt = mats.transpose(0, 2, 1)
     fd = geom.axis_directions @ mt  # (k, a, 3)
     # the distance only of the parallel pairs (few): each is the same sums of products as over all pairs
     k, i, j = np.nonzero(np.abs(fd @ gd.T) > _COS_ANGLE)
     if not len(k):
         return out
-    off = (geom.axis_points[i, None] @ mt[k])[:, 0] + ps[k] - gp[j]  # (m, 3)
+    limit = max_clearance + 1e-6
+    # every axis point at every pose in one product, which rounds otherwise than the product of each
+    # pair's own (below, the distance the decision is defined by): it decides every pair farther than
+    # _MARGIN from the limit, and only the others are measured pair by pair
+    a = len(geom.axes)
+    wp = (geom.axis_points @ mats.transpose(2, 0, 1).reshape(3, -1)).reshape(a, -1, 3)
+    off = wp[i, k] + ps[k] - gp[j]  # (m, 3)
     g = gd[j]
     dist = np.linalg.norm(off - np.einsum("mj,mj->m", off, g)[:, None] * g, axis=1)
-    for kk, ii, jj in zip(*(x[dist < max_clearance + 1e-6].tolist() for x in (k, i, j)), strict=True):
+    close = dist < limit
+    near = np.nonzero(np.abs(dist - limit) <= _MARGIN)[0]
+    if len(near):
+        kn, jn = k[near], j[near]
+        off = (geom.axis_points[i[near], None] @ mt[kn])[:, 0] + ps[kn] - gp[jn]
+        g = gd[jn]
+        close[near] = np.linalg.norm(off - np.einsum("mj,mj->m", off, g)[:, None] * g, axis=1) < limit
+    for kk, ii, jj in zip(*(x[close].tolist() for x in (k, i, j)), strict=True):
         out[kk].add((ii, *ids[jj]))
     return out
+
+
+_MARGIN = 1e-9
+"""m: far more than the two products' rounding can differ by (a few ulps of a point's coordinates: under
+1e-12 m for points within a kilometre), far less than a clearance."""
 
 
 _COS_ANGLE = float(np.cos(ANGLE_TOL))
@@ -239,7 +443,7 @@ def _member_hypothesis(
     turn: tuple[str, float] | None,
 ) -> Hypothesis:
     """A member whose mates are the table's, at its world pose (rotation, p): its mates in the world."""
-    mates = [t.to_world(fm, fp, onto, perms) for t in m.mates]
+    mates = mates_to_world(m.mates, fm, fp, onto, perms)
     coupled = {t.name for t in view if t.spin_axis is not None}
     free, line = free_dofs(mates, coupled)
     return Hypothesis(rotation, p, mates, free, line, turn, source=m.source)
@@ -310,6 +514,44 @@ def member_turn(
     return round(float(quat.twist(quat.mul(q, quat.conj(r1)), lu)), 7)
 
 
+def _member_turns(
+    table: PartTable,
+    rows: list[tuple[int, int]],
+    tied: list[tuple[int, int, int]],
+    qs: FloatArray,
+    fm_all: FloatArray,
+    r_obs: Rotation,
+) -> dict[tuple[int, int], float]:
+    """`member_turn` of each tied member (row h of `rows`, member n, its row in `qs`), by (h, n): the
+    lines of all of them in one stacked product, their twists in one call (the same bits, row by row)."""
+    out: dict[tuple[int, int], float] = {}
+    todo: list[tuple[int, int, int, Origin]] = []
+    for h, n, g in tied:
+        members = table.members[rows[h][1]]
+        assert members is not None
+        m = members[n]
+        if m.from_obs or not m.origins:
+            out[(h, n)] = 0.0
+        else:
+            todo.append((h, n, g, m.origins[0]))
+    if not todo:
+        return out
+    lines = floats(np.array([o.line[1] for *_, o in todo]))
+    lu = np.matmul(fm_all[[h for h, *_ in todo]], lines[..., None])[..., 0]
+    memo: dict[tuple[bytes, bytes], FloatArray] = {}
+    r1 = np.empty((len(todo), 4))
+    for t, (*_, o) in enumerate(todo):
+        key = (o.direction.tobytes(), lu[t].tobytes())
+        found = memo.get(key)
+        if found is None:
+            found = memo[key] = floats((rotation_between(r_obs.apply(o.direction), lu[t]) * r_obs).as_quat())
+        r1[t] = found
+    tw = quat.twist(quat.mul(qs[[g for _, _, g, _ in todo]], quat.conj(r1)), lu).tolist()
+    for (h, n, _, _), x in zip(todo, tw, strict=True):
+        out[(h, n)] = round(x, 7)
+    return out
+
+
 def gate_distance(where: Placements, geom: PartGeometry, p_obs: FloatArray) -> FloatArray:
     """How far each placed hypothesis is from the observed position: the nearest of its symmetric twins'
     origins (the reference generates every twin and gates each; a placement is in if one of them is)."""
@@ -328,8 +570,7 @@ def table_mates(
 ) -> list[Mate]:
     """Hypothesis i's mates in the world (plane contacts first, as the reference lists them)."""
     _, fm, fp = where.frames[where.row[i]]
-    mates = [m.to_world(fm, fp, onto, perms) for m in table.plane_mates(i)]
-    return mates + [m.to_world(fm, fp, onto, perms) for m in table.axis[i]]
+    return mates_to_world([*table.plane_mates(i), *table.axis[i]], fm, fp, onto, perms)
 
 
 def table_hypothesis(
@@ -353,4 +594,10 @@ def table_hypothesis(
 def table_twins(table: PartTable, i: int, where: Placements) -> list[tuple[FloatArray, FloatArray]]:
     """The world poses of the candidates merged into hypothesis i (for the pose it reports)."""
     fq, fm, fp = where.frames[where.row[i]]
-    return [(quat.mul(fq, q), floats(fm @ p + fp)) for q, p in table.twins[i]]
+    twins = table.twins[i]
+    if len(twins) < 2:
+        return [(quat.mul(fq, q), floats(fm @ p + fp)) for q, p in twins]
+    # all at once: the same products, row by row (quat.mul's rows; matmul's stack, as `fm @ p` each)
+    qs = quat.mul(fq, floats(np.array([q for q, _ in twins])))
+    ps = np.matmul(fm, floats(np.array([p for _, p in twins]))[..., None])[..., 0] + fp
+    return list(zip(qs, ps, strict=True))
