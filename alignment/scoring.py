@@ -74,11 +74,16 @@ def log_likelihoods(
         return np.zeros(0)
     quats = floats(quats).reshape(n, 4)
     qh = quats.reshape(n, 1, 4)
-    qs = floats(sym_rotations.as_quat()).reshape(1, -1, 4)
+    qs, identity = _sym_quats(sym_rotations)
     j = qs.shape[1]
     c = floats(sym_center)
-    reps = quat.mul(qh, qs)  # (n, j, 4)
-    pos = floats(positions).reshape(n, 1, 3) + quat.rotate(qh, c) - quat.rotate(reps, c)  # (n, j, 3)
+    rc = quat.rotate(qh, c)
+    if identity:  # q * identity == q exactly: the twin is the hypothesis, one rotation of the centre
+        reps = qh
+        pos = floats(positions).reshape(n, 1, 3) + rc - rc  # (n, 1, 3)
+    else:
+        reps = quat.mul(qh, qs)  # (n, j, 4)
+        pos = floats(positions).reshape(n, 1, 3) + rc - quat.rotate(reps, c)  # (n, j, 3)
     q_obs = floats(r_obs.as_quat())
     spinning = np.array([ln is not None for ln in lines])
     fixed = np.nonzero(~spinning)[0]
@@ -138,6 +143,25 @@ def log_likelihoods(
         ld = noise.position_log_density(p_obs, p_free.reshape(-1, 3)).reshape(len(free), -1) + rot
         out[free] = _log_mean_exp(ld)
     return out
+
+
+def _sym_quats(sym_rotations: Rotation) -> tuple[FloatArray, bool]:
+    """The symmetry rotations as quaternions (1, j, 4), and whether they are the identity alone (computed
+    once per Rotation object: a part's are built once, with its geometry)."""
+    found = _SYM_QUATS.get(id(sym_rotations))
+    if found is None or found[0] is not sym_rotations:
+        qs = floats(sym_rotations.as_quat()).reshape(1, -1, 4)
+        if len(_SYM_QUATS) > 4096:
+            _SYM_QUATS.clear()
+        found = _SYM_QUATS[id(sym_rotations)] = (
+            sym_rotations,
+            qs,
+            qs.shape[1] == 1 and qs[0, 0].tolist() == [0.0, 0.0, 0.0, 1.0],
+        )
+    return found[1], found[2]
+
+
+_SYM_QUATS: dict[int, tuple[Rotation, FloatArray, bool]] = {}
 
 
 SPIN_CLASS_TOL = 1e-9  # quaternion units and grid steps: a twin is another turned by whole grid steps

@@ -122,3 +122,32 @@ def test_spin_classes_are_the_plain_forms() -> None:
                 rep, shift = _spin_classes(reps, u, th)
                 want_rep, want_shift = _plain_spin_classes(reps, u, th)
                 assert rep.tolist() == want_rep.tolist() and shift.tolist() == want_shift.tolist()
+
+
+@pytest.mark.parametrize("noise", ["table1", "gaussian"])
+def test_an_asymmetric_part_scores_as_its_one_twin(noise: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A part whose only symmetry is the identity skips the product with it and the second rotation of
+    the centre: the same bits as the general form (forced by saying its twins are not the identity)."""
+    from cadloc.alignment import scoring
+    from cadloc.alignment.noise import GaussianNoise
+
+    rng = np.random.default_rng(4)
+    n = 24
+    quats = Rotation.from_rotvec(rng.normal(0, 1.0, (n, 3))).as_quat()
+    quats[:3] = [[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, -np.sqrt(0.5), np.sqrt(0.5)], [1.0, 0.0, 0.0, 0.0]]
+    positions = rng.normal(0, 0.05, (n, 3))
+    positions[0] = 0.0
+    lines = [None if k % 3 else (positions[k] + 0.01, np.array([0.0, 0.0, 1.0])) for k in range(n)]
+    r_obs, p_obs = Rotation.from_rotvec([0.2, -0.1, 0.3]), np.array([0.01, -0.02, 0.0])
+    model = noise_model("table1") if noise == "table1" else GaussianNoise(np.diag([1e-4] * 3 + [0.05] * 3))
+    sym = Rotation.identity(1)
+    calls = []
+    for center in (np.zeros(3), np.array([0.0, 0.0, 0.02]), np.array([0.013, -0.007, 0.021])):
+        fast = scoring.log_likelihoods(model, r_obs, p_obs, quats, positions, lines, sym, center, 72)
+        calls.append((center, fast))
+    assert scoring._sym_quats(sym)[1]  # the fast form was taken
+    monkeypatch.setattr(scoring, "_sym_quats", lambda r: (np.array([[[0.0, 0.0, 0.0, 1.0]]]), False))
+    for center, fast in calls:
+        plain = scoring.log_likelihoods(model, r_obs, p_obs, quats, positions, lines, sym, center, 72)
+        assert np.isfinite(plain).all()
+        assert _same(fast, plain)
