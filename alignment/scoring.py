@@ -173,9 +173,8 @@ def _spun(
     """The free hypotheses' twins on the spin grid: rotations (f, k, j, 4) (spin-major, then twin, as the
     reference), positions (f, k j, 3), the lines' directions (f, 3) and the grid angles (k,) in rad."""
     th = _grid(n_spin)[0]
-    free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
-    q = np.array([ln[0] for ln in free_lines])[:, None, None, :]
-    u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
+    qu = _line_arrays(lines, free)
+    q, u = np.ascontiguousarray(qu[:, None, None, 0]), np.ascontiguousarray(qu[:, None, None, 1])
     s = quat.about(u, th[None, :, None])  # (f, k, 1, 4)
     r_all = quat.mul(s, reps[free][:, None])  # (f, k, j, 4)
     p_all = (q + quat.rotate(s, pos[free][:, None] - q)).reshape(len(free), -1, 3)
@@ -189,9 +188,8 @@ def _spun_positions(
     reference), the lines' directions (f, 3) and the grid angles (k,) in rad: each position turned about
     its line as v_along + cos(theta) v_across + sin(theta) u x v."""
     th, cos, sin = _grid(n_spin)[:3]
-    free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
-    q = np.array([ln[0] for ln in free_lines])[:, None, None, :]  # (f, 1, 1, 3)
-    u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
+    qu = _line_arrays(lines, free)
+    q, u = np.ascontiguousarray(qu[:, None, None, 0]), np.ascontiguousarray(qu[:, None, None, 1])  # (f, 1, 1, 3)
     v = pos[free][:, None] - q  # (f, 1, j, 3)
     along = (v[..., 0] * u[..., 0] + v[..., 1] * u[..., 1] + v[..., 2] * u[..., 2])[..., None] * u
     across, w = v - along, quat.cross(u, v)
@@ -199,6 +197,11 @@ def _spun_positions(
     p_all += q + along  # (q + along) + cos across + sin w
     p_all += sin * w
     return p_all.reshape(len(free), -1, 3), floats(u[:, 0, 0]), th
+
+
+def _line_arrays(lines: Sequence[Line | None], free: IntArray) -> FloatArray:
+    """The free hypotheses' lines as one array (f, 2, 3): each one's point, then its direction."""
+    return floats(np.array([lines[i] for i in free.tolist()], dtype=np.float64)).reshape(len(free), 2, 3)
 
 
 def _grid(n_spin: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
