@@ -74,11 +74,16 @@ def log_likelihoods(
         return np.zeros(0)
     quats = floats(quats).reshape(n, 4)
     qh = quats.reshape(n, 1, 4)
-    qs = floats(sym_rotations.as_quat()).reshape(1, -1, 4)
+    qs, identity = _sym_quats(sym_rotations)
     j = qs.shape[1]
     c = floats(sym_center)
-    reps = quat.mul(qh, qs)  # (n, j, 4)
-    pos = floats(positions).reshape(n, 1, 3) + quat.rotate(qh, c) - quat.rotate(reps, c)  # (n, j, 3)
+    rc = quat.rotate(qh, c)
+    if identity:  # q * identity == q exactly: the twin is the hypothesis, one rotation of the centre
+        reps = qh
+        pos = floats(positions).reshape(n, 1, 3) + rc - rc  # (n, 1, 3)
+    else:
+        reps = quat.mul(qh, qs)  # (n, j, 4)
+        pos = floats(positions).reshape(n, 1, 3) + rc - quat.rotate(reps, c)  # (n, j, 3)
     q_obs = floats(r_obs.as_quat())
     spinning = np.array([ln is not None for ln in lines])
     fixed = np.nonzero(~spinning)[0]
@@ -140,6 +145,25 @@ def log_likelihoods(
     return out
 
 
+def _sym_quats(sym_rotations: Rotation) -> tuple[FloatArray, bool]:
+    """The symmetry rotations as quaternions (1, j, 4), and whether they are the identity alone (computed
+    once per Rotation object: a part's are built once, with its geometry)."""
+    found = _SYM_QUATS.get(id(sym_rotations))
+    if found is None or found[0] is not sym_rotations:
+        qs = floats(sym_rotations.as_quat()).reshape(1, -1, 4)
+        if len(_SYM_QUATS) > 4096:
+            _SYM_QUATS.clear()
+        found = _SYM_QUATS[id(sym_rotations)] = (
+            sym_rotations,
+            qs,
+            qs.shape[1] == 1 and qs[0, 0].tolist() == [0.0, 0.0, 0.0, 1.0],
+        )
+    return found[1], found[2]
+
+
+_SYM_QUATS: dict[int, tuple[Rotation, FloatArray, bool]] = {}
+
+
 SPIN_CLASS_TOL = 1e-9  # quaternion units and grid steps: a twin is another turned by whole grid steps
 
 
@@ -149,9 +173,8 @@ def _spun(
     """The free hypotheses' twins on the spin grid: rotations (f, k, j, 4) (spin-major, then twin, as the
     reference), positions (f, k j, 3), the lines' directions (f, 3) and the grid angles (k,) in rad."""
     th = _grid(n_spin)[0]
-    free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
-    q = np.array([ln[0] for ln in free_lines])[:, None, None, :]
-    u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
+    qu = _line_arrays(lines, free)
+    q, u = np.ascontiguousarray(qu[:, None, None, 0]), np.ascontiguousarray(qu[:, None, None, 1])
     s = quat.about(u, th[None, :, None])  # (f, k, 1, 4)
     r_all = quat.mul(s, reps[free][:, None])  # (f, k, j, 4)
     p_all = (q + quat.rotate(s, pos[free][:, None] - q)).reshape(len(free), -1, 3)
@@ -165,9 +188,8 @@ def _spun_positions(
     reference), the lines' directions (f, 3) and the grid angles (k,) in rad: each position turned about
     its line as v_along + cos(theta) v_across + sin(theta) u x v."""
     th, cos, sin = _grid(n_spin)[:3]
-    free_lines = [ln for ln in (lines[int(i)] for i in free) if ln is not None]
-    q = np.array([ln[0] for ln in free_lines])[:, None, None, :]  # (f, 1, 1, 3)
-    u = np.array([ln[1] for ln in free_lines])[:, None, None, :]
+    qu = _line_arrays(lines, free)
+    q, u = np.ascontiguousarray(qu[:, None, None, 0]), np.ascontiguousarray(qu[:, None, None, 1])  # (f, 1, 1, 3)
     v = pos[free][:, None] - q  # (f, 1, j, 3)
     along = (v[..., 0] * u[..., 0] + v[..., 1] * u[..., 1] + v[..., 2] * u[..., 2])[..., None] * u
     across, w = v - along, quat.cross(u, v)
@@ -175,6 +197,11 @@ def _spun_positions(
     p_all += q + along  # (q + along) + cos across + sin w
     p_all += sin * w
     return p_all.reshape(len(free), -1, 3), floats(u[:, 0, 0]), th
+
+
+def _line_arrays(lines: Sequence[Line | None], free: IntArray) -> FloatArray:
+    """The free hypotheses' lines as one array (f, 2, 3): each one's point, then its direction."""
+    return floats(np.array([lines[i] for i in free.tolist()], dtype=np.float64)).reshape(len(free), 2, 3)
 
 
 def _grid(n_spin: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
