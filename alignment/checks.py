@@ -158,7 +158,7 @@ def path(
         return ""
     # most ways are clear of every placed part's box and sphere (a turn moves parts off their bounds)
     lo, hi, centres, radii = run.bounds()
-    if not turns and sweep_clear(part, box, axes, run.rows, (lo, hi), (centres, radii)):
+    if not turns and sweep_clear(part, box, axes, run.rows, (lo, hi), (centres, radii), run.bound_lists()):
         return ""
     # only the parts whose bounding spheres the sweeps reach (the others cannot block the way), and the
     # turned ones (their spheres move with the turn): the cost of a test does not grow with the assembly
@@ -309,7 +309,7 @@ def collision(
     gripped = turn_coupled(part, h.mates, {t.name: t for t in targets}) if targets else {}
     exclude = set(onto)
     lo, hi, centres, radii = run.bounds()
-    rows = near_rows(box, (part.world_com, part.geom.radius), (lo, hi), (centres, radii))
+    rows = near_rows(box, (part.world_com, part.geom.radius), (lo, hi), (centres, radii), run.bound_lists())
     near = [n for n in map(run.names.__getitem__, rows.tolist()) if n not in exclude]
     turned_names = {m for t in turns for m in scene.groups.get(t, [t])} - exclude
     if turned_names - set(near):

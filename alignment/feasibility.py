@@ -588,6 +588,10 @@ class Collisions:
 Box = tuple[tuple[float, float, float], tuple[float, float, float]]
 """A world bounding box: corners lo, hi (m), plain floats."""
 
+BoundLists = tuple[list[list[float]], list[list[float]], list[list[float]], list[float]]
+"""Placed parts' world boxes and spheres as plain floats: the `tolist` of box corners lo, hi ((3, n)
+coordinate rows), sphere centres (n, 3) and radii (n,) (`scene.Run.bound_lists`)."""
+
 
 def world_box(p: Placed, s: CollisionShape) -> Box:
     """The world bounding box (corners lo, hi, m, plain floats) of the part's oriented box, from its
@@ -622,27 +626,31 @@ def near_rows(
     sphere: tuple[FloatArray, float],
     boxes: tuple[FloatArray, FloatArray],
     spheres: tuple[FloatArray, FloatArray],
+    lists: BoundLists | None = None,
 ) -> IntArray:
     """The rows (in order) of the parts whose world boxes and bounding spheres (`boxes`: corners lo, hi
     as (3, n) coordinate rows; `spheres`: centres (n, 3), radii (n,), m) both meet the part's (`box`:
     `world_box`; `sphere`: centre (3,), radius), SWEEP_TOL wider: the meshes of the others are apart from
     the part's. A few passes over arrays: cheaper than a grid's cells up to thousands of parts; up to
     FEW_ROWS parts, a loop over plain floats (whose sums of squares may round otherwise than numpy's:
-    a row may differ only at the margin, where the meshes are apart either way)."""
+    a row may differ only at the margin, where the meshes are apart either way). `lists`: the same
+    boxes and spheres as plain floats (`BoundLists`), if known."""
     (l0, l1, l2), (h0, h1, h2) = box
     com, radius = sphere
     blo, bhi = boxes
     t = SWEEP_TOL
     if len(spheres[1]) <= FEW_ROWS:
         a0, a1, a2, b0, b1, b2 = h0 + t, h1 + t, h2 + t, l0 - t, l1 - t, l2 - t
-        (lo0, lo1, lo2), (hi0, hi1, hi2) = blo.tolist(), bhi.tolist()
+        if lists is None:
+            lists = (blo.tolist(), bhi.tolist(), spheres[0].tolist(), spheres[1].tolist())
+        (lo0, lo1, lo2), (hi0, hi1, hi2), centres, radii = lists
         near = [
             k
             for k in range(len(lo0))
             if lo0[k] <= a0 and hi0[k] >= b0 and lo1[k] <= a1 and hi1[k] >= b1 and lo2[k] <= a2 and hi2[k] >= b2
         ]
         if near:
-            (q0, q1, q2), centres, radii, reach = com.tolist(), spheres[0].tolist(), spheres[1].tolist(), radius + t
+            (q0, q1, q2), reach = com.tolist(), radius + t
             near = [k for k in near if _within(centres[k], q0, q1, q2, radii[k] + reach)]
         return np.array(near, dtype=np.int64)
     rows = np.flatnonzero((blo[0] <= h0 + t) & (bhi[0] >= l0 - t) & (blo[1] <= h1 + t) & (bhi[1] >= l1 - t))
@@ -841,6 +849,7 @@ def sweep_spans(
     u: FloatArray,
     boxes: tuple[FloatArray, FloatArray],
     spheres: tuple[FloatArray, FloatArray],
+    lists: BoundLists | None = None,
 ) -> list[tuple[int, float, float]]:
     """The parts a part moved by t u (world, unit) may meet, each with an interval of t (m) outside which
     it meets neither their world bounding box nor their bounding sphere: (row, lo, hi), rows in order,
@@ -849,14 +858,18 @@ def sweep_spans(
     and radii (n,). Both tests are widened by SWEEP_TOL: a pose outside the interval provably keeps the
     parts' meshes apart (world boxes hold the oriented ones, spheres hold the meshes). The spheres the
     line of the sweep meets are found over arrays (up to FEW_ROWS parts, in plain floats: a row may
-    round otherwise, at the margin), their few intervals in plain floats."""
+    round otherwise, at the margin), their few intervals in plain floats. `lists`: the boxes and spheres
+    as plain floats (`BoundLists`), if known."""
     (plo, phi), (com, radius) = box, sphere
     centres, radii = spheres
     uu = u.tolist()
     met: list[tuple[int, float, float]] = []  # (row, t of the centre nearest the line, half chord squared)
-    if len(radii) <= FEW_ROWS:
+    few = len(radii) <= FEW_ROWS
+    if few:
+        if lists is None:
+            lists = (boxes[0].tolist(), boxes[1].tolist(), centres.tolist(), radii.tolist())
         (q0, q1, q2), (u0, u1, u2), reach = com.tolist(), uu, radius + SWEEP_TOL
-        for r, ((c0, c1, c2), rad) in enumerate(zip(centres.tolist(), radii.tolist(), strict=True)):
+        for r, ((c0, c1, c2), rad) in enumerate(zip(lists[2], lists[3], strict=True)):
             d0, d1, d2 = c0 - q0, c1 - q1, c2 - q2
             du = d0 * u0 + d1 * u1 + d2 * u2
             s2r = (rad + reach) ** 2 - ((d0 * d0 + d1 * d1 + d2 * d2) - du * du)
@@ -872,7 +885,11 @@ def sweep_spans(
         met = list(zip(rows, dus[found].tolist(), s2[found].tolist(), strict=True))
     if not met:
         return []
-    blo, bhi = boxes[0][:, rows].T.tolist(), boxes[1][:, rows].T.tolist()
+    if few and lists is not None:  # the same floats, gathered from the lists
+        (l0, l1, l2), (h0, h1, h2) = lists[0], lists[1]
+        blo, bhi = [[l0[r], l1[r], l2[r]] for r in rows], [[h0[r], h1[r], h2[r]] for r in rows]
+    else:
+        blo, bhi = boxes[0][:, rows].T.tolist(), boxes[1][:, rows].T.tolist()
     out = []
     for (r, c, s2r), bl, bh in zip(met, blo, bhi, strict=True):
         s = math.sqrt(s2r)
@@ -904,16 +921,18 @@ def sweep_clear(
     rows_of: Mapping[str, int],
     boxes: tuple[FloatArray, FloatArray],
     spheres: tuple[FloatArray, FloatArray],
+    lists: BoundLists | None = None,
 ) -> bool:
     """Whether the part at its own pose (`world_box` `box`) can be slid along one of its insertion `axes`
     (`insertion_axes`), one way or the other, without its box and bounding sphere meeting those of any
     placed part other than the axis's guides and itself: the placed parts' world `boxes` and `spheres` as
     `sweep_spans` takes them, their rows by name in `rows_of`. Then `path_blocked` finds the way clear
-    too: each step it would test keeps the meshes apart."""
+    too: each step it would test keeps the meshes apart. `lists`: the boxes and spheres as plain floats
+    (`BoundLists`), if known."""
     sphere = (part.world_com, part.geom.radius)
     for u, guides in axes:
         skip = {rows_of[n] for n in (*guides, part.name) if n in rows_of}
-        spans = [(lo, hi) for r, lo, hi in sweep_spans(box, sphere, u, boxes, spheres) if r not in skip]
+        spans = [(lo, hi) for r, lo, hi in sweep_spans(box, sphere, u, boxes, spheres, lists) if r not in skip]
         step = path_step(part, u)
         for sense in (1.0, -1.0):
             if not any(sweep_met(lo, hi, step, sense) for lo, hi in spans):

@@ -79,6 +79,19 @@ class Placed:
         return floats(np.einsum("ij,ij->i", self.world_normals, self.to_world(self.geom.points)))
 
     @cached_property
+    def _regions(self) -> dict[int, tuple[FloatArray, FloatArray, FloatArray]]:
+        return {}
+
+    def world_region(self, i: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Plane i's region samples in the world (m, 3), and their least and greatest coordinates (3,)
+        (made once per pose: a placed part is a target of many hypotheses)."""
+        found = self._regions.get(i)
+        if found is None:
+            w = self.to_world(self.geom.regions[i].samples)
+            found = self._regions[i] = (w, w.min(0), w.max(0)) if len(w) else (w, w, w)
+        return found
+
+    @cached_property
     def world_axes(self) -> tuple[FloatArray, FloatArray]:
         """(k, 3) points and (k, 3) directions of the axis features in the world."""
         ax = self.geom.axes
@@ -199,7 +212,7 @@ def contact_overlap(part: Placed, a: int, target: Placed, b: int, least: bool = 
     reg_s, reg_d = src.geom.regions[i], dst.geom.regions[j]
     if not len(reg_s.samples):
         return 0.0
-    local = dst.to_local(src.to_world(reg_s.samples))
+    local = dst.to_local(src.world_region(i)[0])
     xy = (local - dst.geom.points[j]) @ reg_d.basis.T
     if least:
         hits, start, step = 0, 0, OVERLAP_CHUNK
@@ -214,12 +227,11 @@ def contact_overlap(part: Placed, a: int, target: Placed, b: int, least: bool = 
 
 
 def _region_gap(part: Placed, a: int, target: Placed, b: int) -> float:
-    sa = part.geom.regions[a].samples
-    sb = target.geom.regions[b].samples
-    if not len(sa) or not len(sb):
+    if not len(part.geom.regions[a].samples) or not len(target.geom.regions[b].samples):
         return np.inf
-    wa, wb = part.to_world(sa), target.to_world(sb)
-    gap = np.maximum(0.0, np.maximum(wb.min(0) - wa.max(0), wa.min(0) - wb.max(0)))
+    _, alo, ahi = part.world_region(a)
+    _, blo, bhi = target.world_region(b)
+    gap = np.maximum(0.0, np.maximum(blo - ahi, alo - bhi))
     return float(np.linalg.norm(gap))
 
 

@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import Pose
 
-from .feasibility import world_box
+from .feasibility import BoundLists, world_box
 from .frames import spin, twist_angle
 from .hypotheses import Hypothesis, turned
 from .mates import Mate, Placed
@@ -137,13 +137,14 @@ class Run:
         self._hi = np.zeros_like(self._lo)
         self.pending: dict[int, tuple[Placed, list[Placed], dict[str, float]]] = {}  # for `checks.reason`, by id(h)
         self._bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None  # until a part moves
+        self._lists: BoundLists | None = None  # the same, as plain floats (until a part moves)
 
     def put(self, name: str, placed: Placed) -> None:
         self.scene.placed[name] = placed
         self.moved(name)
 
     def moved(self, name: str) -> None:
-        self._bounds = None
+        self._bounds = self._lists = None
         placed = self.scene.placed[name]
         box = world_box(placed, self.plan.shape(name))
         row = self.rows.get(name)
@@ -173,6 +174,14 @@ class Run:
             n = len(self.names)
             self._bounds = self._lo[:, :n], self._hi[:, :n], self._centres[:n], self._radii[:n]
         return self._bounds
+
+    def bound_lists(self) -> BoundLists:
+        """`bounds` as plain floats (`tolist` of each array, made once until the next part is placed or
+        moved): what the loops of `feasibility.near_rows` and `sweep_spans` read."""
+        if self._lists is None:
+            lo, hi, centres, radii = self.bounds()
+            self._lists = (lo.tolist(), hi.tolist(), centres.tolist(), radii.tolist())
+        return self._lists
 
 
 def turn_coupled(part: Placed, mates: list[Mate], placed: Mapping[str, Placed]) -> dict[str, Placed]:
