@@ -9,6 +9,7 @@ reported (`reason`). World frame, metres, radians.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from .feasibility import (
     Box,
     Collisions,
     insertion_axes,
-    near_rows,
+    near_list,
     path_blocked,
     path_reach,
     seated,
@@ -33,6 +34,9 @@ from .parts import PartGeometry
 from .placement import Placements, table_mates
 from .scene import Run, turn_coupled
 from .types import FloatArray, floats
+
+if TYPE_CHECKING:
+    from .plan import AssemblyPlan
 
 COLLISIONS = Collisions()  # per process: depths by relative pose, shared by every plan
 
@@ -127,12 +131,13 @@ def check(
     alone), so the cheap test that decides most of them, penetrating a target, goes first. A hypothesis
     feasible at its pose must also have a way along its fit's axis onto it (`feasibility.path_blocked`)."""
     part = Placed(inst, geom, h.rotation, floats(h.position))  # one for every test at h's pose
-    box = world_box(part, run.plan.shape(inst))
     targets = run.scene.view(onto, turns)
-    _check_pose(run, h, part, box, onto, targets, turns, options, known, remember, structure, verdict_only)
+    box = _check_pose(run, h, part, onto, targets, turns, options, known, remember, structure, verdict_only)
     if h.feasible:
         if h.rotation is not part.rotation:  # its spin was pushed off a collision
             part = Placed(inst, geom, h.rotation, floats(h.position))
+            box = None
+        if box is None:
             box = world_box(part, run.plan.shape(inst))
         why = path(run, h, part, box, onto, targets, turns, options.penetration)
         if why:
@@ -178,7 +183,6 @@ def _check_pose(
     run: Run,
     h: Hypothesis,
     part: Placed,
-    box: Box,
     onto: list[str],
     targets: list[Placed],
     turns: dict[str, float],
@@ -187,25 +191,27 @@ def _check_pose(
     remember: tuple[dict[tuple[object, ...], bool], dict[str, tuple[object, ...]]] | None,
     structure: bool,
     verdict_only: bool,
-) -> None:
-    """`check` at the hypothesis's pose (`part`, `box` its `world_box`; and its spin pushed off a
-    collision), without the path. `targets`: the parts `onto`, turned by `turns`."""
+) -> Box | None:
+    """`check` at the hypothesis's pose (`part`; and its spin pushed off a collision), without the path.
+    `targets`: the parts `onto`, turned by `turns`. The part's `world_box` if it was made (only the
+    collision test with the placed parts needs it)."""
     geom, inst = part.geom, part.name
     if verdict_only and not structure:
         hit = target_hit(run, h, part, targets, options.penetration)
         if hit is not None:
             h.feasible, h.why, h.why_part = False, COLLIDES, hit
-            return
+            return None
         known = {**(known or {}), **{t.name: False for t in targets}}  # each was just tested at this pose
     if not structure:
         if not any(m.line is None for m in h.mates):
             h.mates = plane_mates(part, targets, least=True) + h.mates
         if not seated(h.mates, h.source):
             h.feasible, h.why = False, "no face of it would touch a face of its targets"
-            return
+            return None
         if not supported(h.mates, run.plan.assembly.gravity):
             h.feasible, h.why = False, "it would not be supported: no upward contact and no horizontal pin"
-            return
+            return None
+    box = world_box(part, run.plan.shape(inst))
     why = collision(run, part, box, h, onto, targets, turns, options, True, known, remember)
     # turn a free spin off a collision only with a part it does not mount on: against its own targets
     # a collision means the mates are wrong, not that the spin needs moving
@@ -235,11 +241,12 @@ def _check_pose(
                 if free_dofs(mates, coupled)[1] is None:
                     # clear only where more features mate: that is another (constrained) hypothesis
                     h.feasible, h.why = False, why
-                    return
+                    return box
                 h.rotation, h.position, h.spin_pushed = r[0], floats(p[0]), True
                 h.feasible = True
-                return
+                return box
     h.feasible, h.why = not why, why
+    return box
 
 
 def _collides_spun(
@@ -299,33 +306,33 @@ def collision(
     the part penetrated; with `record`, what the sentence needs is kept for `reason`."""
     plan, scene = run.plan, run.scene
     shape = plan.shape(part.name)
-    known = known or {}
     if record:  # what the sentence needs: every target (as the test sees it), then the placed parts
         run.pending[id(h)] = (part, list(targets), turns)
-    if any(known.get(t.name) for t in targets):
-        h.why_part = next(t.name for t in targets if known.get(t.name))
-        return COLLIDES
-    targets = [t for t in targets if t.name not in known]  # the rest are known to be clear
+    if known:
+        found = next((t.name for t in targets if known.get(t.name)), None)
+        if found is not None:
+            h.why_part = found
+            return COLLIDES
+        targets = [t for t in targets if t.name not in known]  # the rest are known to be clear
     gripped = turn_coupled(part, h.mates, {t.name: t for t in targets}) if targets else {}
     exclude = set(onto)
     lo, hi, centres, radii = run.bounds()
-    rows = near_rows(box, (part.world_com, part.geom.radius), (lo, hi), (centres, radii), run.bound_lists())
-    near = [n for n in map(run.names.__getitem__, rows.tolist()) if n not in exclude]
-    turned_names = {m for t in turns for m in scene.groups.get(t, [t])} - exclude
-    if turned_names - set(near):
-        pos = {n: i for i, n in enumerate(scene.placed)}
-        near = sorted(set(near) | turned_names, key=pos.__getitem__)
-    tested = [gripped.get(t.name, t) for t in targets]
+    rows = near_list(box, (part.world_com, part.geom.radius), (lo, hi), (centres, radii), run.bound_lists())
+    names = run.names
+    near = [names[r] for r in rows if names[r] not in exclude]
+    if turns:
+        turned_names = {m for t in turns for m in scene.groups.get(t, [t])} - exclude
+        if turned_names - set(near):
+            pos = {n: i for i, n in enumerate(scene.placed)}
+            near = sorted(set(near) | turned_names, key=pos.__getitem__)
+    tested = [gripped.get(t.name, t) for t in targets] if gripped else targets
     others = scene.view(near, turns)
-    objs = tested + others
     WORK.checks += record
-    WORK.collision_pairs += len(objs)
-
-    def costly(o: Placed) -> bool:  # a spinning part that is not round: its depths are rarely cached
-        return o.spin_axis is not None and plan.shape(o.name).axis is None
-
+    WORK.collision_pairs += len(tested) + len(others)
     # any order gives the same verdict; only the first test must tell a target from a placed part
-    groups = [sorted(tested, key=costly), sorted(others, key=costly)] if record else [sorted(objs, key=costly)]
+    groups = (
+        [_cheap_first(tested, plan), _cheap_first(others, plan)] if record else [_cheap_first(tested + others, plan)]
+    )
     pen = options.penetration
     memo, keys = remember if remember is not None else ({}, {})
     hit = None
@@ -343,6 +350,15 @@ def collision(
         return ""
     h.why_part = hit.name
     return COLLIDES
+
+
+def _cheap_first(objs: list[Placed], plan: AssemblyPlan) -> list[Placed]:
+    """`objs` stably sorted by whether they are costly to test (`sorted` by that key): a spinning part that
+    is not round goes last, its depths are rarely cached."""
+    costly = [o.spin_axis is not None and plan.shape(o.name).axis is None for o in objs]
+    if not any(costly):
+        return objs
+    return [o for o, c in zip(objs, costly, strict=True) if not c] + [o for o, c in zip(objs, costly, strict=True) if c]
 
 
 def reason(run: Run, h: Hypothesis, penetration: float, mates: list[Mate] | None = None) -> str:

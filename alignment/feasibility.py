@@ -621,20 +621,14 @@ def _within(c: list[float], q0: float, q1: float, q2: float, r: float) -> bool:
     return d0 * d0 + d1 * d1 + d2 * d2 <= r * r
 
 
-def near_rows(
+def _near_rows(
     box: Box,
     sphere: tuple[FloatArray, float],
     boxes: tuple[FloatArray, FloatArray],
     spheres: tuple[FloatArray, FloatArray],
     lists: BoundLists | None = None,
-) -> IntArray:
-    """The rows (in order) of the parts whose world boxes and bounding spheres (`boxes`: corners lo, hi
-    as (3, n) coordinate rows; `spheres`: centres (n, 3), radii (n,), m) both meet the part's (`box`:
-    `world_box`; `sphere`: centre (3,), radius), SWEEP_TOL wider: the meshes of the others are apart from
-    the part's. A few passes over arrays: cheaper than a grid's cells up to thousands of parts; up to
-    FEW_ROWS parts, a loop over plain floats (whose sums of squares may round otherwise than numpy's:
-    a row may differ only at the margin, where the meshes are apart either way). `lists`: the same
-    boxes and spheres as plain floats (`BoundLists`), if known."""
+) -> list[int] | IntArray:
+    """`near_rows`: a list up to FEW_ROWS parts, else an array."""
     (l0, l1, l2), (h0, h1, h2) = box
     com, radius = sphere
     blo, bhi = boxes
@@ -652,7 +646,7 @@ def near_rows(
         if near:
             (q0, q1, q2), reach = com.tolist(), radius + t
             near = [k for k in near if _within(centres[k], q0, q1, q2, radii[k] + reach)]
-        return np.array(near, dtype=np.int64)
+        return near
     rows = np.flatnonzero((blo[0] <= h0 + t) & (bhi[0] >= l0 - t) & (blo[1] <= h1 + t) & (bhi[1] >= l1 - t))
     if len(rows):
         rows = rows[(blo[2, rows] <= h2 + t) & (bhi[2, rows] >= l2 - t)]
@@ -660,6 +654,36 @@ def near_rows(
         d = spheres[0][rows] - com
         rows = rows[np.einsum("ij,ij->i", d, d) <= (spheres[1][rows] + (radius + t)) ** 2]
     return rows
+
+
+def near_rows(
+    box: Box,
+    sphere: tuple[FloatArray, float],
+    boxes: tuple[FloatArray, FloatArray],
+    spheres: tuple[FloatArray, FloatArray],
+    lists: BoundLists | None = None,
+) -> IntArray:
+    """The rows (in order) of the parts whose world boxes and bounding spheres (`boxes`: corners lo, hi
+    as (3, n) coordinate rows; `spheres`: centres (n, 3), radii (n,), m) both meet the part's (`box`:
+    `world_box`; `sphere`: centre (3,), radius), SWEEP_TOL wider: the meshes of the others are apart from
+    the part's. A few passes over arrays: cheaper than a grid's cells up to thousands of parts; up to
+    FEW_ROWS parts, a loop over plain floats (whose sums of squares may round otherwise than numpy's:
+    a row may differ only at the margin, where the meshes are apart either way). `lists`: the same
+    boxes and spheres as plain floats (`BoundLists`), if known."""
+    found = _near_rows(box, sphere, boxes, spheres, lists)
+    return found if isinstance(found, np.ndarray) else np.array(found, dtype=np.int64)
+
+
+def near_list(
+    box: Box,
+    sphere: tuple[FloatArray, float],
+    boxes: tuple[FloatArray, FloatArray],
+    spheres: tuple[FloatArray, FloatArray],
+    lists: BoundLists | None = None,
+) -> list[int]:
+    """`near_rows` as a list."""
+    found = _near_rows(box, sphere, boxes, spheres, lists)
+    return found.tolist() if isinstance(found, np.ndarray) else found
 
 
 def ordered(names: Iterable[str], first: str) -> list[str]:

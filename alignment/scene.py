@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import Pose
 
+from . import quat
 from .feasibility import BoundLists, world_box
 from .frames import spin, twist_angle
 from .hypotheses import Hypothesis, turned
@@ -98,12 +99,16 @@ class Scene:
 
     def commit_spins(self, inst: str, h: Hypothesis, pc: PartCorrection, targets_of: TargetsOf) -> None:
         """Apply what the chosen hypothesis says about free spins: turn the group it sat on, turn a group
-        it grips by a polygon, join that group, or start a group of its own about its free spin line."""
+        it grips by a polygon, join that group, or start a group of its own about its free spin line.
+        `pc`'s relative pose is on its first target as placed when this is called (`results.part_result`
+        on the first of the targets the hypothesis was tested on): made again only if that target turned."""
         if h.turn is not None:
             target, angle = h.turn
             self.turn_group(target, angle, targets_of)
             self.join(inst, target)
             return
+        first = next(t for t in targets_of(inst) if t in self.placed)
+        was = self.placed[first]
         gripped = turn_coupled(self.placed[inst], h.mates, self.placed)
         for name, t in gripped.items():
             line = self.placed[name].spin_axis
@@ -115,7 +120,8 @@ class Scene:
             p = self.placed[inst]
             self.placed[inst] = Placed(inst, p.geom, p.rotation, p.position, pc.spin_axis)
             self.groups[inst] = [inst]
-        first = next(t for t in targets_of(inst) if t in self.placed)
+        if self.placed[first] is was:  # the same target pose, the same relative pose
+            return
         old = self.out[inst]
         assert old.pose is not None
         self.out[inst] = dataclasses.replace(old, relative_pose=relative(self.placed[first], old.pose))
@@ -198,7 +204,7 @@ def turn_coupled(part: Placed, mates: list[Mate], placed: Mapping[str, Placed]) 
         g = next(a for a in t.geom.axes if a.id == m.target_feature)
         q, u = t.spin_axis
         fx, gx = part.rotation.apply(f.x_dir), t.rotation.apply(g.x_dir)
-        ang = float(np.arctan2(u @ np.cross(gx, fx), gx @ fx))
+        ang = float(np.arctan2(u @ quat.cross(gx, fx), gx @ fx))  # numpy.cross's products and differences
         step = 2 * np.pi / max(g.sides, 1) if abs(g.width - g.height) < 1e-9 else np.pi
         ang = (ang + step / 2) % step - step / 2
         out[m.target] = turned(t, ang)
