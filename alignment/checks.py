@@ -8,6 +8,7 @@ reported (`reason`). World frame, metres, radians.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -101,13 +102,33 @@ def check_planned(
             v = table.memo.get(("target", i, k)) if config.exact[k] else None
             if v is not None:
                 known[name] = v
-    if not h.mates:  # the collision test needs them for the targets not known, the path test always
-        h.mates = table_mates(table, i, where, onto, config.perms)
     turns = dict([h.turn]) if h.turn else {}
     remember: dict[str, tuple[object, ...]] = {
         name: ("target", i, k) for k, name in enumerate(onto) if fixed and config.exact[k]
     }
-    check(run, h, geom, inst, onto, turns, options, known=known, remember=(table.memo, remember), structure=True)
+
+    def mates() -> list[Mate]:  # the collision test needs them for the targets not known, the path test always
+        return table_mates(table, i, where, onto, config.perms)
+
+    check(
+        run,
+        h,
+        geom,
+        inst,
+        onto,
+        turns,
+        options,
+        known=known,
+        remember=(table.memo, remember),
+        structure=True,
+        mates=None if h.mates else mates,
+    )
+
+
+def _with_mates(h: Hypothesis, mates: Callable[[], list[Mate]] | None) -> None:
+    """h.mates made by `mates` (`check`'s), if they are not yet."""
+    if mates is not None and not h.mates:
+        h.mates = mates()
 
 
 def check(
@@ -122,6 +143,7 @@ def check(
     remember: tuple[dict[tuple[object, ...], bool], dict[str, tuple[object, ...]]] | None = None,
     structure: bool = False,
     verdict_only: bool = False,
+    mates: Callable[[], list[Mate]] | None = None,
 ) -> None:
     """Set h.feasible (and h.why): supported, and no penetration. A free spin that collides at its
     observed value is turned to the nearest angle that clears (the part keeps touching, not sinking).
@@ -129,11 +151,14 @@ def check(
     targets already known; `remember`: where to keep the verdicts on some targets (memo, keys);
     `verdict_only`: only h.feasible will be read (h.why is reported for the first hypothesis tested
     alone), so the cheap test that decides most of them, penetrating a target, goes first. A hypothesis
-    feasible at its pose must also have a way along its fit's axis onto it (`feasibility.path_blocked`)."""
+    feasible at its pose must also have a way along its fit's axis onto it (`feasibility.path_blocked`).
+    `mates`: what makes h.mates, if they are left to be made when a test needs them (a target known to be
+    penetrated decides without them)."""
     part = Placed(inst, geom, h.rotation, floats(h.position))  # one for every test at h's pose
     targets = run.scene.view(onto, turns)
-    box = _check_pose(run, h, part, onto, targets, turns, options, known, remember, structure, verdict_only)
+    box = _check_pose(run, h, part, onto, targets, turns, options, known, remember, structure, verdict_only, mates)
     if h.feasible:
+        _with_mates(h, mates)
         if h.rotation is not part.rotation:  # its spin was pushed off a collision
             part = Placed(inst, geom, h.rotation, floats(h.position))
             box = None
@@ -191,10 +216,11 @@ def _check_pose(
     remember: tuple[dict[tuple[object, ...], bool], dict[str, tuple[object, ...]]] | None,
     structure: bool,
     verdict_only: bool,
+    make_mates: Callable[[], list[Mate]] | None = None,
 ) -> Box | None:
     """`check` at the hypothesis's pose (`part`; and its spin pushed off a collision), without the path.
-    `targets`: the parts `onto`, turned by `turns`. The part's `world_box` if it was made (only the
-    collision test with the placed parts needs it)."""
+    `targets`: the parts `onto`, turned by `turns`; `make_mates`: `check`'s `mates`. The part's `world_box`
+    if it was made (only the collision test with the placed parts needs it)."""
     geom, inst = part.geom, part.name
     if verdict_only and not structure:
         hit = target_hit(run, h, part, targets, options.penetration)
@@ -211,6 +237,13 @@ def _check_pose(
         if not supported(h.mates, run.plan.assembly.gravity):
             h.feasible, h.why = False, "it would not be supported: no upward contact and no horizontal pin"
             return None
+    found = next((t.name for t in targets if known.get(t.name)), None) if known else None
+    if found is not None:  # `collision`'s answer, without the box and the mates it does not need
+        run.pending[id(h)] = (part, list(targets), turns)
+        h.feasible, h.why, h.why_part = False, COLLIDES, found
+        return None
+    if not known or not all(t.name in known for t in targets):
+        _with_mates(h, make_mates)  # the targets left to test may be gripped (`turn_coupled`)
     box = world_box(part, run.plan.shape(inst))
     why = collision(run, part, box, h, onto, targets, turns, options, True, known, remember)
     # turn a free spin off a collision only with a part it does not mount on: against its own targets
@@ -221,6 +254,7 @@ def _check_pose(
         and not round_about(geom, h.rotation, h.position, h.spin_line)
         and h.why_part not in set(onto)
     ):
+        _with_mates(h, make_mates)
         q, u = h.spin_line
         step = SPIN_PUSH_STEP
         for k in range(1, SPIN_PUSH_STEPS + 1):
