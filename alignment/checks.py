@@ -186,10 +186,16 @@ def path(
     axes = insertion_axes(part, h.mates, targets)
     if not axes:
         return ""
-    # most ways are clear of every placed part's box and sphere (a turn moves parts off their bounds)
+    # most ways are clear of every placed part's box and sphere (those of a turned group as turned)
     lo, hi, centres, radii = run.bounds()
-    if not turns and sweep_clear(part, box, axes, run.rows, (lo, hi), (centres, radii), run.bound_lists()):
-        return ""
+    if not turns:
+        if sweep_clear(part, box, axes, run.rows, (lo, hi), (centres, radii), run.bound_lists()):
+            return ""
+    else:
+        tlo, thi, tcentres, tradii = turned_bounds(run, turns)
+        lists = (tlo.tolist(), thi.tolist(), tcentres.tolist(), tradii.tolist())
+        if sweep_clear(part, box, axes, run.rows, (tlo, thi), (tcentres, tradii), lists):
+            return ""
     # only the parts whose bounding spheres the sweeps reach (the others cannot block the way), and the
     # turned ones (their spheres move with the turn): the cost of a test does not grow with the assembly
     rows = set(np.flatnonzero(path_reach(part, h.mates, targets, centres, radii, h.spin_line, axes)).tolist())
@@ -202,6 +208,19 @@ def path(
         return COLLISIONS.penetrates(a, plan.shape(a.name), b, plan.shape(b.name), penetration)
 
     return path_blocked(part, h.mates, targets, scene.view(names, turns), penetrates, h.spin_line, axes)
+
+
+def turned_bounds(run: Run, turns: dict[str, float]) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """`run.bounds()` with the members of each turned spin group as `scene.view` turns them (copies):
+    their world boxes (`world_box`) and bounding spheres' centres, as `Run.moved` would keep them."""
+    scene = run.scene
+    lo, hi, centres, radii = (a.copy() for a in run.bounds())
+    names = [m for m in dict.fromkeys(m for t in turns for m in scene.groups.get(t, [t])) if m in run.rows]
+    for o in scene.view(names, turns):
+        row = run.rows[o.name]
+        lo[:, row], hi[:, row] = world_box(o, run.plan.shape(o.name))
+        centres[row] = o.world_com
+    return lo, hi, centres, radii
 
 
 def _check_pose(
