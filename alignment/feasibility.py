@@ -337,7 +337,7 @@ def _world_point(p: Placed, x: _V) -> _V:
     """p's part-frame point x in the world, in plain floats."""
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = _rows(p)
     x0, x1, x2 = x
-    q0, q1, q2 = p.position.tolist()
+    q0, q1, q2 = p.position_list
     return (
         m00 * x0 + m01 * x1 + m02 * x2 + q0,
         m10 * x0 + m11 * x1 + m12 * x2 + q1,
@@ -356,7 +356,7 @@ def _obb_separated(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape)
     am, bm = _rows(a), _rows(b)
     r = [[am[0][i] * bm[0][j] + am[1][i] * bm[1][j] + am[2][i] * bm[2][j] for j in range(3)] for i in range(3)]
     bc = _world_point(b, sb.center_t)
-    pa = a.position.tolist()
+    pa = a.position_list
     d = (bc[0] - pa[0], bc[1] - pa[1], bc[2] - pa[2])
     ca = sa.center_t
     t = [am[0][i] * d[0] + am[1][i] * d[1] + am[2][i] * d[2] - ca[i] for i in range(3)]
@@ -416,40 +416,59 @@ def _dot(a: _V, b: _V) -> float:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _angle_in_plane(v: _V, u: _V) -> float | None:
-    """The angle of v's part perpendicular to unit u, in a fixed basis of that plane (None if v is along u)."""
-    d = _dot(v, u)
-    w = (v[0] - d * u[0], v[1] - d * u[1], v[2] - d * u[2])
-    if _dot(w, w) < 1e-18:
-        return None
+def _plane_basis(u: _V) -> tuple[_V, _V]:
+    """The fixed basis (e1, e2) of the plane perpendicular to unit u that `_angle_in_plane` measures in."""
     r = (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0)
     e1 = (u[1] * r[2] - u[2] * r[1], u[2] * r[0] - u[0] * r[2], u[0] * r[1] - u[1] * r[0])
     n = math.sqrt(_dot(e1, e1))
     e1 = (e1[0] / n, e1[1] / n, e1[2] / n)
     e2 = (u[1] * e1[2] - u[2] * e1[1], u[2] * e1[0] - u[0] * e1[2], u[0] * e1[1] - u[1] * e1[0])
+    return e1, e2
+
+
+_BASES: dict[_V, tuple[_V, _V]] = {}  # per process: `_plane_basis` of the shapes' own spin axes
+
+
+def _angle_in_plane(v: _V, u: _V, basis: tuple[_V, _V] | None = None) -> float | None:
+    """The angle of v's part perpendicular to unit u, in a fixed basis of that plane (None if v is along u).
+    `basis`: `_plane_basis(u)`, if known."""
+    d = _dot(v, u)
+    w = (v[0] - d * u[0], v[1] - d * u[1], v[2] - d * u[2])
+    if _dot(w, w) < 1e-18:
+        return None
+    e1, e2 = _plane_basis(u) if basis is None else basis
     return math.atan2(_dot(w, e2), _dot(w, e1))
+
+
+def _spin_basis(u: _V) -> tuple[_V, _V]:
+    """`_plane_basis` of a shape's spin axis (made once per axis)."""
+    found = _BASES.get(u)
+    if found is None:
+        found = _BASES[u] = _plane_basis(u)
+    return found
 
 
 def relative_key(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> tuple[object, ...]:
     """A key of a's pose in b's frame that does not change when either part turns about its own axis of
     revolution (a pin's spin), rounded to POSE_KEY_RESOLUTION. Each turn is removed by bringing a
     direction that turns with it to angle 0 about the axis."""
-    bx, by, bz, bw = b.quat.tolist()
+    bx, by, bz, bw = b.quat_list
     qb_inv: _Q = (-bx, -by, -bz, bw)
-    ax_, ay_, az_, aw_ = a.quat.tolist()
+    ax_, ay_, az_, aw_ = a.quat_list
     q = _qmul(qb_inv, (ax_, ay_, az_, aw_))  # a in b's frame: x -> q x + p
-    (pa0, pa1, pa2), (pb0, pb1, pb2) = a.position.tolist(), b.position.tolist()
+    (pa0, pa1, pa2), (pb0, pb1, pb2) = a.position_list, b.position_list
     p = _qrot(qb_inv, (pa0 - pb0, pa1 - pb1, pa2 - pb2))
     if sb.spin is not None:  # b turns about its axis: x -> S x on the left
         cb, ub = sb.spin
+        basis = _spin_basis(ub)
         if sa.spin is not None:  # a's centre, else its axis, as it turns about b's axis
             ca = _qrot(q, sa.spin[0])
-            angle = _angle_in_plane((ca[0] + p[0] - cb[0], ca[1] + p[1] - cb[1], ca[2] + p[2] - cb[2]), ub)
+            angle = _angle_in_plane((ca[0] + p[0] - cb[0], ca[1] + p[1] - cb[1], ca[2] + p[2] - cb[2]), ub, basis)
             if angle is None:
-                angle = _angle_in_plane(_qrot(q, sa.spin[1]), ub)
+                angle = _angle_in_plane(_qrot(q, sa.spin[1]), ub, basis)
         else:  # a's frame axis least along b's axis
             frame = [_qrot(q, e) for e in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]
-            angle = _angle_in_plane(min(frame, key=lambda v: abs(_dot(v, ub))), ub)
+            angle = _angle_in_plane(min(frame, key=lambda v: abs(_dot(v, ub))), ub, basis)
         if angle is not None:  # else coaxial: one spin, removed on the right below
             s = _about(ub, -angle)
             q = _qmul(s, q)
@@ -596,7 +615,7 @@ coordinate rows), sphere centres (n, 3) and radii (n,) (`scene.Run.bound_lists`)
 def world_box(p: Placed, s: CollisionShape) -> Box:
     """The world bounding box (corners lo, hi, m, plain floats) of the part's oriented box, from its
     quaternion (the rotation matrix is not needed by a cached collision verdict)."""
-    x, y, z, w = p.quat.tolist()
+    x, y, z, w = p.quat_list
     rows = (
         (1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
         (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
@@ -604,7 +623,7 @@ def world_box(p: Placed, s: CollisionShape) -> Box:
     )
     (c0, c1, c2), (h0, h1, h2) = s.center_t, s.half_t
     lo, hi = [], []
-    for (r0, r1, r2), q in zip(rows, p.position.tolist(), strict=True):
+    for (r0, r1, r2), q in zip(rows, p.position_list, strict=True):
         c = q + r0 * c0 + r1 * c1 + r2 * c2
         e = abs(r0) * h0 + abs(r1) * h1 + abs(r2) * h2
         lo.append(c - e)

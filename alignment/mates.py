@@ -45,6 +45,16 @@ class Placed:
         return floats(self.rotation.as_quat())
 
     @cached_property
+    def quat_list(self) -> list[float]:
+        """`quat` as plain floats."""
+        return self.quat.tolist()  # type: ignore[no-any-return]
+
+    @cached_property
+    def position_list(self) -> list[float]:
+        """The position as plain floats."""
+        return floats(self.position).tolist()  # type: ignore[no-any-return]
+
+    @cached_property
     def matrix(self) -> FloatArray:
         """(3, 3): the rotation as a matrix (x_world = matrix @ x + position)."""
         return floats(self.rotation.as_matrix())
