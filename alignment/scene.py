@@ -11,6 +11,7 @@ radians.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING
 
@@ -44,6 +45,8 @@ class Scene:
         self.obs: dict[str, Observation] = dict(observations)
         self.on_move: Callable[[str], None] | None = None  # told when a placed part turns
         self.children: dict[str, list[str]] = {}  # the parts placed with each part as first target
+        # the parts `view` turned, by name and angle (with the sign of a zero): the pose turned, and the turned
+        self._turned: dict[tuple[str, float, float], tuple[Placed, Placed]] = {}
 
     def view(self, names: Iterable[str], turns: Mapping[str, float]) -> list[Placed]:
         """The named parts, with every member of a turned part's group turned by the same angle."""
@@ -54,7 +57,18 @@ class Scene:
         for t, a in turns.items():
             for m in self.groups.get(t, [t]):
                 angle[m] = a
-        return [turned(self.placed[n], angle[n]) if n in angle else self.placed[n] for n in names]
+        return [self._turn(n, angle[n]) if n in angle else self.placed[n] for n in names]
+
+    def _turn(self, name: str, angle: float) -> Placed:
+        """`turned(self.placed[name], angle)`, made once per pose and angle (many hypotheses share a turn)."""
+        base = self.placed[name]
+        key = (name, angle, math.copysign(1.0, angle))
+        found = self._turned.get(key)
+        if found is not None and found[0] is base:
+            return found[1]
+        t = turned(base, angle)
+        self._turned[key] = (base, t)
+        return t
 
     def turn_group(self, name: str, angle: float, targets_of: TargetsOf) -> None:
         """Turn `name`'s spin group by `angle` (rad) about its line, updating poses and corrections."""

@@ -338,3 +338,35 @@ def test_the_angle_in_a_spin_axiss_plane_is_the_same_with_its_basis_made_once():
         v = tuple(rng.normal(size=3).tolist())
         assert _spin_basis(ut) == _plane_basis(ut)
         assert _angle_in_plane(v, ut, _spin_basis(ut)) == _angle_in_plane(v, ut)
+
+
+def test_a_turned_view_is_the_part_turned_and_follows_its_pose(cranfield, monkeypatch):
+    fast = scene.Scene.view
+    views = []
+
+    def compared(self, names, turns):
+        names = list(names)
+        got = fast(self, names, turns)
+        angle = {m: a for t, a in turns.items() for m in self.groups.get(t, [t])}
+        want = [turned(self.placed[n], angle[n]) if n in angle else self.placed[n] for n in names]
+        assert [_placed_bits(p) for p in got] == [_placed_bits(p) for p in want]
+        assert all(g.spin_axis is w.spin_axis for g, w in zip(got, want, strict=True))
+        views.append(bool(turns))
+        return got
+
+    monkeypatch.setattr(scene.Scene, "view", compared)
+    _run(cranfield)
+    assert True in views
+    s = scene.Scene({})  # a pose moved after it was viewed turned: the new pose is turned
+    plan, _ = cranfield
+    g = plan.geometry(plan.order[1])
+    line = (np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    from scipy.spatial.transform import Rotation
+
+    s.placed["a"] = Placed("a", g, Rotation.identity(), np.zeros(3), line)
+    first = s.view(["a"], {"a": 0.3})[0]
+    assert s.view(["a"], {"a": 0.3})[0] is first
+    s.placed["a"] = Placed("a", g, Rotation.identity(), np.array([0.0, 0.0, 1.0]), line)
+    moved = s.view(["a"], {"a": 0.3})[0]
+    assert _placed_bits(moved) == _placed_bits(turned(s.placed["a"], 0.3)) != _placed_bits(first)
+    assert _placed_bits(s.view(["a"], {"a": -0.0})[0]) == _placed_bits(turned(s.placed["a"], -0.0))
