@@ -29,7 +29,7 @@ from .feasibility import (
 )
 from .frames import spin
 from .hypotheses import Hypothesis, round_about
-from .mates import Mate, Placed, axis_mates, free_dofs, plane_mates
+from .mates import Mate, Placed, axis_mates, flush_mates, free_dofs, plane_mates
 from .options import SPIN_PUSH_BISECTIONS, SPIN_PUSH_STEP, SPIN_PUSH_STEPS, CorrectionOptions
 from .parts import PartGeometry
 from .placement import Placements, table_mates
@@ -156,9 +156,13 @@ def check(
     penetrated decides without them)."""
     part = Placed(inst, geom, h.rotation, floats(h.position))  # one for every test at h's pose
     targets = run.scene.view(onto, turns)
-    box = _check_pose(run, h, part, onto, targets, turns, options, known, remember, structure, verdict_only, mates)
+    box, flush = _check_pose(
+        run, h, part, onto, targets, turns, options, known, remember, structure, verdict_only, mates
+    )
     if h.feasible:
         _with_mates(h, mates)
+        if flush is not None:  # its flush pairs, among its contacts as `plane_mates` orders them
+            _add_flush(h, *flush)
         if h.rotation is not part.rotation:  # its spin was pushed off a collision
             part = Placed(inst, geom, h.rotation, floats(h.position))
             box = None
@@ -223,6 +227,15 @@ def turned_bounds(run: Run, turns: dict[str, float]) -> tuple[FloatArray, FloatA
     return lo, hi, centres, radii
 
 
+def _add_flush(h: Hypothesis, part: Placed, targets: list[Placed], axis: list[Mate]) -> None:
+    """h.mates (the contacts of `part`, h's pose as tested, with `targets`, then the `axis` mates) with the
+    flush pairs: `plane_mates(part, targets, least=True) + axis`."""
+    contacts: dict[str, list[Mate]] = {}
+    for m in h.mates[: len(h.mates) - len(axis)]:
+        contacts.setdefault(m.target, []).append(m)
+    h.mates = [m for t in targets for m in (*contacts.get(t.name, ()), *flush_mates(part, t))] + axis
+
+
 def _check_pose(
     run: Run,
     h: Hypothesis,
@@ -236,31 +249,35 @@ def _check_pose(
     structure: bool,
     verdict_only: bool,
     make_mates: Callable[[], list[Mate]] | None = None,
-) -> Box | None:
+) -> tuple[Box | None, tuple[Placed, list[Placed], list[Mate]] | None]:
     """`check` at the hypothesis's pose (`part`; and its spin pushed off a collision), without the path.
     `targets`: the parts `onto`, turned by `turns`; `make_mates`: `check`'s `mates`. The part's `world_box`
-    if it was made (only the collision test with the placed parts needs it)."""
+    if it was made (only the collision test with the placed parts needs it), and, when the plane contacts
+    were added to h.mates, what `_add_flush` needs to add the flush pairs (which decide nothing: they are
+    made only for a feasible hypothesis, whose mates are reported)."""
     geom, inst = part.geom, part.name
     if verdict_only and not structure:
         hit = target_hit(run, h, part, targets, options.penetration)
         if hit is not None:
             h.feasible, h.why, h.why_part = False, COLLIDES, hit
-            return None
+            return None, None
         known = {**(known or {}), **{t.name: False for t in targets}}  # each was just tested at this pose
+    flush = None
     if not structure:
         if not any(m.line is None for m in h.mates):
-            h.mates = plane_mates(part, targets, least=True) + h.mates
+            flush = (part, targets, h.mates)
+            h.mates = plane_mates(part, targets, least=True, flush=False) + h.mates
         if not seated(h.mates, h.source):
             h.feasible, h.why = False, "no face of it would touch a face of its targets"
-            return None
+            return None, None
         if not supported(h.mates, run.plan.assembly.gravity):
             h.feasible, h.why = False, "it would not be supported: no upward contact and no horizontal pin"
-            return None
+            return None, None
     found = next((t.name for t in targets if known.get(t.name)), None) if known else None
     if found is not None:  # `collision`'s answer, without the box and the mates it does not need
         run.pending[id(h)] = (part, list(targets), turns)
         h.feasible, h.why, h.why_part = False, COLLIDES, found
-        return None
+        return None, flush
     if not known or not all(t.name in known for t in targets):
         _with_mates(h, make_mates)  # the targets left to test may be gripped (`turn_coupled`)
     box = world_box(part, run.plan.shape(inst))
@@ -294,12 +311,12 @@ def _check_pose(
                 if free_dofs(mates, coupled)[1] is None:
                     # clear only where more features mate: that is another (constrained) hypothesis
                     h.feasible, h.why = False, why
-                    return box
+                    return box, flush
                 h.rotation, h.position, h.spin_pushed = r[0], floats(p[0]), True
                 h.feasible = True
-                return box
+                return box, flush
     h.feasible, h.why = not why, why
-    return box
+    return box, flush
 
 
 def _collides_spun(

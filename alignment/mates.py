@@ -181,9 +181,11 @@ class Mate:
     normal: FloatArray | None = None
 
 
-def plane_mates(part: Placed, targets: list[Placed], least: bool = False) -> list[Mate]:
-    """Contacts and flush pairs between the part's planes and the targets' planes. With `least`, a
-    contact's `overlap` is only a lower bound (enough samples to know the faces overlap)."""
+def plane_mates(part: Placed, targets: list[Placed], least: bool = False, flush: bool = True) -> list[Mate]:
+    """Contacts and flush pairs between the part's planes and the targets' planes, target by target
+    (its contacts, then its flush pairs). With `least`, a contact's `overlap` is only a lower bound
+    (enough samples to know the faces overlap); without `flush`, the contacts alone (`flush_mates`
+    gives the rest)."""
     g = part.geom
     if not len(g.normals):
         return []
@@ -196,14 +198,29 @@ def plane_mates(part: Placed, targets: list[Placed], least: bool = False) -> lis
         m, toff = t.world_normals, t.world_offsets
         dot = n @ m.T
         contact = (dot < -_COS_ANGLE_TOL) & (np.abs(off[:, None] + toff[None]) < PLANE_TOL)
-        flush = (dot > _COS_ANGLE_TOL) & (np.abs(off[:, None] - toff[None]) < PLANE_TOL)
         for a, b in zip(*np.nonzero(contact), strict=True):
             ov = contact_overlap(part, a, t, b, least)
             if ov > 0:
                 out.append(Mate("plane", g.plane_ids[a], t.name, tg.plane_ids[b], overlap=ov, normal=m[b]))
-        for a, b in zip(*np.nonzero(flush), strict=True):
-            if _region_gap(part, a, t, b) <= FLUSH_GAP:
-                out.append(Mate("flush", g.plane_ids[a], t.name, tg.plane_ids[b], normal=m[b]))
+        if flush:
+            out += flush_mates(part, t, dot)
+    return out
+
+
+def flush_mates(part: Placed, t: Placed, dot: FloatArray | None = None) -> list[Mate]:
+    """The flush pairs of the part's planes with target t's (`plane_mates`'s, for one target). `dot`: the
+    cosines of their normals (`plane_mates`'s), if known."""
+    g, tg = part.geom, t.geom
+    if not len(g.normals) or not len(tg.normals):
+        return []
+    off, m, toff = part.world_offsets, t.world_normals, t.world_offsets
+    if dot is None:
+        dot = part.world_normals @ m.T
+    flush = (dot > _COS_ANGLE_TOL) & (np.abs(off[:, None] - toff[None]) < PLANE_TOL)
+    out = []
+    for a, b in zip(*np.nonzero(flush), strict=True):
+        if _region_gap(part, a, t, b) <= FLUSH_GAP:
+            out.append(Mate("flush", g.plane_ids[a], t.name, tg.plane_ids[b], normal=m[b]))
     return out
 
 

@@ -82,7 +82,7 @@ def _plain_region_gap(part, a, target, b):
     return float(np.linalg.norm(gap))
 
 
-def _plain_plane_mates(part, targets, least=False):
+def _plain_plane_mates(part, targets, least=False, flush=True):
     from cadloc.alignment.mates import _COS_ANGLE_TOL, PLANE_TOL
 
     g = part.geom
@@ -99,12 +99,14 @@ def _plain_plane_mates(part, targets, least=False):
         m, toff = t.world_normals, t.world_offsets
         dot = n @ m.T
         contact = (dot < -_COS_ANGLE_TOL) & (np.abs(off[:, None] + toff[None]) < PLANE_TOL)
-        flush = (dot > _COS_ANGLE_TOL) & (np.abs(off[:, None] - toff[None]) < PLANE_TOL)
+        pairs = (dot > _COS_ANGLE_TOL) & (np.abs(off[:, None] - toff[None]) < PLANE_TOL)
         for a, b in zip(*np.nonzero(contact), strict=True):
             ov = _plain_contact_overlap(fresh, a, t, b, least)
             if ov > 0:
                 out.append(Mate("plane", g.plane_ids[a], t.name, tg.plane_ids[b], overlap=ov, normal=m[b]))
-        for a, b in zip(*np.nonzero(flush), strict=True):
+        if not flush:
+            continue
+        for a, b in zip(*np.nonzero(pairs), strict=True):
             if _plain_region_gap(fresh, a, t, b) <= FLUSH_GAP:
                 out.append(Mate("flush", g.plane_ids[a], t.name, tg.plane_ids[b], normal=m[b]))
     return out
@@ -127,9 +129,9 @@ def test_plane_mates_are_those_of_the_plain_form(cranfield, monkeypatch):
     fast = checks.plane_mates
     calls = []
 
-    def compared(part, targets, least=False):
-        got = fast(part, targets, least)
-        want = _plain_plane_mates(part, targets, least)
+    def compared(part, targets, least=False, flush=True):
+        got = fast(part, targets, least, flush)
+        want = _plain_plane_mates(part, targets, least, flush)
         assert [_mate_bits(m) for m in got] == [_mate_bits(m) for m in want]
         calls.append(len(got))
         return got
@@ -227,14 +229,21 @@ def test_a_turned_groups_sweep_gives_the_paths_verdict(cranfield, monkeypatch):
     assert turned_calls
 
 
-def test_a_table_hypothesis_tested_before_its_mates_are_made_gets_the_same_verdict(cranfield, monkeypatch):
+def test_mates_made_only_when_a_test_needs_them_give_the_same_verdicts_and_mates(cranfield, monkeypatch):
     fast = checks.check
-    lazy = []
+    lazy: list[bool] = []
+    flushed: list[int] = []
 
     def compared(run, h, geom, inst, onto, turns, options, known=None, remember=None, structure=False, **kw):
         mates = kw.get("mates")
-        if mates is None:
-            return fast(run, h, geom, inst, onto, turns, options, known, remember, structure, **kw)
+        if mates is None:  # the flush pairs of a feasible hypothesis are those `plane_mates` finds at its pose
+            axis, pose = h.mates, Placed(inst, geom, h.rotation, floats(h.position))
+            fast(run, h, geom, inst, onto, turns, options, known, remember, structure, **kw)
+            if h.feasible and not structure and not any(m.line is None for m in axis):
+                want = _plain_plane_mates(pose, run.scene.view(onto, turns), least=True) + axis
+                assert [_mate_bits(m) for m in h.mates] == [_mate_bits(m) for m in want]
+                flushed.append(sum(m.kind == "flush" for m in h.mates))
+            return None
         eager = copy.copy(h)
         eager.mates = mates()
         memo = (dict(remember[0]), remember[1]) if remember is not None else None
@@ -261,9 +270,21 @@ def test_a_table_hypothesis_tested_before_its_mates_are_made_gets_the_same_verdi
         lazy.append(bool(h.mates))
         return None
 
+    collide = checks.collision
+
+    def seen_with_mates(run, part, box, h, onto, targets, turns, options, record=False, known=None, remember=None):
+        if any(t.name not in (known or {}) for t in targets):  # a target left to test may be gripped
+            assert h.mates
+        return collide(run, part, box, h, onto, targets, turns, options, record, known, remember)
+
+    monkeypatch.setattr(checks, "collision", seen_with_mates)
     monkeypatch.setattr(checks, "check", compared)
+    from cadloc.alignment import correction
+
+    monkeypatch.setattr(correction, "check", compared)
     _run(cranfield)
     assert True in lazy and False in lazy  # some made their mates, some were decided without
+    assert any(flushed)
 
 
 def _plain_commit_spins(self, inst, h, pc, targets_of):
