@@ -10,8 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cached_property
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -28,6 +27,28 @@ MIN_OVERLAP_SAMPLES = 2  # region samples of the smaller face that must lie on t
 SECTION_TOL = float(np.deg2rad(2.0))  # rad: polygon sections this close to lined up mate
 
 
+if TYPE_CHECKING:
+    from functools import cached_property as _once
+else:
+
+    class _once:  # noqa: N801 - used as a decorator, like the functools one
+        """`functools.cached_property` without its lock (Python 3.11's takes a lock at every first access,
+        and a Placed is made for every pose tested): the value is made by the first access and kept in the
+        instance's __dict__, which later accesses read directly."""
+
+        def __init__(self, func: Any) -> None:
+            self.func, self.name, self.__doc__ = func, func.__name__, func.__doc__
+
+        def __set_name__(self, owner: type, name: str) -> None:
+            self.name = name
+
+        def __get__(self, instance: Any, owner: type | None = None) -> Any:
+            if instance is None:
+                return self
+            value = instance.__dict__[self.name] = self.func(instance)
+            return value
+
+
 @dataclass(frozen=True)
 class Placed:
     """A part at a world pose: its geometry, rotation, position, and the world line (point, direction)
@@ -39,31 +60,31 @@ class Placed:
     position: np.ndarray
     spin_axis: tuple[np.ndarray, np.ndarray] | None = None
 
-    @cached_property
+    @_once
     def quat(self) -> FloatArray:
         """(4,): the rotation as a unit quaternion (x, y, z, w)."""
         return floats(self.rotation.as_quat())
 
-    @cached_property
+    @_once
     def quat_list(self) -> list[float]:
         """`quat` as plain floats."""
         return self.quat.tolist()  # type: ignore[no-any-return]
 
-    @cached_property
+    @_once
     def position_list(self) -> list[float]:
         """The position as plain floats."""
         return floats(self.position).tolist()  # type: ignore[no-any-return]
 
-    @cached_property
+    @_once
     def matrix(self) -> FloatArray:
         """(3, 3): the rotation as a matrix (x_world = matrix @ x + position)."""
         return floats(self.rotation.as_matrix())
 
-    @cached_property
+    @_once
     def _matrix_t(self) -> FloatArray:
         return self.matrix.T
 
-    @cached_property
+    @_once
     def world_com(self) -> FloatArray:
         """(3,): the part's centre of mass in the world (the centre of its bounding sphere)."""
         return self.to_world(self.geom.com)
@@ -78,17 +99,17 @@ class Placed:
         out: FloatArray = (np.asarray(x) - self.position) @ self.matrix
         return out
 
-    @cached_property
+    @_once
     def world_normals(self) -> FloatArray:
         return floats(self.geom.normals @ self.matrix.T) if len(self.geom.normals) else np.zeros((0, 3))
 
-    @cached_property
+    @_once
     def world_offsets(self) -> FloatArray:
         if not len(self.geom.normals):
             return np.zeros(0)
         return floats(np.einsum("ij,ij->i", self.world_normals, self.to_world(self.geom.points)))
 
-    @cached_property
+    @_once
     def _regions(self) -> dict[int, tuple[FloatArray, FloatArray, FloatArray]]:
         return {}
 
@@ -101,7 +122,7 @@ class Placed:
             found = self._regions[i] = (w, w.min(0), w.max(0)) if len(w) else (w, w, w)
         return found
 
-    @cached_property
+    @_once
     def world_axes(self) -> tuple[FloatArray, FloatArray]:
         """(k, 3) points and (k, 3) directions of the axis features in the world."""
         ax = self.geom.axes

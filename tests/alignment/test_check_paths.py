@@ -391,3 +391,18 @@ def test_a_turned_view_is_the_part_turned_and_follows_its_pose(cranfield, monkey
     moved = s.view(["a"], {"a": 0.3})[0]
     assert _placed_bits(moved) == _placed_bits(turned(s.placed["a"], 0.3)) != _placed_bits(first)
     assert _placed_bits(s.view(["a"], {"a": -0.0})[0]) == _placed_bits(turned(s.placed["a"], -0.0))
+
+
+def test_a_placed_parts_cached_values_are_made_once_and_kept(cranfield_features):
+    from scipy.spatial.transform import Rotation
+
+    from cadloc.alignment.parts import PartGeometry
+
+    g = PartGeometry(next(iter(cranfield_features.values())))
+    p = Placed("x", g, Rotation.from_rotvec([0.1, 0.2, 0.3]), np.array([0.01, 0.02, 0.03]))
+    assert "matrix" not in p.__dict__
+    m = p.matrix
+    assert p.__dict__["matrix"] is m and p.matrix is m
+    assert m.tobytes() == floats(p.rotation.as_matrix()).tobytes()
+    assert p.world_com.tobytes() == (np.asarray(g.com) @ m.T + p.position).tobytes()
+    assert type(p).matrix.__doc__ and type(p).matrix.name == "matrix"
