@@ -44,7 +44,7 @@ def unobserved(target: Placed, rel: Pose | None) -> PartCorrection:
 
 def relative(target: Placed, pose: Pose) -> Pose:
     """`pose` (world) in the target's frame."""
-    qi = quat.conj(floats(target.rotation.as_quat()))  # compose(inverse(target), pose), without the Poses between
+    qi = quat.conj(target.quat)  # compose(inverse(target), pose), without the Poses between
     pi = -quat.rotate(qi, floats(target.position))
     return Pose(pi + quat.rotate(qi, floats(pose.position)), quat.mul(qi, floats(pose.orientation)))
 

@@ -406,3 +406,24 @@ def test_a_placed_parts_cached_values_are_made_once_and_kept(cranfield_features)
     assert m.tobytes() == floats(p.rotation.as_matrix()).tobytes()
     assert p.world_com.tobytes() == (np.asarray(g.com) @ m.T + p.position).tobytes()
     assert type(p).matrix.__doc__ and type(p).matrix.name == "matrix"
+
+
+def test_a_relative_pose_is_the_plain_forms(cranfield_features):
+    from scipy.spatial.transform import Rotation
+
+    from cadloc.alignment import quat
+    from cadloc.alignment.parts import PartGeometry
+    from cadloc.cad.model import Pose
+
+    g = PartGeometry(next(iter(cranfield_features.values())))
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        t = Placed("t", g, Rotation.from_quat(rng.normal(size=4)), rng.normal(0, 0.1, 3))
+        q = rng.normal(size=4)
+        pose = Pose(rng.normal(0, 0.1, 3), q / np.linalg.norm(q))
+        qi = quat.conj(floats(t.rotation.as_quat()))
+        pi = -quat.rotate(qi, floats(t.position))
+        want = Pose(pi + quat.rotate(qi, floats(pose.position)), quat.mul(qi, floats(pose.orientation)))
+        got = relative(t, pose)
+        assert got.position.tobytes() == want.position.tobytes()
+        assert got.orientation.tobytes() == want.orientation.tobytes()
