@@ -346,7 +346,7 @@ def target_hit(run: Run, h: Hypothesis, part: Placed, targets: list[Placed], pen
     shape = plan.shape(part.name)
     gripped = turn_coupled(part, h.mates, {t.name: t for t in targets})
     tested = [gripped.get(t.name, t) for t in targets]
-    for o in sorted(tested, key=lambda o: o.spin_axis is not None and plan.shape(o.name).axis is None):
+    for o in _cheap_first(tested, plan):
         WORK.collision_pairs += 1  # (`collision` then takes the targets as tested)
         if COLLISIONS.penetrates(part, shape, o, plan.shape(o.name), penetration):
             return o.name

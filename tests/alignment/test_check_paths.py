@@ -427,3 +427,19 @@ def test_a_relative_pose_is_the_plain_forms(cranfield_features):
         got = relative(t, pose)
         assert got.position.tobytes() == want.position.tobytes()
         assert got.orientation.tobytes() == want.orientation.tobytes()
+
+
+def test_cheap_first_is_the_stable_sort_by_cost(cranfield):
+    plan, _ = cranfield
+    names = [n for n in plan.order if n in plan.assembly.parts]
+    rng = np.random.default_rng(9)
+    from scipy.spatial.transform import Rotation
+
+    line = (np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    for _ in range(50):
+        objs = [
+            Placed(n, plan.geometry(n), Rotation.identity(), np.zeros(3), line if rng.random() < 0.5 else None)
+            for n in rng.permutation(names)[: rng.integers(0, len(names) + 1)]
+        ]
+        want = sorted(objs, key=lambda o: o.spin_axis is not None and plan.shape(o.name).axis is None)
+        assert [id(o) for o in checks._cheap_first(objs, plan)] == [id(o) for o in want]
