@@ -8,7 +8,9 @@ reported (`reason`). World frame, metres, radians.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,7 +19,7 @@ from .feasibility import (
     Box,
     Collisions,
     insertion_axes,
-    near_rows,
+    near_list,
     path_blocked,
     path_reach,
     seated,
@@ -27,12 +29,15 @@ from .feasibility import (
 )
 from .frames import spin
 from .hypotheses import Hypothesis, round_about
-from .mates import Mate, Placed, axis_mates, free_dofs, plane_mates
+from .mates import Mate, Placed, axis_mates, flush_mates, free_dofs, plane_mates
 from .options import SPIN_PUSH_BISECTIONS, SPIN_PUSH_STEP, SPIN_PUSH_STEPS, CorrectionOptions
 from .parts import PartGeometry
 from .placement import Placements, table_mates
 from .scene import Run, turn_coupled
 from .types import FloatArray, floats
+
+if TYPE_CHECKING:
+    from .plan import AssemblyPlan
 
 COLLISIONS = Collisions()  # per process: depths by relative pose, shared by every plan
 
@@ -97,13 +102,33 @@ def check_planned(
             v = table.memo.get(("target", i, k)) if config.exact[k] else None
             if v is not None:
                 known[name] = v
-    if not h.mates:  # the collision test needs them for the targets not known, the path test always
-        h.mates = table_mates(table, i, where, onto, config.perms)
     turns = dict([h.turn]) if h.turn else {}
     remember: dict[str, tuple[object, ...]] = {
         name: ("target", i, k) for k, name in enumerate(onto) if fixed and config.exact[k]
     }
-    check(run, h, geom, inst, onto, turns, options, known=known, remember=(table.memo, remember), structure=True)
+
+    def mates() -> list[Mate]:  # the collision test needs them for the targets not known, the path test always
+        return table_mates(table, i, where, onto, config.perms)
+
+    check(
+        run,
+        h,
+        geom,
+        inst,
+        onto,
+        turns,
+        options,
+        known=known,
+        remember=(table.memo, remember),
+        structure=True,
+        mates=None if h.mates else mates,
+    )
+
+
+def _with_mates(h: Hypothesis, mates: Callable[[], list[Mate]] | None) -> None:
+    """h.mates made by `mates` (`check`'s), if they are not yet."""
+    if mates is not None and not h.mates:
+        h.mates = mates()
 
 
 def check(
@@ -118,6 +143,7 @@ def check(
     remember: tuple[dict[tuple[object, ...], bool], dict[str, tuple[object, ...]]] | None = None,
     structure: bool = False,
     verdict_only: bool = False,
+    mates: Callable[[], list[Mate]] | None = None,
 ) -> None:
     """Set h.feasible (and h.why): supported, and no penetration. A free spin that collides at its
     observed value is turned to the nearest angle that clears (the part keeps touching, not sinking).
@@ -125,14 +151,22 @@ def check(
     targets already known; `remember`: where to keep the verdicts on some targets (memo, keys);
     `verdict_only`: only h.feasible will be read (h.why is reported for the first hypothesis tested
     alone), so the cheap test that decides most of them, penetrating a target, goes first. A hypothesis
-    feasible at its pose must also have a way along its fit's axis onto it (`feasibility.path_blocked`)."""
+    feasible at its pose must also have a way along its fit's axis onto it (`feasibility.path_blocked`).
+    `mates`: what makes h.mates, if they are left to be made when a test needs them (a target known to be
+    penetrated decides without them)."""
     part = Placed(inst, geom, h.rotation, floats(h.position))  # one for every test at h's pose
-    box = world_box(part, run.plan.shape(inst))
     targets = run.scene.view(onto, turns)
-    _check_pose(run, h, part, box, onto, targets, turns, options, known, remember, structure, verdict_only)
+    box, flush = _check_pose(
+        run, h, part, onto, targets, turns, options, known, remember, structure, verdict_only, mates
+    )
     if h.feasible:
+        _with_mates(h, mates)
+        if flush is not None:  # its flush pairs, among its contacts as `plane_mates` orders them
+            _add_flush(h, *flush)
         if h.rotation is not part.rotation:  # its spin was pushed off a collision
             part = Placed(inst, geom, h.rotation, floats(h.position))
+            box = None
+        if box is None:
             box = world_box(part, run.plan.shape(inst))
         why = path(run, h, part, box, onto, targets, turns, options.penetration)
         if why:
@@ -156,10 +190,16 @@ def path(
     axes = insertion_axes(part, h.mates, targets)
     if not axes:
         return ""
-    # most ways are clear of every placed part's box and sphere (a turn moves parts off their bounds)
+    # most ways are clear of every placed part's box and sphere (those of a turned group as turned)
     lo, hi, centres, radii = run.bounds()
-    if not turns and sweep_clear(part, box, axes, run.rows, (lo, hi), (centres, radii)):
-        return ""
+    if not turns:
+        if sweep_clear(part, box, axes, run.rows, (lo, hi), (centres, radii), run.bound_lists()):
+            return ""
+    else:
+        tlo, thi, tcentres, tradii = turned_bounds(run, turns)
+        lists = (tlo.tolist(), thi.tolist(), tcentres.tolist(), tradii.tolist())
+        if sweep_clear(part, box, axes, run.rows, (tlo, thi), (tcentres, tradii), lists):
+            return ""
     # only the parts whose bounding spheres the sweeps reach (the others cannot block the way), and the
     # turned ones (their spheres move with the turn): the cost of a test does not grow with the assembly
     rows = set(np.flatnonzero(path_reach(part, h.mates, targets, centres, radii, h.spin_line, axes)).tolist())
@@ -174,11 +214,32 @@ def path(
     return path_blocked(part, h.mates, targets, scene.view(names, turns), penetrates, h.spin_line, axes)
 
 
+def turned_bounds(run: Run, turns: dict[str, float]) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """`run.bounds()` with the members of each turned spin group as `scene.view` turns them (copies):
+    their world boxes (`world_box`) and bounding spheres' centres, as `Run.moved` would keep them."""
+    scene = run.scene
+    lo, hi, centres, radii = (a.copy() for a in run.bounds())
+    names = [m for m in dict.fromkeys(m for t in turns for m in scene.groups.get(t, [t])) if m in run.rows]
+    for o in scene.view(names, turns):
+        row = run.rows[o.name]
+        lo[:, row], hi[:, row] = world_box(o, run.plan.shape(o.name))
+        centres[row] = o.world_com
+    return lo, hi, centres, radii
+
+
+def _add_flush(h: Hypothesis, part: Placed, targets: list[Placed], axis: list[Mate]) -> None:
+    """h.mates (the contacts of `part`, h's pose as tested, with `targets`, then the `axis` mates) with the
+    flush pairs: `plane_mates(part, targets, least=True) + axis`."""
+    contacts: dict[str, list[Mate]] = {}
+    for m in h.mates[: len(h.mates) - len(axis)]:
+        contacts.setdefault(m.target, []).append(m)
+    h.mates = [m for t in targets for m in (*contacts.get(t.name, ()), *flush_mates(part, t))] + axis
+
+
 def _check_pose(
     run: Run,
     h: Hypothesis,
     part: Placed,
-    box: Box,
     onto: list[str],
     targets: list[Placed],
     turns: dict[str, float],
@@ -187,25 +248,39 @@ def _check_pose(
     remember: tuple[dict[tuple[object, ...], bool], dict[str, tuple[object, ...]]] | None,
     structure: bool,
     verdict_only: bool,
-) -> None:
-    """`check` at the hypothesis's pose (`part`, `box` its `world_box`; and its spin pushed off a
-    collision), without the path. `targets`: the parts `onto`, turned by `turns`."""
+    make_mates: Callable[[], list[Mate]] | None = None,
+) -> tuple[Box | None, tuple[Placed, list[Placed], list[Mate]] | None]:
+    """`check` at the hypothesis's pose (`part`; and its spin pushed off a collision), without the path.
+    `targets`: the parts `onto`, turned by `turns`; `make_mates`: `check`'s `mates`. The part's `world_box`
+    if it was made (only the collision test with the placed parts needs it), and, when the plane contacts
+    were added to h.mates, what `_add_flush` needs to add the flush pairs (which decide nothing: they are
+    made only for a feasible hypothesis, whose mates are reported)."""
     geom, inst = part.geom, part.name
     if verdict_only and not structure:
         hit = target_hit(run, h, part, targets, options.penetration)
         if hit is not None:
             h.feasible, h.why, h.why_part = False, COLLIDES, hit
-            return
+            return None, None
         known = {**(known or {}), **{t.name: False for t in targets}}  # each was just tested at this pose
+    flush = None
     if not structure:
         if not any(m.line is None for m in h.mates):
-            h.mates = plane_mates(part, targets, least=True) + h.mates
+            flush = (part, targets, h.mates)
+            h.mates = plane_mates(part, targets, least=True, flush=False) + h.mates
         if not seated(h.mates, h.source):
             h.feasible, h.why = False, "no face of it would touch a face of its targets"
-            return
+            return None, None
         if not supported(h.mates, run.plan.assembly.gravity):
             h.feasible, h.why = False, "it would not be supported: no upward contact and no horizontal pin"
-            return
+            return None, None
+    found = next((t.name for t in targets if known.get(t.name)), None) if known else None
+    if found is not None:  # `collision`'s answer, without the box and the mates it does not need
+        run.pending[id(h)] = (part, list(targets), turns)
+        h.feasible, h.why, h.why_part = False, COLLIDES, found
+        return None, flush
+    if not known or not all(t.name in known for t in targets):
+        _with_mates(h, make_mates)  # the targets left to test may be gripped (`turn_coupled`)
+    box = world_box(part, run.plan.shape(inst))
     why = collision(run, part, box, h, onto, targets, turns, options, True, known, remember)
     # turn a free spin off a collision only with a part it does not mount on: against its own targets
     # a collision means the mates are wrong, not that the spin needs moving
@@ -215,6 +290,7 @@ def _check_pose(
         and not round_about(geom, h.rotation, h.position, h.spin_line)
         and h.why_part not in set(onto)
     ):
+        _with_mates(h, make_mates)
         q, u = h.spin_line
         step = SPIN_PUSH_STEP
         for k in range(1, SPIN_PUSH_STEPS + 1):
@@ -235,11 +311,12 @@ def _check_pose(
                 if free_dofs(mates, coupled)[1] is None:
                     # clear only where more features mate: that is another (constrained) hypothesis
                     h.feasible, h.why = False, why
-                    return
+                    return box, flush
                 h.rotation, h.position, h.spin_pushed = r[0], floats(p[0]), True
                 h.feasible = True
-                return
+                return box, flush
     h.feasible, h.why = not why, why
+    return box, flush
 
 
 def _collides_spun(
@@ -269,7 +346,7 @@ def target_hit(run: Run, h: Hypothesis, part: Placed, targets: list[Placed], pen
     shape = plan.shape(part.name)
     gripped = turn_coupled(part, h.mates, {t.name: t for t in targets})
     tested = [gripped.get(t.name, t) for t in targets]
-    for o in sorted(tested, key=lambda o: o.spin_axis is not None and plan.shape(o.name).axis is None):
+    for o in _cheap_first(tested, plan):
         WORK.collision_pairs += 1  # (`collision` then takes the targets as tested)
         if COLLISIONS.penetrates(part, shape, o, plan.shape(o.name), penetration):
             return o.name
@@ -299,33 +376,33 @@ def collision(
     the part penetrated; with `record`, what the sentence needs is kept for `reason`."""
     plan, scene = run.plan, run.scene
     shape = plan.shape(part.name)
-    known = known or {}
     if record:  # what the sentence needs: every target (as the test sees it), then the placed parts
         run.pending[id(h)] = (part, list(targets), turns)
-    if any(known.get(t.name) for t in targets):
-        h.why_part = next(t.name for t in targets if known.get(t.name))
-        return COLLIDES
-    targets = [t for t in targets if t.name not in known]  # the rest are known to be clear
+    if known:
+        found = next((t.name for t in targets if known.get(t.name)), None)
+        if found is not None:
+            h.why_part = found
+            return COLLIDES
+        targets = [t for t in targets if t.name not in known]  # the rest are known to be clear
     gripped = turn_coupled(part, h.mates, {t.name: t for t in targets}) if targets else {}
     exclude = set(onto)
     lo, hi, centres, radii = run.bounds()
-    rows = near_rows(box, (part.world_com, part.geom.radius), (lo, hi), (centres, radii))
-    near = [n for n in map(run.names.__getitem__, rows.tolist()) if n not in exclude]
-    turned_names = {m for t in turns for m in scene.groups.get(t, [t])} - exclude
-    if turned_names - set(near):
-        pos = {n: i for i, n in enumerate(scene.placed)}
-        near = sorted(set(near) | turned_names, key=pos.__getitem__)
-    tested = [gripped.get(t.name, t) for t in targets]
+    rows = near_list(box, (part.world_com, part.geom.radius), (lo, hi), (centres, radii), run.bound_lists())
+    names = run.names
+    near = [names[r] for r in rows if names[r] not in exclude]
+    if turns:
+        turned_names = {m for t in turns for m in scene.groups.get(t, [t])} - exclude
+        if turned_names - set(near):
+            pos = {n: i for i, n in enumerate(scene.placed)}
+            near = sorted(set(near) | turned_names, key=pos.__getitem__)
+    tested = [gripped.get(t.name, t) for t in targets] if gripped else targets
     others = scene.view(near, turns)
-    objs = tested + others
     WORK.checks += record
-    WORK.collision_pairs += len(objs)
-
-    def costly(o: Placed) -> bool:  # a spinning part that is not round: its depths are rarely cached
-        return o.spin_axis is not None and plan.shape(o.name).axis is None
-
+    WORK.collision_pairs += len(tested) + len(others)
     # any order gives the same verdict; only the first test must tell a target from a placed part
-    groups = [sorted(tested, key=costly), sorted(others, key=costly)] if record else [sorted(objs, key=costly)]
+    groups = (
+        [_cheap_first(tested, plan), _cheap_first(others, plan)] if record else [_cheap_first(tested + others, plan)]
+    )
     pen = options.penetration
     memo, keys = remember if remember is not None else ({}, {})
     hit = None
@@ -343,6 +420,15 @@ def collision(
         return ""
     h.why_part = hit.name
     return COLLIDES
+
+
+def _cheap_first(objs: list[Placed], plan: AssemblyPlan) -> list[Placed]:
+    """`objs` stably sorted by whether they are costly to test (`sorted` by that key): a spinning part that
+    is not round goes last, its depths are rarely cached."""
+    costly = [o.spin_axis is not None and plan.shape(o.name).axis is None for o in objs]
+    if not any(costly):
+        return objs
+    return [o for o, c in zip(objs, costly, strict=True) if not c] + [o for o, c in zip(objs, costly, strict=True) if c]
 
 
 def reason(run: Run, h: Hypothesis, penetration: float, mates: list[Mate] | None = None) -> str:

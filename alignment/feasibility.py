@@ -337,7 +337,7 @@ def _world_point(p: Placed, x: _V) -> _V:
     """p's part-frame point x in the world, in plain floats."""
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = _rows(p)
     x0, x1, x2 = x
-    q0, q1, q2 = p.position.tolist()
+    q0, q1, q2 = p.position_list
     return (
         m00 * x0 + m01 * x1 + m02 * x2 + q0,
         m10 * x0 + m11 * x1 + m12 * x2 + q1,
@@ -356,7 +356,7 @@ def _obb_separated(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape)
     am, bm = _rows(a), _rows(b)
     r = [[am[0][i] * bm[0][j] + am[1][i] * bm[1][j] + am[2][i] * bm[2][j] for j in range(3)] for i in range(3)]
     bc = _world_point(b, sb.center_t)
-    pa = a.position.tolist()
+    pa = a.position_list
     d = (bc[0] - pa[0], bc[1] - pa[1], bc[2] - pa[2])
     ca = sa.center_t
     t = [am[0][i] * d[0] + am[1][i] * d[1] + am[2][i] * d[2] - ca[i] for i in range(3)]
@@ -416,40 +416,59 @@ def _dot(a: _V, b: _V) -> float:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _angle_in_plane(v: _V, u: _V) -> float | None:
-    """The angle of v's part perpendicular to unit u, in a fixed basis of that plane (None if v is along u)."""
-    d = _dot(v, u)
-    w = (v[0] - d * u[0], v[1] - d * u[1], v[2] - d * u[2])
-    if _dot(w, w) < 1e-18:
-        return None
+def _plane_basis(u: _V) -> tuple[_V, _V]:
+    """The fixed basis (e1, e2) of the plane perpendicular to unit u that `_angle_in_plane` measures in."""
     r = (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0)
     e1 = (u[1] * r[2] - u[2] * r[1], u[2] * r[0] - u[0] * r[2], u[0] * r[1] - u[1] * r[0])
     n = math.sqrt(_dot(e1, e1))
     e1 = (e1[0] / n, e1[1] / n, e1[2] / n)
     e2 = (u[1] * e1[2] - u[2] * e1[1], u[2] * e1[0] - u[0] * e1[2], u[0] * e1[1] - u[1] * e1[0])
+    return e1, e2
+
+
+_BASES: dict[_V, tuple[_V, _V]] = {}  # per process: `_plane_basis` of the shapes' own spin axes
+
+
+def _angle_in_plane(v: _V, u: _V, basis: tuple[_V, _V] | None = None) -> float | None:
+    """The angle of v's part perpendicular to unit u, in a fixed basis of that plane (None if v is along u).
+    `basis`: `_plane_basis(u)`, if known."""
+    d = _dot(v, u)
+    w = (v[0] - d * u[0], v[1] - d * u[1], v[2] - d * u[2])
+    if _dot(w, w) < 1e-18:
+        return None
+    e1, e2 = _plane_basis(u) if basis is None else basis
     return math.atan2(_dot(w, e2), _dot(w, e1))
+
+
+def _spin_basis(u: _V) -> tuple[_V, _V]:
+    """`_plane_basis` of a shape's spin axis (made once per axis)."""
+    found = _BASES.get(u)
+    if found is None:
+        found = _BASES[u] = _plane_basis(u)
+    return found
 
 
 def relative_key(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> tuple[object, ...]:
     """A key of a's pose in b's frame that does not change when either part turns about its own axis of
     revolution (a pin's spin), rounded to POSE_KEY_RESOLUTION. Each turn is removed by bringing a
     direction that turns with it to angle 0 about the axis."""
-    bx, by, bz, bw = b.quat.tolist()
+    bx, by, bz, bw = b.quat_list
     qb_inv: _Q = (-bx, -by, -bz, bw)
-    ax_, ay_, az_, aw_ = a.quat.tolist()
+    ax_, ay_, az_, aw_ = a.quat_list
     q = _qmul(qb_inv, (ax_, ay_, az_, aw_))  # a in b's frame: x -> q x + p
-    (pa0, pa1, pa2), (pb0, pb1, pb2) = a.position.tolist(), b.position.tolist()
+    (pa0, pa1, pa2), (pb0, pb1, pb2) = a.position_list, b.position_list
     p = _qrot(qb_inv, (pa0 - pb0, pa1 - pb1, pa2 - pb2))
     if sb.spin is not None:  # b turns about its axis: x -> S x on the left
         cb, ub = sb.spin
+        basis = _spin_basis(ub)
         if sa.spin is not None:  # a's centre, else its axis, as it turns about b's axis
             ca = _qrot(q, sa.spin[0])
-            angle = _angle_in_plane((ca[0] + p[0] - cb[0], ca[1] + p[1] - cb[1], ca[2] + p[2] - cb[2]), ub)
+            angle = _angle_in_plane((ca[0] + p[0] - cb[0], ca[1] + p[1] - cb[1], ca[2] + p[2] - cb[2]), ub, basis)
             if angle is None:
-                angle = _angle_in_plane(_qrot(q, sa.spin[1]), ub)
+                angle = _angle_in_plane(_qrot(q, sa.spin[1]), ub, basis)
         else:  # a's frame axis least along b's axis
             frame = [_qrot(q, e) for e in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]
-            angle = _angle_in_plane(min(frame, key=lambda v: abs(_dot(v, ub))), ub)
+            angle = _angle_in_plane(min(frame, key=lambda v: abs(_dot(v, ub))), ub, basis)
         if angle is not None:  # else coaxial: one spin, removed on the right below
             s = _about(ub, -angle)
             q = _qmul(s, q)
@@ -588,11 +607,15 @@ class Collisions:
 Box = tuple[tuple[float, float, float], tuple[float, float, float]]
 """A world bounding box: corners lo, hi (m), plain floats."""
 
+BoundLists = tuple[list[list[float]], list[list[float]], list[list[float]], list[float]]
+"""Placed parts' world boxes and spheres as plain floats: the `tolist` of box corners lo, hi ((3, n)
+coordinate rows), sphere centres (n, 3) and radii (n,) (`scene.Run.bound_lists`)."""
+
 
 def world_box(p: Placed, s: CollisionShape) -> Box:
     """The world bounding box (corners lo, hi, m, plain floats) of the part's oriented box, from its
     quaternion (the rotation matrix is not needed by a cached collision verdict)."""
-    x, y, z, w = p.quat.tolist()
+    x, y, z, w = p.quat_list
     rows = (
         (1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
         (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
@@ -600,7 +623,7 @@ def world_box(p: Placed, s: CollisionShape) -> Box:
     )
     (c0, c1, c2), (h0, h1, h2) = s.center_t, s.half_t
     lo, hi = [], []
-    for (r0, r1, r2), q in zip(rows, p.position.tolist(), strict=True):
+    for (r0, r1, r2), q in zip(rows, p.position_list, strict=True):
         c = q + r0 * c0 + r1 * c1 + r2 * c2
         e = abs(r0) * h0 + abs(r1) * h1 + abs(r2) * h2
         lo.append(c - e)
@@ -617,34 +640,32 @@ def _within(c: list[float], q0: float, q1: float, q2: float, r: float) -> bool:
     return d0 * d0 + d1 * d1 + d2 * d2 <= r * r
 
 
-def near_rows(
+def _near_rows(
     box: Box,
     sphere: tuple[FloatArray, float],
     boxes: tuple[FloatArray, FloatArray],
     spheres: tuple[FloatArray, FloatArray],
-) -> IntArray:
-    """The rows (in order) of the parts whose world boxes and bounding spheres (`boxes`: corners lo, hi
-    as (3, n) coordinate rows; `spheres`: centres (n, 3), radii (n,), m) both meet the part's (`box`:
-    `world_box`; `sphere`: centre (3,), radius), SWEEP_TOL wider: the meshes of the others are apart from
-    the part's. A few passes over arrays: cheaper than a grid's cells up to thousands of parts; up to
-    FEW_ROWS parts, a loop over plain floats (whose sums of squares may round otherwise than numpy's:
-    a row may differ only at the margin, where the meshes are apart either way)."""
+    lists: BoundLists | None = None,
+) -> list[int] | IntArray:
+    """`near_rows`: a list up to FEW_ROWS parts, else an array."""
     (l0, l1, l2), (h0, h1, h2) = box
     com, radius = sphere
     blo, bhi = boxes
     t = SWEEP_TOL
     if len(spheres[1]) <= FEW_ROWS:
         a0, a1, a2, b0, b1, b2 = h0 + t, h1 + t, h2 + t, l0 - t, l1 - t, l2 - t
-        (lo0, lo1, lo2), (hi0, hi1, hi2) = blo.tolist(), bhi.tolist()
+        if lists is None:
+            lists = (blo.tolist(), bhi.tolist(), spheres[0].tolist(), spheres[1].tolist())
+        (lo0, lo1, lo2), (hi0, hi1, hi2), centres, radii = lists
         near = [
             k
             for k in range(len(lo0))
             if lo0[k] <= a0 and hi0[k] >= b0 and lo1[k] <= a1 and hi1[k] >= b1 and lo2[k] <= a2 and hi2[k] >= b2
         ]
         if near:
-            (q0, q1, q2), centres, radii, reach = com.tolist(), spheres[0].tolist(), spheres[1].tolist(), radius + t
+            (q0, q1, q2), reach = com.tolist(), radius + t
             near = [k for k in near if _within(centres[k], q0, q1, q2, radii[k] + reach)]
-        return np.array(near, dtype=np.int64)
+        return near
     rows = np.flatnonzero((blo[0] <= h0 + t) & (bhi[0] >= l0 - t) & (blo[1] <= h1 + t) & (bhi[1] >= l1 - t))
     if len(rows):
         rows = rows[(blo[2, rows] <= h2 + t) & (bhi[2, rows] >= l2 - t)]
@@ -652,6 +673,36 @@ def near_rows(
         d = spheres[0][rows] - com
         rows = rows[np.einsum("ij,ij->i", d, d) <= (spheres[1][rows] + (radius + t)) ** 2]
     return rows
+
+
+def near_rows(
+    box: Box,
+    sphere: tuple[FloatArray, float],
+    boxes: tuple[FloatArray, FloatArray],
+    spheres: tuple[FloatArray, FloatArray],
+    lists: BoundLists | None = None,
+) -> IntArray:
+    """The rows (in order) of the parts whose world boxes and bounding spheres (`boxes`: corners lo, hi
+    as (3, n) coordinate rows; `spheres`: centres (n, 3), radii (n,), m) both meet the part's (`box`:
+    `world_box`; `sphere`: centre (3,), radius), SWEEP_TOL wider: the meshes of the others are apart from
+    the part's. A few passes over arrays: cheaper than a grid's cells up to thousands of parts; up to
+    FEW_ROWS parts, a loop over plain floats (whose sums of squares may round otherwise than numpy's:
+    a row may differ only at the margin, where the meshes are apart either way). `lists`: the same
+    boxes and spheres as plain floats (`BoundLists`), if known."""
+    found = _near_rows(box, sphere, boxes, spheres, lists)
+    return found if isinstance(found, np.ndarray) else np.array(found, dtype=np.int64)
+
+
+def near_list(
+    box: Box,
+    sphere: tuple[FloatArray, float],
+    boxes: tuple[FloatArray, FloatArray],
+    spheres: tuple[FloatArray, FloatArray],
+    lists: BoundLists | None = None,
+) -> list[int]:
+    """`near_rows` as a list."""
+    found = _near_rows(box, sphere, boxes, spheres, lists)
+    return found.tolist() if isinstance(found, np.ndarray) else found
 
 
 def ordered(names: Iterable[str], first: str) -> list[str]:
@@ -841,6 +892,7 @@ def sweep_spans(
     u: FloatArray,
     boxes: tuple[FloatArray, FloatArray],
     spheres: tuple[FloatArray, FloatArray],
+    lists: BoundLists | None = None,
 ) -> list[tuple[int, float, float]]:
     """The parts a part moved by t u (world, unit) may meet, each with an interval of t (m) outside which
     it meets neither their world bounding box nor their bounding sphere: (row, lo, hi), rows in order,
@@ -849,14 +901,18 @@ def sweep_spans(
     and radii (n,). Both tests are widened by SWEEP_TOL: a pose outside the interval provably keeps the
     parts' meshes apart (world boxes hold the oriented ones, spheres hold the meshes). The spheres the
     line of the sweep meets are found over arrays (up to FEW_ROWS parts, in plain floats: a row may
-    round otherwise, at the margin), their few intervals in plain floats."""
+    round otherwise, at the margin), their few intervals in plain floats. `lists`: the boxes and spheres
+    as plain floats (`BoundLists`), if known."""
     (plo, phi), (com, radius) = box, sphere
     centres, radii = spheres
     uu = u.tolist()
     met: list[tuple[int, float, float]] = []  # (row, t of the centre nearest the line, half chord squared)
-    if len(radii) <= FEW_ROWS:
+    few = len(radii) <= FEW_ROWS
+    if few:
+        if lists is None:
+            lists = (boxes[0].tolist(), boxes[1].tolist(), centres.tolist(), radii.tolist())
         (q0, q1, q2), (u0, u1, u2), reach = com.tolist(), uu, radius + SWEEP_TOL
-        for r, ((c0, c1, c2), rad) in enumerate(zip(centres.tolist(), radii.tolist(), strict=True)):
+        for r, ((c0, c1, c2), rad) in enumerate(zip(lists[2], lists[3], strict=True)):
             d0, d1, d2 = c0 - q0, c1 - q1, c2 - q2
             du = d0 * u0 + d1 * u1 + d2 * u2
             s2r = (rad + reach) ** 2 - ((d0 * d0 + d1 * d1 + d2 * d2) - du * du)
@@ -872,7 +928,11 @@ def sweep_spans(
         met = list(zip(rows, dus[found].tolist(), s2[found].tolist(), strict=True))
     if not met:
         return []
-    blo, bhi = boxes[0][:, rows].T.tolist(), boxes[1][:, rows].T.tolist()
+    if few and lists is not None:  # the same floats, gathered from the lists
+        (l0, l1, l2), (h0, h1, h2) = lists[0], lists[1]
+        blo, bhi = [[l0[r], l1[r], l2[r]] for r in rows], [[h0[r], h1[r], h2[r]] for r in rows]
+    else:
+        blo, bhi = boxes[0][:, rows].T.tolist(), boxes[1][:, rows].T.tolist()
     out = []
     for (r, c, s2r), bl, bh in zip(met, blo, bhi, strict=True):
         s = math.sqrt(s2r)
@@ -904,16 +964,18 @@ def sweep_clear(
     rows_of: Mapping[str, int],
     boxes: tuple[FloatArray, FloatArray],
     spheres: tuple[FloatArray, FloatArray],
+    lists: BoundLists | None = None,
 ) -> bool:
     """Whether the part at its own pose (`world_box` `box`) can be slid along one of its insertion `axes`
     (`insertion_axes`), one way or the other, without its box and bounding sphere meeting those of any
     placed part other than the axis's guides and itself: the placed parts' world `boxes` and `spheres` as
     `sweep_spans` takes them, their rows by name in `rows_of`. Then `path_blocked` finds the way clear
-    too: each step it would test keeps the meshes apart."""
+    too: each step it would test keeps the meshes apart. `lists`: the boxes and spheres as plain floats
+    (`BoundLists`), if known."""
     sphere = (part.world_com, part.geom.radius)
     for u, guides in axes:
         skip = {rows_of[n] for n in (*guides, part.name) if n in rows_of}
-        spans = [(lo, hi) for r, lo, hi in sweep_spans(box, sphere, u, boxes, spheres) if r not in skip]
+        spans = [(lo, hi) for r, lo, hi in sweep_spans(box, sphere, u, boxes, spheres, lists) if r not in skip]
         step = path_step(part, u)
         for sense in (1.0, -1.0):
             if not any(sweep_met(lo, hi, step, sense) for lo, hi in spans):

@@ -10,8 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cached_property
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -28,6 +27,28 @@ MIN_OVERLAP_SAMPLES = 2  # region samples of the smaller face that must lie on t
 SECTION_TOL = float(np.deg2rad(2.0))  # rad: polygon sections this close to lined up mate
 
 
+if TYPE_CHECKING:
+    from functools import cached_property as _once
+else:
+
+    class _once:  # noqa: N801 - used as a decorator, like the functools one
+        """`functools.cached_property` without its lock (Python 3.11's takes a lock at every first access,
+        and a Placed is made for every pose tested): the value is made by the first access and kept in the
+        instance's __dict__, which later accesses read directly."""
+
+        def __init__(self, func: Any) -> None:
+            self.func, self.name, self.__doc__ = func, func.__name__, func.__doc__
+
+        def __set_name__(self, owner: type, name: str) -> None:
+            self.name = name
+
+        def __get__(self, instance: Any, owner: type | None = None) -> Any:
+            if instance is None:
+                return self
+            value = instance.__dict__[self.name] = self.func(instance)
+            return value
+
+
 @dataclass(frozen=True)
 class Placed:
     """A part at a world pose: its geometry, rotation, position, and the world line (point, direction)
@@ -39,21 +60,31 @@ class Placed:
     position: np.ndarray
     spin_axis: tuple[np.ndarray, np.ndarray] | None = None
 
-    @cached_property
+    @_once
     def quat(self) -> FloatArray:
         """(4,): the rotation as a unit quaternion (x, y, z, w)."""
         return floats(self.rotation.as_quat())
 
-    @cached_property
+    @_once
+    def quat_list(self) -> list[float]:
+        """`quat` as plain floats."""
+        return self.quat.tolist()  # type: ignore[no-any-return]
+
+    @_once
+    def position_list(self) -> list[float]:
+        """The position as plain floats."""
+        return floats(self.position).tolist()  # type: ignore[no-any-return]
+
+    @_once
     def matrix(self) -> FloatArray:
         """(3, 3): the rotation as a matrix (x_world = matrix @ x + position)."""
         return floats(self.rotation.as_matrix())
 
-    @cached_property
+    @_once
     def _matrix_t(self) -> FloatArray:
         return self.matrix.T
 
-    @cached_property
+    @_once
     def world_com(self) -> FloatArray:
         """(3,): the part's centre of mass in the world (the centre of its bounding sphere)."""
         return self.to_world(self.geom.com)
@@ -68,17 +99,30 @@ class Placed:
         out: FloatArray = (np.asarray(x) - self.position) @ self.matrix
         return out
 
-    @cached_property
+    @_once
     def world_normals(self) -> FloatArray:
         return floats(self.geom.normals @ self.matrix.T) if len(self.geom.normals) else np.zeros((0, 3))
 
-    @cached_property
+    @_once
     def world_offsets(self) -> FloatArray:
         if not len(self.geom.normals):
             return np.zeros(0)
         return floats(np.einsum("ij,ij->i", self.world_normals, self.to_world(self.geom.points)))
 
-    @cached_property
+    @_once
+    def _regions(self) -> dict[int, tuple[FloatArray, FloatArray, FloatArray]]:
+        return {}
+
+    def world_region(self, i: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Plane i's region samples in the world (m, 3), and their least and greatest coordinates (3,)
+        (made once per pose: a placed part is a target of many hypotheses)."""
+        found = self._regions.get(i)
+        if found is None:
+            w = self.to_world(self.geom.regions[i].samples)
+            found = self._regions[i] = (w, w.min(0), w.max(0)) if len(w) else (w, w, w)
+        return found
+
+    @_once
     def world_axes(self) -> tuple[FloatArray, FloatArray]:
         """(k, 3) points and (k, 3) directions of the axis features in the world."""
         ax = self.geom.axes
@@ -158,9 +202,11 @@ class Mate:
     normal: FloatArray | None = None
 
 
-def plane_mates(part: Placed, targets: list[Placed], least: bool = False) -> list[Mate]:
-    """Contacts and flush pairs between the part's planes and the targets' planes. With `least`, a
-    contact's `overlap` is only a lower bound (enough samples to know the faces overlap)."""
+def plane_mates(part: Placed, targets: list[Placed], least: bool = False, flush: bool = True) -> list[Mate]:
+    """Contacts and flush pairs between the part's planes and the targets' planes, target by target
+    (its contacts, then its flush pairs). With `least`, a contact's `overlap` is only a lower bound
+    (enough samples to know the faces overlap); without `flush`, the contacts alone (`flush_mates`
+    gives the rest)."""
     g = part.geom
     if not len(g.normals):
         return []
@@ -173,14 +219,29 @@ def plane_mates(part: Placed, targets: list[Placed], least: bool = False) -> lis
         m, toff = t.world_normals, t.world_offsets
         dot = n @ m.T
         contact = (dot < -_COS_ANGLE_TOL) & (np.abs(off[:, None] + toff[None]) < PLANE_TOL)
-        flush = (dot > _COS_ANGLE_TOL) & (np.abs(off[:, None] - toff[None]) < PLANE_TOL)
         for a, b in zip(*np.nonzero(contact), strict=True):
             ov = contact_overlap(part, a, t, b, least)
             if ov > 0:
                 out.append(Mate("plane", g.plane_ids[a], t.name, tg.plane_ids[b], overlap=ov, normal=m[b]))
-        for a, b in zip(*np.nonzero(flush), strict=True):
-            if _region_gap(part, a, t, b) <= FLUSH_GAP:
-                out.append(Mate("flush", g.plane_ids[a], t.name, tg.plane_ids[b], normal=m[b]))
+        if flush:
+            out += flush_mates(part, t, dot)
+    return out
+
+
+def flush_mates(part: Placed, t: Placed, dot: FloatArray | None = None) -> list[Mate]:
+    """The flush pairs of the part's planes with target t's (`plane_mates`'s, for one target). `dot`: the
+    cosines of their normals (`plane_mates`'s), if known."""
+    g, tg = part.geom, t.geom
+    if not len(g.normals) or not len(tg.normals):
+        return []
+    off, m, toff = part.world_offsets, t.world_normals, t.world_offsets
+    if dot is None:
+        dot = part.world_normals @ m.T
+    flush = (dot > _COS_ANGLE_TOL) & (np.abs(off[:, None] - toff[None]) < PLANE_TOL)
+    out = []
+    for a, b in zip(*np.nonzero(flush), strict=True):
+        if _region_gap(part, a, t, b) <= FLUSH_GAP:
+            out.append(Mate("flush", g.plane_ids[a], t.name, tg.plane_ids[b], normal=m[b]))
     return out
 
 
@@ -199,7 +260,7 @@ def contact_overlap(part: Placed, a: int, target: Placed, b: int, least: bool = 
     reg_s, reg_d = src.geom.regions[i], dst.geom.regions[j]
     if not len(reg_s.samples):
         return 0.0
-    local = dst.to_local(src.to_world(reg_s.samples))
+    local = dst.to_local(src.world_region(i)[0])
     xy = (local - dst.geom.points[j]) @ reg_d.basis.T
     if least:
         hits, start, step = 0, 0, OVERLAP_CHUNK
@@ -214,12 +275,11 @@ def contact_overlap(part: Placed, a: int, target: Placed, b: int, least: bool = 
 
 
 def _region_gap(part: Placed, a: int, target: Placed, b: int) -> float:
-    sa = part.geom.regions[a].samples
-    sb = target.geom.regions[b].samples
-    if not len(sa) or not len(sb):
+    if not len(part.geom.regions[a].samples) or not len(target.geom.regions[b].samples):
         return np.inf
-    wa, wb = part.to_world(sa), target.to_world(sb)
-    gap = np.maximum(0.0, np.maximum(wb.min(0) - wa.max(0), wa.min(0) - wb.max(0)))
+    _, alo, ahi = part.world_region(a)
+    _, blo, bhi = target.world_region(b)
+    gap = np.maximum(0.0, np.maximum(blo - ahi, alo - bhi))
     return float(np.linalg.norm(gap))
 
 

@@ -11,6 +11,7 @@ radians.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING
 
@@ -19,7 +20,8 @@ from scipy.spatial.transform import Rotation
 
 from cadloc.cad.model import Pose
 
-from .feasibility import world_box
+from . import quat
+from .feasibility import BoundLists, world_box
 from .frames import spin, twist_angle
 from .hypotheses import Hypothesis, turned
 from .mates import Mate, Placed
@@ -43,6 +45,8 @@ class Scene:
         self.obs: dict[str, Observation] = dict(observations)
         self.on_move: Callable[[str], None] | None = None  # told when a placed part turns
         self.children: dict[str, list[str]] = {}  # the parts placed with each part as first target
+        # the parts `view` turned, by name and angle (with the sign of a zero): the pose turned, and the turned
+        self._turned: dict[tuple[str, float, float], tuple[Placed, Placed]] = {}
 
     def view(self, names: Iterable[str], turns: Mapping[str, float]) -> list[Placed]:
         """The named parts, with every member of a turned part's group turned by the same angle."""
@@ -53,7 +57,18 @@ class Scene:
         for t, a in turns.items():
             for m in self.groups.get(t, [t]):
                 angle[m] = a
-        return [turned(self.placed[n], angle[n]) if n in angle else self.placed[n] for n in names]
+        return [self._turn(n, angle[n]) if n in angle else self.placed[n] for n in names]
+
+    def _turn(self, name: str, angle: float) -> Placed:
+        """`turned(self.placed[name], angle)`, made once per pose and angle (many hypotheses share a turn)."""
+        base = self.placed[name]
+        key = (name, angle, math.copysign(1.0, angle))
+        found = self._turned.get(key)
+        if found is not None and found[0] is base:
+            return found[1]
+        t = turned(base, angle)
+        self._turned[key] = (base, t)
+        return t
 
     def turn_group(self, name: str, angle: float, targets_of: TargetsOf) -> None:
         """Turn `name`'s spin group by `angle` (rad) about its line, updating poses and corrections."""
@@ -98,12 +113,16 @@ class Scene:
 
     def commit_spins(self, inst: str, h: Hypothesis, pc: PartCorrection, targets_of: TargetsOf) -> None:
         """Apply what the chosen hypothesis says about free spins: turn the group it sat on, turn a group
-        it grips by a polygon, join that group, or start a group of its own about its free spin line."""
+        it grips by a polygon, join that group, or start a group of its own about its free spin line.
+        `pc`'s relative pose is on its first target as placed when this is called (`results.part_result`
+        on the first of the targets the hypothesis was tested on): made again only if that target turned."""
         if h.turn is not None:
             target, angle = h.turn
             self.turn_group(target, angle, targets_of)
             self.join(inst, target)
             return
+        first = next(t for t in targets_of(inst) if t in self.placed)
+        was = self.placed[first]
         gripped = turn_coupled(self.placed[inst], h.mates, self.placed)
         for name, t in gripped.items():
             line = self.placed[name].spin_axis
@@ -115,7 +134,8 @@ class Scene:
             p = self.placed[inst]
             self.placed[inst] = Placed(inst, p.geom, p.rotation, p.position, pc.spin_axis)
             self.groups[inst] = [inst]
-        first = next(t for t in targets_of(inst) if t in self.placed)
+        if self.placed[first] is was:  # the same target pose, the same relative pose
+            return
         old = self.out[inst]
         assert old.pose is not None
         self.out[inst] = dataclasses.replace(old, relative_pose=relative(self.placed[first], old.pose))
@@ -137,13 +157,14 @@ class Run:
         self._hi = np.zeros_like(self._lo)
         self.pending: dict[int, tuple[Placed, list[Placed], dict[str, float]]] = {}  # for `checks.reason`, by id(h)
         self._bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None  # until a part moves
+        self._lists: BoundLists | None = None  # the same, as plain floats (until a part moves)
 
     def put(self, name: str, placed: Placed) -> None:
         self.scene.placed[name] = placed
         self.moved(name)
 
     def moved(self, name: str) -> None:
-        self._bounds = None
+        self._bounds = self._lists = None
         placed = self.scene.placed[name]
         box = world_box(placed, self.plan.shape(name))
         row = self.rows.get(name)
@@ -174,6 +195,14 @@ class Run:
             self._bounds = self._lo[:, :n], self._hi[:, :n], self._centres[:n], self._radii[:n]
         return self._bounds
 
+    def bound_lists(self) -> BoundLists:
+        """`bounds` as plain floats (`tolist` of each array, made once until the next part is placed or
+        moved): what the loops of `feasibility.near_rows` and `sweep_spans` read."""
+        if self._lists is None:
+            lo, hi, centres, radii = self.bounds()
+            self._lists = (lo.tolist(), hi.tolist(), centres.tolist(), radii.tolist())
+        return self._lists
+
 
 def turn_coupled(part: Placed, mates: list[Mate], placed: Mapping[str, Placed]) -> dict[str, Placed]:
     """Targets whose spin is free and which the part grips by a polygon mate, turned (about their free
@@ -189,7 +218,7 @@ def turn_coupled(part: Placed, mates: list[Mate], placed: Mapping[str, Placed]) 
         g = next(a for a in t.geom.axes if a.id == m.target_feature)
         q, u = t.spin_axis
         fx, gx = part.rotation.apply(f.x_dir), t.rotation.apply(g.x_dir)
-        ang = float(np.arctan2(u @ np.cross(gx, fx), gx @ fx))
+        ang = float(np.arctan2(u @ quat.cross(gx, fx), gx @ fx))  # numpy.cross's products and differences
         step = 2 * np.pi / max(g.sides, 1) if abs(g.width - g.height) < 1e-9 else np.pi
         ang = (ang + step / 2) % step - step / 2
         out[m.target] = turned(t, ang)
