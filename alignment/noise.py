@@ -95,6 +95,27 @@ class NoiseModel:
         out -= 1.5 * _LOG_2PI
         return out
 
+    def position_log_density_columns(self, p_obs: FloatArray, p_hyp: FloatArray) -> FloatArray:
+        """`position_log_density` of positions given component-major, p_hyp (3, ...), which it overwrites:
+        (...). The same operations on each value (the sum over the axes, (z0^2 + z1^2) + z2^2, is the order
+        numpy reduces a row of 3 in), each a pass along the long axis rather than across rows of 3."""
+        lead = (3,) + (1,) * (p_hyp.ndim - 1)
+        z = np.subtract(floats(p_obs).reshape(lead), p_hyp, out=p_hyp)
+        z -= self.position_mean.reshape(lead)
+        z /= self.position_std.reshape(lead)
+        np.square(z, out=z)
+        out: FloatArray = np.add(z[0], z[1])
+        out += z[2]
+        out *= -0.5
+        std = self.position_std
+        key = std.tobytes()
+        log_std = _LOG_POSITION_STD.get(key)
+        if log_std is None:
+            log_std = _LOG_POSITION_STD[key] = np.log(std).sum()
+        out -= log_std
+        out -= 1.5 * _LOG_2PI
+        return out
+
     def log_density(self, r_obs: Rotation, p_obs: FloatArray, r_hyp: Rotation, p_hyp: FloatArray) -> FloatArray:
         """Log density of the observation given each hypothesised true pose; (n,) for n hypotheses.
 

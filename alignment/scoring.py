@@ -85,9 +85,10 @@ def log_likelihoods(
         reps = quat.mul(qh, qs)  # (n, j, 4)
         pos = floats(positions).reshape(n, 1, 3) + rc - quat.rotate(reps, c)  # (n, j, 3)
     q_obs = floats(r_obs.as_quat())
-    spinning = np.array([ln is not None for ln in lines])
-    fixed = np.nonzero(~spinning)[0]
-    free = np.nonzero(spinning)[0]
+    free_rows = [i for i, ln in enumerate(lines) if ln is not None]
+    every = len(free_rows) == n  # all free: the free rows are the arrays themselves (no gathers)
+    free = np.array(free_rows, dtype=np.int64)
+    fixed = np.array([i for i, ln in enumerate(lines) if ln is None], dtype=np.int64) if not every else free[:0]
     out = np.empty(n)
     if isinstance(noise, GaussianNoise):
         if len(fixed):
@@ -102,18 +103,29 @@ def log_likelihoods(
         lead = _leads(group)
         wanted.append(reps[fixed][lead].reshape(-1, 4))
     if len(free):
-        p_free, u, th = _spun_positions(lines, free, pos, n_spin)  # (f, k j, 3), (f, 3), (k,)
-        fgroup = _groups(np.hstack([quats[free], u]))
+        f = len(free)
+        reps_free, pos_free, quats_free = (reps, pos, quats) if every else (reps[free], pos[free], quats[free])
+        u, th, s_free = _spun_position_density(
+            noise, p_obs, lines, free_rows, pos_free, n_spin
+        )  # (f, 3), (k,), (f, j, k)
+        fgroup = _groups(np.hstack([quats_free, u]))
         flead = _leads(fgroup)
-        lead_reps = reps[free][flead]
-        rep, shift = _spin_classes(lead_reps, u[flead], th)  # (l, j) twin of each class, steps
-        cls = np.unique(rep)  # the twins some lead's class is represented by
+        n_l = len(flead)
+        lead_reps = reps_free if n_l == f else reps_free[flead]
+        u_lead = u if n_l == f else u[flead]
+        if j == 1:  # the twin is its own class
+            rep = shift = None
+        else:
+            rep, shift = _spin_classes(lead_reps, u_lead, th)  # (l, j) twin of each class, steps
+            if (rep == np.arange(j)).all():  # every twin its own class, shifted by 0
+                rep = shift = None
+        cls = np.unique(rep) if rep is not None else None  # the twins some lead's class is represented by
         # E = R_obs (S_k R)^-1 = (R_obs R^-1) S_k^-1, and S_k^-1 is the turn by -theta_k
-        e0 = quat.mul(q_obs, quat.conj(lead_reps[:, cls]))[:, None]  # (l, 1, c, 4)
+        e0 = quat.mul(q_obs, quat.conj(lead_reps if cls is None else lead_reps[:, cls]))[:, None]  # (l, 1, c, 4)
         # quat.about(u, -theta_k): the sines and cosines of the half turns are the grid's
         half_sin, half_cos = _grid(n_spin)[3:]
-        back = np.empty((len(flead), len(th), 1, 4))
-        np.multiply(half_sin, u[flead][:, None, None, :], out=back[..., :3])
+        back = np.empty((n_l, len(th), 1, 4))
+        np.multiply(half_sin, u_lead[:, None, None, :], out=back[..., :3])
         back[..., 3:] = half_cos
     if len(fixed):
         err = quat.mul(q_obs, quat.conj(wanted[0]))
@@ -133,14 +145,18 @@ def log_likelihoods(
         at = m
     if len(free):
         k = len(th)
-        d = dens[at:].reshape(len(flead), k, len(cls))  # the class twins' densities on the grid
-        col = np.searchsorted(cls, rep)  # (l, j): column of each twin's class in d
-        spins = (np.arange(k)[None, :, None] + shift[:, None, :]) % k  # (l, k, j)
-        rl = d[np.arange(len(flead))[:, None, None], spins, col[:, None, :]]  # (l, k, j)
-        rot = np.empty((len(free), k, j))
-        rot[flead] = rl
-        rot = rot[fgroup].reshape(len(free), -1)
-        ld = noise.position_log_density(p_obs, p_free.reshape(-1, 3)).reshape(len(free), -1) + rot
+        if cls is None:  # the leads' densities on the grid, each twin its own column
+            rl = dens[at:].reshape(n_l, k, j)
+        else:
+            d = dens[at:].reshape(n_l, k, len(cls))  # the class twins' densities on the grid
+            col = np.searchsorted(cls, rep)  # (l, j): column of each twin's class in d
+            spins = (np.arange(k)[None, :, None] + shift[:, None, :]) % k  # (l, k, j)
+            rl = d[np.arange(n_l)[:, None, None], spins, col[:, None, :]]  # (l, k, j)
+        if n_l < f:  # each hypothesis's lead
+            at_lead = np.empty(f, dtype=np.int64)
+            at_lead[flead] = np.arange(n_l)
+            rl = rl[at_lead[fgroup]]
+        ld = np.add(s_free.transpose(0, 2, 1), rl, out=np.empty((f, k, j))).reshape(f, -1)
         out[free] = _log_mean_exp(ld)
     return out
 
@@ -181,27 +197,35 @@ def _spun(
     return r_all, p_all, floats(u[:, 0, 0]), th
 
 
-def _spun_positions(
-    lines: Sequence[Line | None], free: IntArray, pos: FloatArray, n_spin: int
+def _spun_position_density(
+    noise: NoiseModel, p_obs: FloatArray, lines: Sequence[Line | None], free: list[int], pos: FloatArray, n_spin: int
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The free hypotheses' twin positions on the spin grid (f, k j, 3) (spin-major, then twin, as the
-    reference), the lines' directions (f, 3) and the grid angles (k,) in rad: each position turned about
-    its line as v_along + cos(theta) v_across + sin(theta) u x v."""
+    """The free hypotheses' lines' directions (f, 3), the grid angles (k,) in rad, and the position log
+    densities (f, j, k) of their twins (pos, (f, j, 3)) on the spin grid: each position turned about its
+    line as (q + v_along) + cos(theta) v_across + sin(theta) u x v (v = p - q), built and scored
+    component-major (3, f, j, k), every pass along the grid."""
     th, cos, sin = _grid(n_spin)[:3]
     qu = _line_arrays(lines, free)
-    q, u = np.ascontiguousarray(qu[:, None, None, 0]), np.ascontiguousarray(qu[:, None, None, 1])  # (f, 1, 1, 3)
-    v = pos[free][:, None] - q  # (f, 1, j, 3)
+    q, u = qu[:, None, 0], qu[:, None, 1]  # (f, 1, 3)
+    v = pos - q  # (f, j, 3)
     along = (v[..., 0] * u[..., 0] + v[..., 1] * u[..., 1] + v[..., 2] * u[..., 2])[..., None] * u
     across, w = v - along, quat.cross(u, v)
-    p_all = np.multiply(cos, across, out=np.empty((len(free), len(th), *v.shape[2:])))  # (f, k, j, 3)
-    p_all += q + along  # (q + along) + cos across + sin w
-    p_all += sin * w
-    return p_all.reshape(len(free), -1, 3), floats(u[:, 0, 0]), th
+    f, j, k = len(free), v.shape[1], len(th)
+    cols = np.empty((3, 3, f, j, 1))  # across, q + along, w; component-major
+    cols[0, ..., 0] = across.transpose(2, 0, 1)
+    np.add(q, along, out=along)
+    cols[1, ..., 0] = along.transpose(2, 0, 1)
+    cols[2, ..., 0] = w.transpose(2, 0, 1)
+    p_all = np.multiply(cols[0], cos.reshape(k), out=np.empty((3, f, j, k)))
+    p_all += cols[1]  # (q + along) + cos across + sin w
+    p_all += np.multiply(cols[2], sin.reshape(k))
+    return floats(qu[:, 1]), th, noise.position_log_density_columns(p_obs, p_all)
 
 
-def _line_arrays(lines: Sequence[Line | None], free: IntArray) -> FloatArray:
+def _line_arrays(lines: Sequence[Line | None], free: IntArray | list[int]) -> FloatArray:
     """The free hypotheses' lines as one array (f, 2, 3): each one's point, then its direction."""
-    return floats(np.array([lines[i] for i in free.tolist()], dtype=np.float64)).reshape(len(free), 2, 3)
+    rows = free.tolist() if isinstance(free, np.ndarray) else free
+    return floats(np.array([lines[i] for i in rows], dtype=np.float64)).reshape(len(rows), 2, 3)
 
 
 def _grid(n_spin: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
