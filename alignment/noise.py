@@ -239,6 +239,17 @@ _ALT_SIGN: FloatArray = np.array([1.0, -1.0, 1.0]).reshape(3, 1)  # the other so
 _FLOOR = -200.0
 
 
+def _floors(size: int) -> FloatArray:
+    """`size` copies of `_FLOOR` (a view of one cached array, grown as needed)."""
+    global _FLOORS
+    if len(_FLOORS) < size:
+        _FLOORS = np.full(max(size, 2 * len(_FLOORS)), _FLOOR)
+    return _FLOORS[:size]
+
+
+_FLOORS: FloatArray = np.full(1 << 14, _FLOOR)
+
+
 def _constants(pairs: FloatArray, permute: bool) -> _Constants:
     key = (pairs.tobytes(), permute)
     c = _CONSTANTS.get(key)
@@ -277,7 +288,7 @@ def _euler_log_density_quats(q: FloatArray, c: _Constants) -> FloatArray:
     top = np.maximum(qd[0], qd[1])
     np.maximum(top, qd[2], out=top)
     qd -= top
-    np.maximum(qd, _FLOOR, out=qd)
+    np.maximum(qd, _floors(qd.size).reshape(qd.shape), out=qd)  # an array operand: a scalar's loop is slower
     np.exp(qd, out=qd)
     w = np.add(qd[0], qd[1])
     w += qd[2]
