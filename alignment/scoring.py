@@ -77,13 +77,15 @@ def log_likelihoods(
     qs, identity = _sym_quats(sym_rotations)
     j = qs.shape[1]
     c = floats(sym_center)
-    rc = quat.rotate(qh, c)
     if identity:  # q * identity == q exactly: the twin is the hypothesis, one rotation of the centre
         reps = qh
+        rc = quat.rotate(quats, c).reshape(n, 1, 3)
         pos = floats(positions).reshape(n, 1, 3) + rc - rc  # (n, 1, 3)
     else:
         reps = quat.mul(qh, qs)  # (n, j, 4)
-        pos = floats(positions).reshape(n, 1, 3) + rc - quat.rotate(reps, c)  # (n, j, 3)
+        # the centre turned by each hypothesis and by each of its twins, in one call
+        turned = quat.rotate(np.concatenate([quats, reps.reshape(-1, 4)]), c)
+        pos = floats(positions).reshape(n, 1, 3) + turned[:n, None] - turned[n:].reshape(n, j, 3)  # (n, j, 3)
     q_obs = floats(r_obs.as_quat())
     free_rows = [i for i, ln in enumerate(lines) if ln is not None]
     every = len(free_rows) == n  # all free: the free rows are the arrays themselves (no gathers)
@@ -121,22 +123,18 @@ def log_likelihoods(
                 rep = shift = None
         cls = np.unique(rep) if rep is not None else None  # the twins some lead's class is represented by
         # E = R_obs (S_k R)^-1 = (R_obs R^-1) S_k^-1, and S_k^-1 is the turn by -theta_k
-        e0 = quat.mul(q_obs, quat.conj(lead_reps if cls is None else lead_reps[:, cls]))[:, None]  # (l, 1, c, 4)
-        # quat.about(u, -theta_k): the sines and cosines of the half turns are the grid's
-        half_sin, half_cos = _grid(n_spin)[3:]
-        back = np.empty((n_l, len(th), 1, 4))
-        np.multiply(half_sin, u_lead[:, None, None, :], out=back[..., :3])
-        back[..., 3:] = half_cos
-    if len(fixed):
-        err = quat.mul(q_obs, quat.conj(wanted[0]))
-        if len(free):
-            err = np.concatenate([err, quat.mul(e0, back).reshape(-1, 4)])
+        e0 = quat.mul(q_obs, quat.conj(lead_reps if cls is None else lead_reps[:, cls]))  # (l, c, 4)
+    m = len(lead) * j if len(fixed) else 0
+    if len(free):
+        err = np.empty((m + e0.shape[0] * len(th) * e0.shape[1], 4))
+        _grid_errors(e0, u_lead, n_spin, err[m:].reshape(e0.shape[0], len(th), e0.shape[1], 4))
+        if m:
+            err[:m] = quat.mul(q_obs, quat.conj(wanted[0]))
     else:
-        err = quat.mul(e0, back).reshape(-1, 4)
+        err = quat.mul(q_obs, quat.conj(wanted[0]))
     dens = noise.rotation_log_density(err)
     at = 0
     if len(fixed):
-        m = len(lead) * j
         rot = np.empty((len(fixed), j))
         rot[lead] = dens[:m].reshape(len(lead), j)
         out[fixed] = _log_mean_exp(
@@ -220,6 +218,28 @@ def _spun_position_density(
     p_all += cols[1]  # (q + along) + cos across + sin w
     p_all += np.multiply(cols[2], sin.reshape(k))
     return floats(qu[:, 1]), th, noise.position_log_density_columns(p_obs, p_all)
+
+
+def _grid_errors(e0: FloatArray, u: FloatArray, n_spin: int, out: FloatArray) -> None:
+    """The errors e0 S_k^-1 (`quat.mul(e0[:, None], back)`, back = quat.about(u, -theta_k) from the grid's
+    half-turn sines and cosines) for the leads' class errors e0 (l, c, 4) about their lines u (l, 3),
+    written to out (l, k, c, 4): the same products and sums, taken component-major (16, l, c, k) so that
+    each pass runs along the grid rather than across rows of 4."""
+    half_sin, half_cos = _grid(n_spin)[3:]
+    k = half_sin.size
+    b = np.empty((4, len(u), 1, k))  # back, component-major
+    np.multiply(u.T[:, :, None, None], half_sin.reshape(k), out=b[:3])
+    b[3] = half_cos.reshape(k)
+    bs = b[_MUL_B]
+    bs *= _MUL_SIGN
+    p = np.multiply(e0.transpose(2, 0, 1)[_MUL_A][..., None], bs)  # (16, l, c, k)
+    e = np.add(p[0:4], p[4:8])
+    e += p[8:12]
+    e += p[12:16]
+    out[...] = e.transpose(1, 3, 2, 0)
+
+
+_MUL_A, _MUL_B, _MUL_SIGN = quat._A, quat._B, quat._SIGN.reshape(16, 1, 1, 1)  # quat.mul's terms
 
 
 def _line_arrays(lines: Sequence[Line | None], free: IntArray | list[int]) -> FloatArray:
