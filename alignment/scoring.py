@@ -110,7 +110,7 @@ def log_likelihoods(
         u, th, s_free = _spun_position_density(
             noise, p_obs, lines, free_rows, pos_free, n_spin
         )  # (f, 3), (k,), (f, j, k)
-        fgroup = _groups(np.hstack([quats_free, u]))
+        fgroup = _groups(quats_free, u)
         flead = _leads(fgroup)
         n_l = len(flead)
         lead_reps = reps_free if n_l == f else reps_free[flead]
@@ -303,15 +303,28 @@ def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntA
 _TRIANGLES: dict[int, tuple[IntArray, IntArray]] = {}
 
 
-def _groups(keys: FloatArray) -> IntArray:
-    """For each row, the first row equal to it (to ROTATION_KEY), with q and -q the same rotation."""
-    k = floats(keys).copy()
-    k[:, :4] *= np.where(k[:, 3:4] < 0, -1.0, 1.0)
-    if len(k) == 1:
+def _groups(keys: FloatArray, more: FloatArray | None = None) -> IntArray:
+    """For each row of keys (n, 4) (quaternions, with q and -q the same rotation), joined by the row of
+    `more` (n, m) if given, the first row equal to it to ROTATION_KEY: the rows rounded to whole
+    ROTATION_KEYs compared as bytes (-0 made +0, so that byte equality is float equality; a NaN, which
+    equals nothing, keeps the rows apart as plain tuples of floats)."""
+    n = len(keys)
+    if n == 1:
         return np.zeros(1, dtype=np.int64)
-    first: dict[tuple[float, ...], int] = {}
-    rows = np.round(k / ROTATION_KEY).tolist()
-    return np.array([first.setdefault(tuple(row), i) for i, row in enumerate(rows)], dtype=np.int64)
+    r = np.empty((n, 4 + (0 if more is None else more.shape[1])))
+    np.divide(keys, ROTATION_KEY, out=r[:, :4])
+    if more is not None:
+        np.divide(more, ROTATION_KEY, out=r[:, 4:])
+    q = r[:, :4]
+    np.negative(q, out=q, where=floats(keys)[:, 3:4] < 0)  # (-x) / c == -(x / c)
+    np.round(r, out=r)
+    r += 0.0
+    first: dict[object, int] = {}
+    total = r.sum()
+    if total != total:  # a NaN (or infinities of both signs)
+        return np.array([first.setdefault(tuple(row), i) for i, row in enumerate(r.tolist())], dtype=np.int64)
+    raw, w = r.tobytes(), r.shape[1] * 8
+    return np.array([first.setdefault(raw[i * w : i * w + w], i) for i in range(n)], dtype=np.int64)
 
 
 def _leads(group: IntArray) -> IntArray:
