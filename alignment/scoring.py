@@ -115,13 +115,11 @@ def log_likelihoods(
         n_l = len(flead)
         lead_reps = reps_free if n_l == f else reps_free[flead]
         u_lead = u if n_l == f else u[flead]
-        if j == 1:  # the twin is its own class
-            rep = shift = None
-        else:
+        cls = gather = None  # the twins some lead's class is represented by; where each twin's densities are
+        if j > 1:
             rep, shift = _spin_classes(lead_reps, u_lead, th)  # (l, j) twin of each class, steps
-            if (rep == np.arange(j)).all():  # every twin its own class, shifted by 0
-                rep = shift = None
-        cls = np.unique(rep) if rep is not None else None  # the twins some lead's class is represented by
+            if not (rep == np.arange(j)).all():  # else every twin is its own class, shifted by 0
+                cls, gather = _class_gather(rep, shift, len(th))
         # E = R_obs (S_k R)^-1 = (R_obs R^-1) S_k^-1, and S_k^-1 is the turn by -theta_k
         e0 = quat.mul(q_obs, quat.conj(lead_reps if cls is None else lead_reps[:, cls]))  # (l, c, 4)
     m = len(lead) * j if len(fixed) else 0
@@ -143,13 +141,8 @@ def log_likelihoods(
         at = m
     if len(free):
         k = len(th)
-        if cls is None:  # the leads' densities on the grid, each twin its own column
-            rl = dens[at:].reshape(n_l, k, j)
-        else:
-            d = dens[at:].reshape(n_l, k, len(cls))  # the class twins' densities on the grid
-            col = np.searchsorted(cls, rep)  # (l, j): column of each twin's class in d
-            spins = (np.arange(k)[None, :, None] + shift[:, None, :]) % k  # (l, k, j)
-            rl = d[np.arange(n_l)[:, None, None], spins, col[:, None, :]]  # (l, k, j)
+        # the leads' twins' densities on the grid (l, k, j): each twin its own column, or its class's
+        rl = dens[at:].reshape(n_l, k, j) if gather is None else dens[at:][gather]
         if n_l < f:  # each hypothesis's lead
             at_lead = np.empty(f, dtype=np.int64)
             at_lead[flead] = np.arange(n_l)
@@ -301,6 +294,27 @@ def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntA
 
 
 _TRIANGLES: dict[int, tuple[IntArray, IntArray]] = {}
+
+
+def _class_gather(rep: IntArray, shift: IntArray, k: int) -> tuple[IntArray, IntArray]:
+    """The twins that represent a class (c,) (`np.unique(rep)`), and for each lead, grid spin and twin
+    (l, k, j) the flat index of its density among the leads' class densities on the grid (l, k, c): spin
+    (k + shift) mod K of its class's twin (computed once per (rep, shift, K))."""
+    key = (rep.tobytes(), shift.tobytes(), rep.shape, k)
+    found = _GATHERS.get(key)
+    if found is None:
+        n_l = rep.shape[0]
+        cls = np.unique(rep)
+        col = np.searchsorted(cls, rep)  # (l, j): column of each twin's class
+        spins = (np.arange(k)[None, :, None] + shift[:, None, :]) % k  # (l, k, j)
+        gather = (np.arange(n_l)[:, None, None] * k + spins) * len(cls) + col[:, None, :]
+        if len(_GATHERS) > 1024:
+            _GATHERS.clear()
+        found = _GATHERS[key] = (cls, gather)
+    return found
+
+
+_GATHERS: dict[tuple[bytes, bytes, tuple[int, ...], int], tuple[IntArray, IntArray]] = {}
 
 
 def _groups(keys: FloatArray, more: FloatArray | None = None) -> IntArray:
