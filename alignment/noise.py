@@ -300,10 +300,11 @@ def _euler_log_density_quats(q: FloatArray, c: _Constants) -> FloatArray:
     terms += w[1, p[:, 1]]
     terms += w[2, p[:, 2]]
     terms = terms.reshape(-1, n)  # (2 k, n), C-ordered: summed row after row, assignment-major then solution
-    tt = terms.max(0)
+    tt = np.maximum.reduce(terms, axis=0)
     terms -= tt
     np.exp(terms, out=terms)
-    total: FloatArray = np.log(terms.sum(0))
+    total: FloatArray = np.add.reduce(terms, axis=0)  # terms.sum(0), without the wrapper
+    np.log(total, out=total)
     np.add(tt, total, out=total)
     total -= c.offset
     jac = np.cos(e[1])

@@ -357,10 +357,12 @@ def _gaussian_marginal(
 
 def _log_mean_exp(ld: FloatArray) -> FloatArray:
     """log mean exp along axis 1 of ld (h, m), which it overwrites."""
-    m = ld.max(1)
+    m = np.maximum.reduce(ld, axis=1)
     ld -= m[:, None]
     np.exp(ld, out=ld)
-    out: FloatArray = np.log(ld.mean(1))
+    out: FloatArray = np.add.reduce(ld, axis=1)  # ld.mean(1): its sum divided by the count, without the wrapper
+    out /= ld.shape[1]
+    np.log(out, out=out)
     np.add(m, out, out=out)
     return out
 
