@@ -117,8 +117,9 @@ def log_likelihoods(
         u_lead = u if n_l == f else u[flead]
         cls = gather = None  # the twins some lead's class is represented by; where each twin's densities are
         if j > 1:
-            rep, shift = _spin_classes(lead_reps, u_lead, th)  # (l, j) twin of each class, steps
-            if not (rep == np.arange(j)).all():  # else every twin is its own class, shifted by 0
+            rep, shift = _spin_class_rows(lead_reps, u_lead, th)  # (l, j) twin of each class, steps
+            own = list(range(j))
+            if any(row != own for row in rep):  # else every twin is its own class, shifted by 0
                 cls, gather = _class_gather(rep, shift, len(th))
         # E = R_obs (S_k R)^-1 = (R_obs R^-1) S_k^-1, and S_k^-1 is the turn by -theta_k
         e0 = quat.mul(q_obs, quat.conj(lead_reps if cls is None else lead_reps[:, cls]))  # (l, c, 4)
@@ -266,10 +267,21 @@ def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntA
     the first twin j0 it equals turned about u by a whole number m of grid steps, and m, so that on the
     grid spin k of twin j is spin (k + m) mod K of twin j0 (the same rotation: S(a) S(b) = S(a + b) about
     one line). A twin no earlier twin turns into is its own class (j0 = j, m = 0)."""
+    rep, shift = _spin_class_rows(reps, u, th)
+    return np.array(rep, dtype=np.int64).reshape(reps.shape[:2]), np.array(shift, dtype=np.int64).reshape(
+        reps.shape[:2]
+    )
+
+
+def _spin_class_rows(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[list[list[int]], list[list[int]]]:
+    """`_spin_classes` as lists (l rows of j): the turns are tested in one vectorised pass, and each twin's
+    first earlier twin found among the (few) pairs in plain Python."""
     n_l, j = reps.shape[:2]
     k = len(th)
+    rep = [list(range(j)) for _ in range(n_l)]
+    shift = [[0] * j for _ in range(n_l)]
     if j == 1 or k == 0:
-        return np.tile(np.arange(j), (n_l, 1)), np.zeros((n_l, j), dtype=np.int64)
+        return rep, shift
     # g = reps[j] reps[j0]^-1 for each earlier j0 (a later one is never the first): a turn about u by m
     # steps iff its vector part lies along u
     tri = _TRIANGLES.get(j)
@@ -277,44 +289,43 @@ def _spin_classes(reps: FloatArray, u: FloatArray, th: FloatArray) -> tuple[IntA
         tri = _TRIANGLES[j] = np.tril_indices(j, -1)
     later, earlier = tri
     g = quat.mul(reps[:, later], quat.conj(reps[:, earlier]))  # (l, pairs, 4)
-    g = g * np.where(g[..., 3:4] < 0, -1.0, 1.0)
+    np.negative(g, out=g, where=g[..., 3:4] < 0)  # g * -1 where its w < 0
     along = np.einsum("lpi,li->lp", g[..., :3], u)
     across = g[..., :3] - along[..., None] * u[:, None, :]
     steps = 2 * np.arctan2(along, g[..., 3]) / (2 * np.pi / k)
     whole = np.round(steps)
-    same = np.zeros((n_l, j, j), dtype=bool)
-    same[:, later, earlier] = (np.abs(across).max(-1) <= SPIN_CLASS_TOL) & (np.abs(steps - whole) <= SPIN_CLASS_TOL)
-    diagonal = np.arange(j)
-    same[:, diagonal, diagonal] = True  # every twin is itself turned by 0
-    rep = same.argmax(2)  # the first twin it turns into
-    turns = np.zeros((n_l, j, j), dtype=np.int64)  # the diagonal's 0
-    turns[:, later, earlier] = whole
-    shift = turns[np.arange(n_l)[:, None], diagonal, rep] % k
+    same = (np.abs(across).max(-1) <= SPIN_CLASS_TOL) & (np.abs(steps - whole) <= SPIN_CLASS_TOL)
+    pairs = list(zip(later.tolist(), earlier.tolist(), strict=True))  # later-major, earlier ascending
+    for rows, steps_row, rep_row, shift_row in zip(same.tolist(), whole.tolist(), rep, shift, strict=True):
+        for ok, m, (a, b) in zip(rows, steps_row, pairs, strict=True):
+            if ok and rep_row[a] == a:  # the first earlier twin a turns into
+                rep_row[a] = b
+                shift_row[a] = int(m) % k
     return rep, shift
 
 
 _TRIANGLES: dict[int, tuple[IntArray, IntArray]] = {}
 
 
-def _class_gather(rep: IntArray, shift: IntArray, k: int) -> tuple[IntArray, IntArray]:
+def _class_gather(rep: list[list[int]], shift: list[list[int]], k: int) -> tuple[IntArray, IntArray]:
     """The twins that represent a class (c,) (`np.unique(rep)`), and for each lead, grid spin and twin
     (l, k, j) the flat index of its density among the leads' class densities on the grid (l, k, c): spin
     (k + shift) mod K of its class's twin (computed once per (rep, shift, K))."""
-    key = (rep.tobytes(), shift.tobytes(), rep.shape, k)
+    key = (tuple(map(tuple, rep)), tuple(map(tuple, shift)), k)
     found = _GATHERS.get(key)
     if found is None:
-        n_l = rep.shape[0]
-        cls = np.unique(rep)
-        col = np.searchsorted(cls, rep)  # (l, j): column of each twin's class
-        spins = (np.arange(k)[None, :, None] + shift[:, None, :]) % k  # (l, k, j)
-        gather = (np.arange(n_l)[:, None, None] * k + spins) * len(cls) + col[:, None, :]
+        rep_a, shift_a = np.array(rep, dtype=np.int64), np.array(shift, dtype=np.int64)
+        cls = np.unique(rep_a)
+        col = np.searchsorted(cls, rep_a)  # (l, j): column of each twin's class
+        spins = (np.arange(k)[None, :, None] + shift_a[:, None, :]) % k  # (l, k, j)
+        gather = (np.arange(len(rep))[:, None, None] * k + spins) * len(cls) + col[:, None, :]
         if len(_GATHERS) > 1024:
             _GATHERS.clear()
         found = _GATHERS[key] = (cls, gather)
     return found
 
 
-_GATHERS: dict[tuple[bytes, bytes, tuple[int, ...], int], tuple[IntArray, IntArray]] = {}
+_GATHERS: dict[tuple[tuple[tuple[int, ...], ...], tuple[tuple[int, ...], ...], int], tuple[IntArray, IntArray]] = {}
 
 
 def _groups(keys: FloatArray, more: FloatArray | None = None) -> IntArray:

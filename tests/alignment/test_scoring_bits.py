@@ -355,5 +355,5 @@ def test_class_gather_is_the_plain_index() -> None:
         spins = (np.arange(k)[None, :, None] + shift[:, None, :]) % k
         want = d[np.arange(n_l)[:, None, None], spins, col[:, None, :]]
         for _ in range(2):  # computed, then cached
-            got_cls, gather = scoring._class_gather(rep, shift, k)
+            got_cls, gather = scoring._class_gather(rep.tolist(), shift.tolist(), k)
             assert got_cls.tolist() == cls.tolist() and _same(d.reshape(-1)[gather], want)
