@@ -190,7 +190,8 @@ def _euler_xyz_quats(q: FloatArray) -> FloatArray:
 def _euler_xyz_rows(q: FloatArray) -> FloatArray:
     """`_euler_xyz_quats` as rows (3, n): the x, y and z angles."""
     n = len(q)
-    q = (q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]).T
+    # q / |q| row by row, written component-major (4, n): the same quotients, each row contiguous
+    q = np.divide(q.T, np.sqrt(np.einsum("ij,ij->i", q, q)), out=np.empty((4, n)))
     x, y, z, w = q
     # arctan2(ab[1], ab[0]): the half sum, the half difference and half the middle angle
     ab = np.empty((2, 3, n))

@@ -239,7 +239,7 @@ _MUL_A, _MUL_B, _MUL_SIGN = quat._A, quat._B, quat._SIGN.reshape(16, 1, 1, 1)  #
 def _line_arrays(lines: Sequence[Line | None], free: IntArray | list[int]) -> FloatArray:
     """The free hypotheses' lines as one array (f, 2, 3): each one's point, then its direction."""
     rows = free.tolist() if isinstance(free, np.ndarray) else free
-    return floats(np.array([lines[i] for i in rows], dtype=np.float64)).reshape(len(rows), 2, 3)
+    return floats(np.concatenate([x for i in rows for x in lines[i]])).reshape(len(rows), 2, 3)
 
 
 def _grid(n_spin: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
