@@ -278,8 +278,8 @@ def _euler_log_density_quats(q: FloatArray, c: _Constants) -> FloatArray:
     e[...] = _euler_xyz_rows(q)
     other = alt[:, 1]
     np.multiply(e, _ALT_SIGN, out=other)
-    other += _TWO_PI  # in [pi, 3 pi]: its remainder by 2 pi is itself or (exactly, Sterbenz) itself - 2 pi
-    np.subtract(other, _TWO_PI, out=other, where=other >= _TWO_PI)
+    other += _TWO_PI  # in [pi, 3 pi]: its remainder by 2 pi is itself or (exactly, Sterbenz) itself - 2 pi,
+    np.fmod(other, _TWO_PI, out=other)  # which fmod gives (it is exact)
     other -= np.pi
     # (3 wraps, 3 axes, 3 pairs, 2 solutions, n): -0.5 ((angle - mean + wrap) / std)^2
     qd = np.add(alt[:, None] - c.mean, _WRAP3, out=np.empty((3, 3, 3, 2, n)))
