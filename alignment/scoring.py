@@ -201,7 +201,9 @@ def _spun_position_density(
     q, u = qu[:, None, 0], qu[:, None, 1]  # (f, 1, 3)
     v = pos - q  # (f, j, 3)
     along = (v[..., 0] * u[..., 0] + v[..., 1] * u[..., 1] + v[..., 2] * u[..., 2])[..., None] * u
-    across, w = v - along, quat.cross(u, v)
+    across = v - along
+    p = u[..., _CROSS_A] * v[..., _CROSS_B]  # quat.cross(u, v), its array form (the same bits as its loop)
+    w = np.subtract(p[..., :3], p[..., 3:], out=np.empty(v.shape))
     f, j, k = len(free), v.shape[1], len(th)
     cols = np.empty((3, 3, f, j, 1))  # across, q + along, w; component-major
     cols[0, ..., 0] = across.transpose(2, 0, 1)
@@ -234,6 +236,7 @@ def _grid_errors(e0: FloatArray, u: FloatArray, n_spin: int, out: FloatArray) ->
 
 
 _MUL_A, _MUL_B, _MUL_SIGN = quat._A, quat._B, quat._SIGN.reshape(16, 1, 1, 1)  # quat.mul's terms
+_CROSS_A, _CROSS_B = quat._CA, quat._CB  # quat.cross's
 
 
 def _line_arrays(lines: Sequence[Line | None], free: IntArray | list[int]) -> FloatArray:
