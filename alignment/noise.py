@@ -187,8 +187,8 @@ def _euler_xyz_quats(q: FloatArray) -> FloatArray:
     return floats(_euler_xyz_rows(q).T)
 
 
-def _euler_xyz_rows(q: FloatArray) -> FloatArray:
-    """`_euler_xyz_quats` as rows (3, n): the x, y and z angles."""
+def _euler_xyz_rows(q: FloatArray, out: FloatArray | None = None) -> FloatArray:
+    """`_euler_xyz_quats` as rows (3, n): the x, y and z angles (written to `out` if given)."""
     n = len(q)
     # q / |q| row by row, written component-major (4, n): the same quotients, each row contiguous
     q = np.divide(q.T, np.sqrt(np.einsum("ij,ij->i", q, q)), out=np.empty((4, n)))
@@ -203,9 +203,9 @@ def _euler_xyz_rows(q: FloatArray) -> FloatArray:
     np.hypot(den[:2], num[:2], out=ab[:, 2])  # |(a, b)| under, |(c, d)| over
     half_sum, half_diff, mid = np.arctan2(num, den)
     mid *= 2  # in [0, pi]
-    e = np.empty((3, n))
+    e = np.empty((3, n)) if out is None else out
     np.subtract(mid, np.pi / 2, out=e[1])
-    if mid.min() <= 2 * _GIMBAL_EPS or mid.max() >= np.pi - 2 * _GIMBAL_EPS:  # some may be locked
+    if np.minimum.reduce(mid) <= 2 * _GIMBAL_EPS or np.maximum.reduce(mid) >= np.pi - 2 * _GIMBAL_EPS:  # locked?
         lock0, lock_pi = np.abs(mid) <= _GIMBAL_EPS, np.abs(mid - np.pi) <= _GIMBAL_EPS
         e[0] = np.where(lock0, 2 * half_sum, np.where(lock_pi, -2 * half_diff, half_sum - half_diff))
         e[2] = np.where(lock0 | lock_pi, 0.0, half_sum + half_diff)
@@ -274,8 +274,7 @@ def _euler_log_density_quats(q: FloatArray, c: _Constants) -> FloatArray:
     if n == 0:
         return np.zeros(0)
     alt = np.empty((3, 2, n))  # per axis: both solutions
-    e = alt[:, 0]
-    e[...] = _euler_xyz_rows(q)
+    e = _euler_xyz_rows(q, alt[:, 0])
     other = alt[:, 1]
     np.multiply(e, _ALT_SIGN, out=other)
     other += _TWO_PI  # in [pi, 3 pi]: its remainder by 2 pi is itself or (exactly, Sterbenz) itself - 2 pi,
