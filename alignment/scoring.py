@@ -10,6 +10,7 @@ p(obs | pose). World frame, metres, radians; log-likelihoods in nats.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -242,7 +243,7 @@ _CROSS_A, _CROSS_B = quat._CA, quat._CB  # quat.cross's
 def _line_arrays(lines: Sequence[Line | None], free: IntArray | list[int]) -> FloatArray:
     """The free hypotheses' lines as one array (f, 2, 3): each one's point, then its direction."""
     rows = free.tolist() if isinstance(free, np.ndarray) else free
-    return floats(np.concatenate([x for i in rows for x in lines[i]])).reshape(len(rows), 2, 3)
+    return floats(np.concatenate([x for i in rows for x in cast(Line, lines[i])])).reshape(len(rows), 2, 3)
 
 
 def _grid(n_spin: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
