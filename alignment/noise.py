@@ -95,6 +95,27 @@ class NoiseModel:
         out -= 1.5 * _LOG_2PI
         return out
 
+    def position_log_density_columns(self, p_obs: FloatArray, p_hyp: FloatArray) -> FloatArray:
+        """`position_log_density` of positions given component-major, p_hyp (3, ...), which it overwrites:
+        (...). The same operations on each value (the sum over the axes, (z0^2 + z1^2) + z2^2, is the order
+        numpy reduces a row of 3 in), each a pass along the long axis rather than across rows of 3."""
+        lead = (3,) + (1,) * (p_hyp.ndim - 1)
+        z = np.subtract(floats(p_obs).reshape(lead), p_hyp, out=p_hyp)
+        z -= self.position_mean.reshape(lead)
+        z /= self.position_std.reshape(lead)
+        np.square(z, out=z)
+        out: FloatArray = np.add(z[0], z[1])
+        out += z[2]
+        out *= -0.5
+        std = self.position_std
+        key = std.tobytes()
+        log_std = _LOG_POSITION_STD.get(key)
+        if log_std is None:
+            log_std = _LOG_POSITION_STD[key] = np.log(std).sum()
+        out -= log_std
+        out -= 1.5 * _LOG_2PI
+        return out
+
     def log_density(self, r_obs: Rotation, p_obs: FloatArray, r_hyp: Rotation, p_hyp: FloatArray) -> FloatArray:
         """Log density of the observation given each hypothesised true pose; (n,) for n hypotheses.
 
@@ -166,10 +187,11 @@ def _euler_xyz_quats(q: FloatArray) -> FloatArray:
     return floats(_euler_xyz_rows(q).T)
 
 
-def _euler_xyz_rows(q: FloatArray) -> FloatArray:
-    """`_euler_xyz_quats` as rows (3, n): the x, y and z angles."""
+def _euler_xyz_rows(q: FloatArray, out: FloatArray | None = None) -> FloatArray:
+    """`_euler_xyz_quats` as rows (3, n): the x, y and z angles (written to `out` if given)."""
     n = len(q)
-    q = (q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]).T
+    # q / |q| row by row, written component-major (4, n): the same quotients, each row contiguous
+    q = np.divide(q.T, np.sqrt(np.einsum("ij,ij->i", q, q)), out=np.empty((4, n)))
     x, y, z, w = q
     # arctan2(ab[1], ab[0]): the half sum, the half difference and half the middle angle
     ab = np.empty((2, 3, n))
@@ -181,9 +203,9 @@ def _euler_xyz_rows(q: FloatArray) -> FloatArray:
     np.hypot(den[:2], num[:2], out=ab[:, 2])  # |(a, b)| under, |(c, d)| over
     half_sum, half_diff, mid = np.arctan2(num, den)
     mid *= 2  # in [0, pi]
-    e = np.empty((3, n))
+    e = np.empty((3, n)) if out is None else out
     np.subtract(mid, np.pi / 2, out=e[1])
-    if mid.min() <= 2 * _GIMBAL_EPS or mid.max() >= np.pi - 2 * _GIMBAL_EPS:  # some may be locked
+    if np.minimum.reduce(mid) <= 2 * _GIMBAL_EPS or np.maximum.reduce(mid) >= np.pi - 2 * _GIMBAL_EPS:  # locked?
         lock0, lock_pi = np.abs(mid) <= _GIMBAL_EPS, np.abs(mid - np.pi) <= _GIMBAL_EPS
         e[0] = np.where(lock0, 2 * half_sum, np.where(lock_pi, -2 * half_diff, half_sum - half_diff))
         e[2] = np.where(lock0 | lock_pi, 0.0, half_sum + half_diff)
@@ -218,6 +240,17 @@ _ALT_SIGN: FloatArray = np.array([1.0, -1.0, 1.0]).reshape(3, 1)  # the other so
 _FLOOR = -200.0
 
 
+def _floors(size: int) -> FloatArray:
+    """`size` copies of `_FLOOR` (a view of one cached array, grown as needed)."""
+    global _FLOORS
+    if len(_FLOORS) < size:
+        _FLOORS = np.full(max(size, 2 * len(_FLOORS)), _FLOOR)
+    return _FLOORS[:size]
+
+
+_FLOORS: FloatArray = np.full(1 << 14, _FLOOR)
+
+
 def _constants(pairs: FloatArray, permute: bool) -> _Constants:
     key = (pairs.tobytes(), permute)
     c = _CONSTANTS.get(key)
@@ -241,12 +274,11 @@ def _euler_log_density_quats(q: FloatArray, c: _Constants) -> FloatArray:
     if n == 0:
         return np.zeros(0)
     alt = np.empty((3, 2, n))  # per axis: both solutions
-    e = alt[:, 0]
-    e[...] = _euler_xyz_rows(q)
+    e = _euler_xyz_rows(q, alt[:, 0])
     other = alt[:, 1]
     np.multiply(e, _ALT_SIGN, out=other)
-    other += _TWO_PI  # in [pi, 3 pi]: its remainder by 2 pi is itself or (exactly, Sterbenz) itself - 2 pi
-    np.subtract(other, _TWO_PI, out=other, where=other >= _TWO_PI)
+    other += _TWO_PI  # in [pi, 3 pi]: its remainder by 2 pi is itself or (exactly, Sterbenz) itself - 2 pi,
+    np.fmod(other, _TWO_PI, out=other)  # which fmod gives (it is exact)
     other -= np.pi
     # (3 wraps, 3 axes, 3 pairs, 2 solutions, n): -0.5 ((angle - mean + wrap) / std)^2
     qd = np.add(alt[:, None] - c.mean, _WRAP3, out=np.empty((3, 3, 3, 2, n)))
@@ -256,7 +288,7 @@ def _euler_log_density_quats(q: FloatArray, c: _Constants) -> FloatArray:
     top = np.maximum(qd[0], qd[1])
     np.maximum(top, qd[2], out=top)
     qd -= top
-    np.maximum(qd, _FLOOR, out=qd)
+    np.maximum(qd, _floors(qd.size).reshape(qd.shape), out=qd)  # an array operand: a scalar's loop is slower
     np.exp(qd, out=qd)
     w = np.add(qd[0], qd[1])
     w += qd[2]
@@ -268,10 +300,11 @@ def _euler_log_density_quats(q: FloatArray, c: _Constants) -> FloatArray:
     terms += w[1, p[:, 1]]
     terms += w[2, p[:, 2]]
     terms = terms.reshape(-1, n)  # (2 k, n), C-ordered: summed row after row, assignment-major then solution
-    tt = terms.max(0)
+    tt = np.maximum.reduce(terms, axis=0)
     terms -= tt
     np.exp(terms, out=terms)
-    total: FloatArray = np.log(terms.sum(0))
+    total: FloatArray = np.add.reduce(terms, axis=0)  # terms.sum(0), without the wrapper
+    np.log(total, out=total)
     np.add(tt, total, out=total)
     total -= c.offset
     jac = np.cos(e[1])
