@@ -86,12 +86,7 @@ class NoiseModel:
         np.square(z, out=z)
         out: FloatArray = z.sum(-1)
         out *= -0.5
-        std = self.position_std
-        key = std.tobytes()
-        log_std = _LOG_POSITION_STD.get(key)
-        if log_std is None:
-            log_std = _LOG_POSITION_STD[key] = np.log(std).sum()
-        out -= log_std
+        out -= _log_std_sum(self.position_std)
         out -= 1.5 * _LOG_2PI
         return out
 
@@ -107,12 +102,7 @@ class NoiseModel:
         out: FloatArray = np.add(z[0], z[1])
         out += z[2]
         out *= -0.5
-        std = self.position_std
-        key = std.tobytes()
-        log_std = _LOG_POSITION_STD.get(key)
-        if log_std is None:
-            log_std = _LOG_POSITION_STD[key] = np.log(std).sum()
-        out -= log_std
+        out -= _log_std_sum(self.position_std)
         out -= 1.5 * _LOG_2PI
         return out
 
@@ -175,6 +165,15 @@ def _euler_log_density(err: Rotation, pairs: FloatArray, permute: bool) -> Float
     total = top + np.log(np.exp(terms - top[:, None]).sum(1)) - np.log(len(perms)) - 1.5 * _LOG_2PI
     jac = np.maximum(np.abs(np.cos(e[:, 1])), 1e-9)
     return floats(total - np.log(jac))
+
+
+def _log_std_sum(std: FloatArray) -> float:
+    """sum(log std) of a model's position std (3,), computed once per value."""
+    key = std.tobytes()
+    log_std = _LOG_POSITION_STD.get(key)
+    if log_std is None:
+        log_std = _LOG_POSITION_STD[key] = np.log(std).sum()
+    return log_std
 
 
 _GIMBAL_EPS = 1e-7  # rad: scipy's tolerance for a middle angle of 0 or pi in its quaternion algorithm
