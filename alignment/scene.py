@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 from cadloc.cad.model import Pose
 
 from . import quat
-from .feasibility import BoundLists, world_box
+from .feasibility import FEW_ROWS, BoundLists, world_box
 from .frames import spin, twist_angle
 from .hypotheses import Hypothesis, turned
 from .mates import Mate, Placed
@@ -195,9 +195,13 @@ class Run:
             self._bounds = self._lo[:, :n], self._hi[:, :n], self._centres[:n], self._radii[:n]
         return self._bounds
 
-    def bound_lists(self) -> BoundLists:
+    def bound_lists(self) -> BoundLists | None:
         """`bounds` as plain floats (`tolist` of each array, made once until the next part is placed or
-        moved): what the loops of `feasibility.near_rows` and `sweep_spans` read."""
+        moved): what the loops of `feasibility.near_rows` and `sweep_spans` read, up to FEW_ROWS placed
+        parts; None above (they read the arrays then, and a list of every placed part made at every move
+        would cost in proportion to the assembly at each part)."""
+        if len(self.names) > FEW_ROWS:
+            return None
         if self._lists is None:
             lo, hi, centres, radii = self.bounds()
             self._lists = (lo.tolist(), hi.tolist(), centres.tolist(), radii.tolist())

@@ -74,3 +74,30 @@ def test_the_work_per_instance_does_not_grow_with_the_assembly(built):
         per_small = getattr(small, field) / small.parts
         per_large = getattr(large, field) / large.parts
         assert per_large <= allowance * per_small, (field, per_small, per_large)
+
+
+def test_the_placed_bounds_are_listed_as_floats_only_for_few_parts(built, monkeypatch):
+    """The plain-float copy of the placed parts' bounds serves the loops over up to FEW_ROWS parts; a larger
+    scene is read as arrays, so that no move costs a copy of every placed part (work per part that would
+    grow with the assembly)."""
+    from cadloc.alignment.feasibility import FEW_ROWS
+    from cadloc.alignment.scene import Run
+
+    n = 37
+    assert n - 1 > FEW_ROWS
+    instances, _ = scale_layout(n)
+    plan = compile_plan(scale_assembly(n), built[n])
+    listed = Run.bound_lists
+    seen: list[tuple[int, bool]] = []
+
+    def recorded(self):
+        got = listed(self)
+        seen.append((len(self.names), got is None))
+        if got is not None:
+            assert got == tuple(a.tolist() for a in self.bounds())
+        return got
+
+    monkeypatch.setattr(Run, "bound_lists", recorded)
+    correct_planned(plan, draw_observations(instances, "base", "table1", 5, 1)[0])
+    assert any(k <= FEW_ROWS for k, _ in seen) and any(k > FEW_ROWS for k, _ in seen)
+    assert all(none == (k > FEW_ROWS) for k, none in seen)
