@@ -18,15 +18,20 @@ from cadloc.cad.cranfield import cranfield_layout
 CLEARANCE = CorrectionOptions().max_clearance  # m
 
 
-def test_close_pairs_at_several_poses_are_each_poses_pairs(cranfield_features):
+def _plate_top_on_its_targets(cranfield_features):
+    """plate_top and its targets (the round pegs and the shaft) at their designed poses, and the shaft's
+    position."""
     instances, _ = cranfield_layout()
     placed = {
         name: Placed(name, PartGeometry(cranfield_features[product]), pose.rotation, pose.position)
         for name, product, pose in instances
     }
-    top = placed["plate_top"]
     targets = [placed[n] for n in ("round_peg_left", "shaft", "round_peg_right")]
-    shaft = targets[1].position
+    return placed["plate_top"], targets, targets[1].position
+
+
+def test_close_pairs_at_several_poses_are_each_poses_pairs(cranfield_features):
+    top, targets, shaft = _plate_top_on_its_targets(cranfield_features)
     turn = Rotation.from_rotvec([0.0, 0.0, 0.3])
     poses = [
         (top.rotation, top.position),  # as designed: a pair with each target
@@ -62,14 +67,7 @@ def _close_pairs_pair_by_pair(geom, rots, ps, stack, max_clearance):
 def test_close_pairs_decide_at_the_limit_as_pair_by_pair(cranfield_features):
     """Poses whose pairs stand at the clearance limit, a hair inside and outside it, and scattered
     turns and shifts: every pose's pairs as each pair's own distance decides them."""
-    instances, _ = cranfield_layout()
-    placed = {
-        name: Placed(name, PartGeometry(cranfield_features[product]), pose.rotation, pose.position)
-        for name, product, pose in instances
-    }
-    top = placed["plate_top"]
-    targets = [placed[n] for n in ("round_peg_left", "shaft", "round_peg_right")]
-    shaft = targets[1].position
+    top, targets, shaft = _plate_top_on_its_targets(cranfield_features)
     limit = CLEARANCE + 1e-6
     rng = np.random.default_rng(11)
     rots, ps = [], []
