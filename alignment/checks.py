@@ -41,6 +41,28 @@ if TYPE_CHECKING:
 
 COLLISIONS = Collisions()  # per process: depths by relative pose, shared by every plan
 
+LAST_HIT: dict[tuple[str, int], str] = {}
+"""Per process: the part that the last collision test of a hypothesis hit, by (instance, table index). It
+is tested first the next time (a free spin meets a new relative pose at every observation, so its tests
+are rarely cached, and it usually hits what it hit before). Only the order of the tests changes: each
+answer is the same in any order (see `collision`)."""
+LAST_HIT_LIMIT = 100_000  # entries kept (all dropped when full: they are only hints)
+
+
+def _hinted(objs: list[Placed], key: tuple[str, int]) -> list[Placed]:
+    """`objs` with the one the hypothesis `key` last hit (`LAST_HIT`) moved to the front, if it is there."""
+    name = LAST_HIT.get(key)
+    if name is None or not objs or objs[0].name == name:
+        return objs
+    at = next((k for k, o in enumerate(objs) if o.name == name), None)
+    return objs if at is None else [objs[at], *objs[:at], *objs[at + 1 :]]
+
+
+def _note_hit(key: tuple[str, int], name: str) -> None:
+    if len(LAST_HIT) >= LAST_HIT_LIMIT:
+        LAST_HIT.clear()
+    LAST_HIT[key] = name
+
 
 @dataclass
 class Work:
@@ -346,9 +368,11 @@ def target_hit(run: Run, h: Hypothesis, part: Placed, targets: list[Placed], pen
     shape = plan.shape(part.name)
     gripped = turn_coupled(part, h.mates, {t.name: t for t in targets})
     tested = [gripped.get(t.name, t) for t in targets]
-    for o in _cheap_first(tested, plan):
+    key = (part.name, h.index)
+    for o in _hinted(_cheap_first(tested, plan), key):  # only the verdict is read: any order will do
         WORK.collision_pairs += 1  # (`collision` then takes the targets as tested)
         if COLLISIONS.penetrates(part, shape, o, plan.shape(o.name), penetration):
+            _note_hit(key, o.name)
             return o.name
     return None
 
@@ -372,8 +396,8 @@ def collision(
     """COLLIDES if the part at this pose (`box` its `world_box`) would penetrate a target or a placed
     part, else "". The placed parts tested are those whose world boxes and spheres its own reach, plus
     any turned with a target's spin group.
-    h.why_part becomes a target if any target is penetrated (the reference tests targets first), else
-    the part penetrated; with `record`, what the sentence needs is kept for `reason`."""
+    h.why_part becomes the part penetrated; with `record`, a target if any target is penetrated (the
+    reference tests targets first), and what the sentence needs is kept for `reason`."""
     plan, scene = run.plan, run.scene
     shape = plan.shape(part.name)
     if record:  # what the sentence needs: every target (as the test sees it), then the placed parts
@@ -399,9 +423,13 @@ def collision(
     others = scene.view(near, turns)
     WORK.checks += record
     WORK.collision_pairs += len(tested) + len(others)
-    # any order gives the same verdict; only the first test must tell a target from a placed part
+    # any order gives the same verdict; only the first test must tell a target from a placed part (and
+    # which target or which placed part is hit is not read), so the one hit last time goes first
+    key = (part.name, h.index)
     groups = (
-        [_cheap_first(tested, plan), _cheap_first(others, plan)] if record else [_cheap_first(tested + others, plan)]
+        [_hinted(_cheap_first(tested, plan), key), _hinted(_cheap_first(others, plan), key)]
+        if record
+        else [_hinted(_cheap_first(tested + others, plan), key)]
     )
     pen = options.penetration
     memo, keys = remember if remember is not None else ({}, {})
@@ -419,6 +447,7 @@ def collision(
     if hit is None:
         return ""
     h.why_part = hit.name
+    _note_hit(key, hit.name)
     return COLLIDES
 
 

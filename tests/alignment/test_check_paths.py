@@ -443,3 +443,105 @@ def test_cheap_first_is_the_stable_sort_by_cost(cranfield):
         ]
         want = sorted(objs, key=lambda o: o.spin_axis is not None and plan.shape(o.name).axis is None)
         assert [id(o) for o in checks._cheap_first(objs, plan)] == [id(o) for o in want]
+
+
+def test_the_hint_moves_the_part_hit_last_to_the_front_and_keeps_every_part(cranfield, monkeypatch):
+    plan, _ = cranfield
+    names = [n for n in plan.order if n in plan.assembly.parts]
+    from scipy.spatial.transform import Rotation
+
+    monkeypatch.setattr(checks, "LAST_HIT", {})
+    objs = [Placed(n, plan.geometry(n), Rotation.identity(), np.zeros(3)) for n in names]
+    key = ("part", 3)
+    assert checks._hinted(objs, key) is objs  # nothing hit yet: the order as given
+    for k, o in enumerate(objs):
+        checks._note_hit(key, o.name)
+        got = checks._hinted(objs, key)
+        assert [id(x) for x in got] == [id(o)] + [id(x) for j, x in enumerate(objs) if j != k]
+    checks._note_hit(key, "a part not among them")
+    assert checks._hinted(objs, key) is objs
+    monkeypatch.setattr(checks, "LAST_HIT_LIMIT", 2)
+    checks._note_hit(("a", 0), "x")
+    checks._note_hit(("b", 0), "y")  # full: the hints are dropped, only this one is kept
+    assert checks.LAST_HIT == {("b", 0): "y"}
+
+
+def test_the_order_hints_change_no_answer(cranfield, monkeypatch):
+    """The same corrections with no hints and with misleading ones (every hypothesis told it last hit some
+    other part, targets and placed parts alike), each with an empty verdict cache so that every test runs in
+    the order the hints give: the same reports, bit for bit."""
+    plan, _ = cranfield
+    monkeypatch.setattr(checks, "LAST_HIT", {})
+    monkeypatch.setattr(checks, "COLLISIONS", feasibility.Collisions())
+    plain = _run(cranfield)
+    seen = dict(checks.LAST_HIT)
+    assert seen  # the corrections hit parts, so the hints were used below
+    names = [n for n in plan.order if n in plan.assembly.parts]
+    wrong = {key: names[(names.index(hit) + 1 + len(key[0])) % len(names)] for key, hit in seen.items()}
+    wrong |= {(n, i): names[(k + i) % len(names)] for k, n in enumerate(names) for i in range(-1, 40)}
+    monkeypatch.setattr(checks, "LAST_HIT", wrong)
+    monkeypatch.setattr(checks, "COLLISIONS", feasibility.Collisions())
+    assert _run(cranfield) == plain
+
+
+def test_a_hint_never_reports_a_placed_part_where_a_target_is_hit(cranfield, monkeypatch):
+    """`collision` with every part of the scene as the hint, next to it with none, on each call a correction
+    makes: the same answer, and the part reported is a target exactly when it is without hints (a spin is
+    pushed off a placed part, never off a target)."""
+    collide = checks.collision
+    compared = []
+
+    def with_every_hint(run, part, box, h, onto, targets, turns, options, record=False, known=None, remember=None):
+        saved = checks.LAST_HIT
+        try:
+            checks.LAST_HIT = {}
+            h0 = copy.copy(h)
+            want = collide(run, part, box, h0, onto, targets, turns, options, record, known, None)
+            for name in run.scene.placed:
+                checks.LAST_HIT = {(part.name, h.index): name}
+                h1 = copy.copy(h)
+                got = collide(run, part, box, h1, onto, targets, turns, options, record, known, None)
+                assert got == want
+                if record and want:
+                    assert (h1.why_part in onto) == (h0.why_part in onto)
+                compared.append(record and bool(want))
+        finally:
+            checks.LAST_HIT = saved
+        return collide(run, part, box, h, onto, targets, turns, options, record, known, remember)
+
+    monkeypatch.setattr(checks, "collision", with_every_hint)
+    _run(cranfield)
+    assert any(compared)  # some recorded collisions were compared under every hint
+
+
+def test_a_hint_naming_a_placed_part_still_reports_the_target_hit(cranfield, monkeypatch):
+    """The base lifted 10 mm off its pose penetrates a part mounted on it (its target here) and the base as
+    placed: recorded, the target is reported whichever part the hint names."""
+    collide = checks.collision
+    captured = {}
+
+    def capture(run, part, box, h, *args, **kwargs):
+        captured["run"], captured["h"] = run, h
+        return collide(run, part, box, h, *args, **kwargs)
+
+    monkeypatch.setattr(checks, "collision", capture)
+    _run(cranfield)
+    run, plan = captured["run"], captured["run"].plan
+    base = plan.assembly.base
+    b = run.scene.placed[base]
+    up = -floats(plan.assembly.gravity) / np.linalg.norm(plan.assembly.gravity)
+    part = Placed(base, b.geom, b.rotation, floats(b.position + 0.01 * up))
+    shape, pen = plan.shape(base), plan.options.penetration
+    hit = [
+        n
+        for n, o in run.scene.placed.items()
+        if n != base and checks.COLLISIONS.penetrates(part, shape, o, plan.shape(n), pen)
+    ]
+    assert hit and checks.COLLISIONS.penetrates(part, shape, b, shape, pen)
+    onto = [hit[0]]
+    targets = run.scene.view(onto, {})
+    for name in run.scene.placed:
+        monkeypatch.setattr(checks, "LAST_HIT", {(base, 5): name})
+        h = dataclasses.replace(captured["h"], mates=[], index=5)
+        got = collide(run, part, world_box(part, shape), h, onto, targets, {}, plan.options, True)
+        assert got == checks.COLLIDES and h.why_part == onto[0], name
