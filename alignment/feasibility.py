@@ -333,6 +333,14 @@ def _supporting_planes(
     return floats(np.vstack([box_n, geom.normals[behind]])), floats(np.concatenate([box_d, off[behind]]))
 
 
+def _squared_rows(d: FloatArray) -> FloatArray:
+    """(n,) squared lengths of the columns of d (3, n), summed as (x^2 + y^2) + z^2 (d is overwritten)."""
+    np.multiply(d, d, out=d)
+    s: FloatArray = np.add(d[0], d[1])
+    s += d[2]
+    return s
+
+
 def _world_point(p: Placed, x: _V) -> _V:
     """p's part-frame point x in the world, in plain floats."""
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = _rows(p)
@@ -535,11 +543,11 @@ class Collisions:
         t = y.matrix.T @ (x.position - y.position)
         centres, radius, counts = _cluster_rows(sx)
         cc = m @ centres + t[:, None]  # (3, k): the clusters' centres in y's frame
-        (c0, c1, c2), (h0, h1, h2), (o0, o1, o2) = sy.center_t, sy.half_t, sy.com_t
-        x0, x1, x2 = cc[0], cc[1], cc[2]
-        reach = (np.abs(x0 - c0) <= h0 + radius + 1e-9) & (np.abs(x1 - c1) <= h1 + radius + 1e-9)
-        reach &= np.abs(x2 - c2) <= h2 + radius + 1e-9
-        reach &= (x0 - o0) ** 2 + (x1 - o1) ** 2 + (x2 - o2) ** 2 <= (sy.radius + radius) ** 2
+        c, o = sy.center[:, None], sy.com[:, None]
+        # each test on the three rows at once: the same differences and comparisons, element by element,
+        # as one row at a time (and the squared distances summed in the same order, x then y, then z)
+        reach = (np.abs(cc - c) <= sy.half[:, None] + radius + 1e-9).all(0)
+        reach &= _squared_rows(cc - o) <= (sy.radius + radius) ** 2
         if not reach.any():
             return np.zeros((3, 0))
         if reach.all():
@@ -547,10 +555,8 @@ class Collisions:
         else:  # the reaching clusters' samples, in cluster order (the samples are sorted by cluster)
             local = sx.samples.compress(np.repeat(reach, counts), axis=0)
         pts = m @ local.T + t[:, None]
-        h0, h1, h2 = h0 + 1e-9, h1 + 1e-9, h2 + 1e-9
-        x0, x1, x2 = pts[0], pts[1], pts[2]
-        keep = (np.abs(x0 - c0) <= h0) & (np.abs(x1 - c1) <= h1) & (np.abs(x2 - c2) <= h2)
-        keep &= (x0 - o0) ** 2 + (x1 - o1) ** 2 + (x2 - o2) ** 2 <= sy.radius**2
+        keep = (np.abs(pts - c) <= sy.half[:, None] + 1e-9).all(0)
+        keep &= _squared_rows(pts - o) <= sy.radius**2
         return floats(pts.compress(keep, axis=1))
 
     def penetrates(self, a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape, penetration: float) -> bool:

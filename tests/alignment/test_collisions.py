@@ -69,3 +69,35 @@ def test_plain_float_boxes_are_the_numpy_separating_axis_test(cranfield_features
         assert got == _sat_numpy(a, shapes[na], b, shapes[nb])
         separated += got
     assert 0 < separated < 400
+
+
+def test_the_samples_near_a_part_are_exactly_those_inside_its_box_and_sphere(cranfield_features):
+    """`Collisions._near_t`, its clusters and its tests on whole rows, against every sample moved one by one:
+    the same samples (inside the other's box, with 1e-9 m of slack, and inside its bounding sphere), in the
+    same order."""
+    names = ("face_plate", "shaft", "pendulum", "square_peg", "round_peg", "separator")
+    geoms = {n: PartGeometry(cranfield_features[n]) for n in names}
+    shapes = {n: CollisionShape(g) for n, g in geoms.items()}
+    rng = np.random.default_rng(12)
+    seen = {"empty": 0, "some": 0, "all": 0}
+    for k in range(120):
+        nx, ny = rng.choice(names, 2)
+        sx, sy = shapes[nx], shapes[ny]
+        y = Placed(ny, geoms[ny], Rotation.random(random_state=rng), rng.normal(0, 0.05, 3))
+        spread = (sx.radius + sy.radius) * rng.uniform(0.0, 1.2)
+        x = Placed(nx, geoms[nx], Rotation.random(random_state=rng), y.position + rng.normal(0, 1, 3) * spread)
+        got = Collisions._near_t(x, sx, y, sy)
+        m = y.matrix.T @ x.matrix
+        t = y.matrix.T @ (x.position - y.position)
+        pts = m @ sx.samples.T + t[:, None]  # every sample, in y's frame
+        inside = np.ones(pts.shape[1], dtype=bool)
+        for i in range(3):
+            inside &= np.abs(pts[i] - sy.center[i]) <= sy.half[i] + 1e-9
+        d = [pts[i] - sy.com[i] for i in range(3)]
+        inside &= d[0] * d[0] + d[1] * d[1] + d[2] * d[2] <= sy.radius**2
+        want = pts[:, inside]
+        assert got.shape == want.shape, k
+        # the same samples in the same order (a product of another size may round an ulp apart)
+        assert np.allclose(got, want, rtol=0, atol=1e-15), k
+        seen["empty" if not inside.any() else "all" if inside.all() else "some"] += 1
+    assert seen["empty"] and seen["some"]  # poses apart and overlapping
