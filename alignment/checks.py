@@ -67,10 +67,12 @@ def _note_hit(key: tuple[str, int], name: str) -> None:
 @dataclass
 class Work:
     """What the corrections of this process did, for the scale test and the benchmarks: parts placed,
-    hypotheses placed in the world, feasibility tests, and parts tested for collision with a part."""
+    hypotheses placed in the world, hypotheses tested for feasibility, feasibility tests, and parts
+    tested for collision with a part."""
 
     parts: int = 0
     hypotheses: int = 0
+    tested: int = 0
     checks: int = 0
     collision_pairs: int = 0
 

@@ -28,7 +28,7 @@ from .hypotheses import Candidate, Hypothesis, evaluate, plane_only
 from .mates import Placed
 from .model import Assembly, Correction, Observation, PartCorrection
 from .nearest import nearest_pose
-from .options import LOG_LIKELIHOOD_CUTOFF, CorrectionOptions
+from .options import CONFIDENCE_TOLERANCE, LOG_LIKELIHOOD_CUTOFF, CorrectionOptions
 from .parts import PartGeometry
 from .placement import gate_distance, place, resolve_all, table_hypothesis, table_mates, table_twins
 from .plan import AssemblyPlan, compile_plan, features_digest, plan_key
@@ -84,6 +84,7 @@ class PlanCache:
 GeometryCache = PlanCache  # the name callers used before the plan existed
 
 _DEFAULT_CACHE = PlanCache()
+_LOG_TOLERANCE = float(np.log(CONFIDENCE_TOLERANCE))
 _CONFIGS: WeakKeyDictionary[AssemblyPlan, dict[tuple[object, ...], Configuration]] = WeakKeyDictionary()
 """Each plan's configurations by the exact poses of their targets (`compile.configure`'s memo)."""
 
@@ -217,9 +218,14 @@ def _correct_part(
     feasible: list[Hypothesis] = []
     first: Hypothesis | None = None
     gravity = floats(plan.assembly.gravity)
+    tail = np.logaddexp.accumulate(lls[::-1])[::-1]  # the log-likelihood of hypotheses j and after together
     for j, i in enumerate(order):
-        if feasible and lls[j] < feasible[0].log_likelihood - LOG_LIKELIHOOD_CUTOFF:
+        if feasible and (
+            lls[j] < feasible[0].log_likelihood - LOG_LIKELIHOOD_CUTOFF
+            or tail[j] - feasible[0].log_likelihood <= _LOG_TOLERANCE
+        ):
             break
+        WORK.tested += 1
         if hyps:
             h = hyps[j]
             h.log_likelihood = float(lls[j])

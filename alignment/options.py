@@ -18,6 +18,11 @@ LOG_LIKELIHOOD_CUTOFF = 40.0
 """Hypotheses whose log-likelihood is this far below the best feasible one are not tested for
 feasibility: their posterior share is below exp(-40), about 4e-18."""
 
+CONFIDENCE_TOLERANCE = 1e-7
+"""Once a feasible hypothesis is found, the rest are not tested when, all feasible together, they could
+not move its confidence (nor any share) by more than this: the sum of their likelihoods, relative to
+the best feasible one's, is at most this. A runner-up whose share could exceed it is always found."""
+
 SPIN_PUSH_STEP = float(np.deg2rad(10.0))
 """A free spin that collides is tried at this step (rad) either way from its observed value ..."""
 SPIN_PUSH_STEPS = 18

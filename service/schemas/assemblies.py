@@ -122,7 +122,7 @@ class SpinAxis(Response):
 
 
 class Alternative(Response):
-    """The runner-up hypothesis and its score."""
+    """The runner-up hypothesis and its score (reported whenever its probability could exceed 1e-7)."""
 
     pose: Pose
     log_likelihood: Finite | None = None

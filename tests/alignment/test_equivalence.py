@@ -13,7 +13,7 @@ from cadloc.alignment.correction import correct
 from cadloc.alignment.experiment import cranfield_assembly_doc, draw_observations
 from cadloc.alignment.model import Assembly, Correction
 from cadloc.alignment.noise import noise_model
-from cadloc.alignment.options import CorrectionOptions
+from cadloc.alignment.options import CONFIDENCE_TOLERANCE, CorrectionOptions
 from cadloc.cad.cranfield import cranfield_layout
 from cadloc.cad.model import Pose
 
@@ -48,7 +48,14 @@ def assert_equivalent(ours: Correction, ref: Correction) -> None:
         assert o.free == r.free, name
         assert set(o.constraints) == set(r.constraints), name
         assert o.reason == r.reason, name
-        assert (o.alternative is None) == (r.alternative is None), name
+        # the compiled path stops testing once the rest could not move a share by CONFIDENCE_TOLERANCE:
+        # a runner-up it does not report is one the reference gives a share no larger than that
+        if o.alternative is None and r.alternative is not None:
+            assert r.alternative["probability"] <= CONFIDENCE_TOLERANCE, (name, r.alternative["probability"])
+        else:
+            assert (o.alternative is None) == (r.alternative is None), name
+        if o.alternative is not None and r.alternative is not None:  # (of runners-up tied, either may come)
+            assert abs(o.alternative["probability"] - r.alternative["probability"]) <= CONFIDENCE_TOL, name
 
 
 CASES = [  # (simulated noise, told, seed, draws)
@@ -69,6 +76,44 @@ def test_cranfield_draws(cranfield_features, noise, told, seed, draws):
         assert_equivalent(
             correct(asm, cranfield_features, obs, options), reference.correct(asm, cranfield_features, obs, options)
         )
+
+
+def test_tolerance_stops_the_tests_within_it(cranfield_features, monkeypatch):
+    """The tests stop once the untested hypotheses could not move a share by CONFIDENCE_TOLERANCE: fewer
+    hypotheses are tested than when only the 40-nat cut-off stops them, and every confidence and
+    runner-up's share stays within the tolerance of what the cut-off alone gives."""
+    from cadloc.alignment import correction
+    from cadloc.alignment.checks import WORK
+    from cadloc.alignment.plan import compile_plan, correct_planned
+
+    instances, sequence = cranfield_layout()
+    asm = cranfield_assembly_doc(instances, sequence)
+    plan = compile_plan(asm, cranfield_features, CorrectionOptions())
+    draws = draw_observations(instances, asm.base, "table1", 8, 4)
+
+    def run() -> tuple[list[Correction], int]:
+        before = WORK.tested
+        out = [correct_planned(plan, obs) for obs in draws]
+        return out, WORK.tested - before
+
+    fast, tested = run()
+    monkeypatch.setattr(correction, "_LOG_TOLERANCE", -np.inf)
+    slow, tested_all = run()
+    assert tested < 0.8 * tested_all, (tested, tested_all)
+    lost = 0
+    for a, b in zip(fast, slow, strict=True):
+        for name, pa in a.parts.items():
+            pb = b.parts[name]
+            assert pa.pose == pb.pose and pa.status == pb.status and pa.constraints == pb.constraints, name
+            assert abs(pa.confidence - pb.confidence) <= CONFIDENCE_TOLERANCE, name
+            if pb.alternative is not None:
+                if pa.alternative is None:
+                    lost += 1
+                    assert pb.alternative["probability"] <= CONFIDENCE_TOLERANCE, name
+                else:
+                    assert pa.alternative["pose"] == pb.alternative["pose"], name
+                    assert abs(pa.alternative["probability"] - pb.alternative["probability"]) <= CONFIDENCE_TOLERANCE
+    assert lost > 0  # the draws include runners-up too unlikely to look for
 
 
 def _assembly(parts, instances: dict[str, str], base: str, sequence) -> tuple[Assembly, dict]:
