@@ -96,11 +96,7 @@ def check_planned(
     """`check` for a table hypothesis, with what holds for every correction of this configuration
     remembered by the table: whether it has a plane contact and is supported (by the gravity in its
     frame), and whether it penetrates a target placed exactly as in the table (for a fixed pose)."""
-    _, fm, _ = where.frames[where.row[i]]
-    g = where.gravity.get(id(fm))
-    if g is None:  # the gravity in this hypothesis's frame (most share the anchor's)
-        g = where.gravity[id(fm)] = tuple(np.round(fm.T @ gravity / 1e-9).astype(np.int64).tolist())
-    key = ("support", i, *g)
+    key = _support_key(where, i, gravity)
     ok = table.memo.get(key)
     if ok is None:
         h.mates = table_mates(table, i, where, onto, config.perms)
@@ -147,6 +143,22 @@ def check_planned(
         structure=True,
         mates=None if h.mates else mates,
     )
+
+
+def _support_key(where: Placements, i: int, gravity: FloatArray) -> tuple[object, ...]:
+    """The table memo's key of hypothesis i's plane contact and support: its index and the gravity in its
+    frame (most share the anchor's), to the nanometre per metre."""
+    _, fm, _ = where.frames[where.row[i]]
+    g = where.gravity.get(id(fm))
+    if g is None:
+        g = where.gravity[id(fm)] = tuple(np.round(fm.T @ gravity / 1e-9).astype(np.int64).tolist())
+    return ("support", i, *g)
+
+
+def known_unsupported(table: PartTable, i: int, where: Placements, gravity: FloatArray) -> bool:
+    """Whether table hypothesis i is known, from an earlier test on this configuration, to have no plane
+    contact or no support (`check_planned`'s first test): infeasible whatever the observation."""
+    return table.memo.get(_support_key(where, i, gravity)) is False
 
 
 def _with_mates(h: Hypothesis, mates: Callable[[], list[Mate]] | None) -> None:

@@ -22,7 +22,7 @@ import numpy as np
 
 from cadloc.cad.model import PartFeatures, Pose
 
-from .checks import WORK, Work, check, check_planned, reason
+from .checks import WORK, Work, check, check_planned, known_unsupported, reason
 from .compile import Configuration, configure
 from .hypotheses import Candidate, Hypothesis, evaluate, plane_only
 from .mates import Placed
@@ -235,6 +235,8 @@ def _correct_part(
             h.log_likelihood = float(lls[j])
             check(run, h, geom, inst, onto, dict([h.turn]) if h.turn else {}, options, verdict_only=first is not None)
         else:
+            if first is not None and known_unsupported(table, int(i), where, gravity):
+                continue  # infeasible, and not the first tested (whose reason is reported)
             h = table_hypothesis(table, int(i), where, onto, config.perms, mates=False)
             h.log_likelihood = float(lls[j])
             check_planned(run, table, int(i), where, config, h, geom, inst, onto, gravity, options)
