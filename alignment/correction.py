@@ -20,6 +20,7 @@ from weakref import WeakKeyDictionary
 
 import numpy as np
 
+from cadloc.cad.collector import cyclic_gc_paused
 from cadloc.cad.model import PartFeatures, Pose
 
 from .checks import WORK, Work, check, check_planned, known_unsupported, reason
@@ -117,8 +118,12 @@ def correct_many(
     return [correct_planned(plan, obs) for obs in many]
 
 
+@cyclic_gc_paused()
 def correct_planned(plan: AssemblyPlan, observations: Mapping[str, Observation]) -> Correction:
-    """Correct one set of observations (world poses by instance) with a compiled plan."""
+    """Correct one set of observations (world poses by instance) with a compiled plan.
+
+    The cyclic garbage collector is paused meanwhile (`cadloc.cad.collector`): a correction allocates
+    thousands of short-lived objects, which would otherwise set off collections of the whole heap."""
     asm = plan.assembly
     run = Run(plan, observations)
     scene = run.scene

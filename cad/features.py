@@ -5,16 +5,14 @@ Runs in the calling process; `cad.sandbox` runs the same in a child process with
 
 from __future__ import annotations
 
-import gc
 import re
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .brep import BrepRecords, SegmentProbe, brep_records
+from .collector import cyclic_gc_paused
 from .errors import CadError, FeatureExtractionError
 from .geometry import canonical, cluster_lines
 from .holes import HoleCandidate, Probe, material_beyond, probe_offset, round_holes
@@ -83,23 +81,6 @@ def extract_document(doc: StepDocument, source: str, options: ExtractOptions = E
                 raise FeatureExtractionError(source, f"feature extraction failed on part {inst.name!r}: {exc}") from exc
             out.append(_instance_features(proto, inst, doc))
     return out
-
-
-@contextmanager
-def cyclic_gc_paused() -> Iterator[None]:
-    """Python's cyclic garbage collector off for the duration (as it was before, after).
-
-    Extraction allocates tens of thousands of small objects per part (records, tuples, arrays), which
-    set off collections of the whole heap (every library loaded, a few hundred thousand objects) for
-    nothing: its records are freed by reference counting when the part is done. That was about a tenth
-    of the extraction of the larger NIST files."""
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
 
 
 def _instance_features(proto: PartFeatures, inst: StepInstance, doc: StepDocument) -> PartFeatures:

@@ -155,3 +155,23 @@ def test_unobserved_and_designed_poses(parts):
     designed = Assembly(asm.name, asm.parts, asm.base, asm.sequence, designed={"peg": pose(20, 0, 0)})
     pc = correct(designed, feats, {}).parts["peg"]
     assert pc.status == "unobserved" and np.allclose(pc.pose.position, [0.02, 0, 0])
+
+
+def test_the_cyclic_gc_is_paused_while_correcting_and_restored(parts, monkeypatch):
+    import gc
+
+    from cadloc.alignment import correction
+
+    asm, feats = _assembly(parts, {"plate": "plate2", "pin": "pin"}, "plate", [("pin", ("plate",))])
+    obs = {"pin": observe(pose(-30, 0, 0), (4, -3, 6), R("xyz", [15, -10, 40], degrees=True))}
+    seen = []
+    inner = correction._correct_part
+
+    def spy(*args):
+        seen.append(gc.isenabled())
+        return inner(*args)
+
+    monkeypatch.setattr(correction, "_correct_part", spy)
+    assert gc.isenabled()
+    assert correct(asm, feats, obs).parts["pin"].status == "corrected"
+    assert seen == [False] and gc.isenabled()
