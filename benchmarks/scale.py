@@ -2,9 +2,10 @@
 instances (tests/alignment/scale.py: stations of pins, plates and a bracket, chains three levels deep,
 on one base), corrected with their compiled plans under Table-1 noise.
 
-Each size is compiled, then corrected `--warm` times (the tables of the configurations the draws meet),
-then timed over `--runs` further draws (CPU time of this process; the median and the range are
-printed). The criteria: the cost grows linearly, t(1000) / t(160) <= 1.3 x 1000 / 160, and a
+Each size is compiled, then corrected `--warm` times (the tables of the configurations the draws meet);
+then every size is timed over `--runs` further draws, the sizes in turn, run after run (CPU time of
+this process; the median and the range are printed), so that a change in the machine's speed falls on
+all of them alike. The criteria: the cost grows linearly, t(1000) / t(160) <= 1.3 x 1000 / 160, and a
 160-instance assembly is corrected in under 100 ms. The plot goes to `--plot` (PNG).
 
 The contract's last line encodes the linear criterion: `ours` is t(1000), `baseline` the linear
@@ -50,8 +51,7 @@ def main() -> None:
     import open3d  # noqa: F401  - loaded in the service already
 
     options = CorrectionOptions(noise=noise_model(args.noise))
-    times: list[list[float]] = []
-    rows = []
+    sizes = []  # per size: (n, assembly, instances, plan, the measured draws, first, features)
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
             t0 = time.perf_counter()
@@ -62,26 +62,32 @@ def main() -> None:
             draws = draw_observations(instances, "base", args.noise, args.seed, 1 + args.warm + args.runs)
             t0 = time.perf_counter()
             plan = compile_plan(asm, feats, options)
-            first = correct_planned(plan, draws[0])
+            correct_planned(plan, draws[0])
             t_first = time.perf_counter() - t0
             for obs in draws[1 : 1 + args.warm]:
                 correct_planned(plan, obs)
-            ts, right = [], []
-            for obs in draws[1 + args.warm :]:
-                c0 = time.process_time()
-                c = correct_planned(plan, obs)
-                ts.append(time.process_time() - c0)
-                err = relative_errors(asm, instances, c)
-                right.append(np.mean([p < 1e-3 and a < 1e-2 for p, a in err.values()]))
-            del first
-            times.append(ts)
-            rows.append((n, float(np.median(ts)), min(ts), max(ts), t_first, t_features, float(np.mean(right))))
+            sizes.append((n, asm, instances, plan, draws[1 + args.warm :], t_first, t_features))
+    # The sizes in turn, run after run (10, 40, 160, 1000, 10, ...): a machine whose speed changes from
+    # minute to minute then slows every size alike, and the ratios between sizes stay true.
+    times: list[list[float]] = [[] for _ in sizes]
+    right: list[list[float]] = [[] for _ in sizes]
+    for r in range(args.runs):
+        for k, (_, asm, instances, plan, measured, _, _) in enumerate(sizes):
+            c0 = time.process_time()
+            c = correct_planned(plan, measured[r])
+            times[k].append(time.process_time() - c0)
+            err = relative_errors(asm, instances, c)
+            right[k].append(float(np.mean([p < 1e-3 and a < 1e-2 for p, a in err.values()])))
+    rows = [
+        (n, float(np.median(ts)), min(ts), max(ts), t_first, t_features, float(np.mean(ok)))
+        for (n, _, _, _, _, t_first, t_features), ts, ok in zip(sizes, times, right, strict=True)
+    ]
     print(f"Generated assemblies, {args.noise} noise, seed {args.seed}: CPU time per correction, {args.runs} runs")
     print("  instances   median ms      range ms        per instance   first (compile incl.)   right")
-    for n, med, lo, hi, first, _, right in rows:
+    for n, med, lo, hi, first, _, share in rows:
         print(
             f"  {n:9d}   {med * 1e3:9.1f}   [{lo * 1e3:7.1f}, {hi * 1e3:7.1f}]   {med / n * 1e3:8.3f} ms"
-            f"   {first:8.2f} s              {right:6.1%}"
+            f"   {first:8.2f} s              {share:6.1%}"
         )
     by = {r[0]: r[1] for r in rows}
     plot = write_scale_plot(args.sizes, times, args.plot, f"Correction time, {args.noise} noise")
