@@ -4,7 +4,9 @@ Parts (each a real `cadloc serve` on a free port with its own data directory):
 
 - corrections: 16 closed-loop clients post Cranfield corrections (the experiment's draws) for a bounded
   time while a probe asks /health 20 times a second; corrections/s, their p50/p99, and /health p50/p99.
-  The in-process baseline runs `correct` on the same draws in this process.
+  Every request carries a new observation, as a cell sends them (`--distinct N` cycles through N
+  instead: a repeated observation meets the collision verdicts of its poses cached, and costs less).
+  The in-process baseline runs `correct` on new draws of its own in this process.
 - upload: the server's memory before and after a 1 GB multipart upload without a key (refused before
   its body is read).
 - restart: the time of the first pose after a restart with 10k, 50k and 150k stored measurements (from
@@ -12,6 +14,7 @@ Parts (each a real `cadloc serve` on a free port with its own data directory):
 - robots: measurements/s of one robot fed alone, and of each of two robots fed at once.
 
     .venv/bin/python benchmarks/service.py [--clients 16] [--seconds 20] [--parts corrections,upload,restart,robots]
+        [--distinct 0]
 
 The last line is the contract's JSON object for the corrections (ratio: service rate / in-process rate).
 """
@@ -19,6 +22,7 @@ The last line is the contract's JSON object for the corrections (ratio: service 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import socket
@@ -100,10 +104,14 @@ def cpu_split(pid: int) -> tuple[float, float]:
     return _cpu(pid), sum(_cpu(c) for c in descendants(pid))
 
 
-def worker_overhead(data: str, aid: str, bodies: list[dict[str, Any]], rounds: int = 3) -> dict[str, float]:
+def worker_overhead(
+    data: str, aid: str, warm: list[dict[str, Any]], fresh: list[dict[str, Any]], rounds: int = 3
+) -> dict[str, float]:
     """CPU ms per correction in this process, on the server's database after it stopped: the bare
     correction with the worker's plan (`correct_planned` on parsed poses) against the worker's whole job
-    (`correct_and_store`: parse, correct, validate and encode, store), alternated draw by draw."""
+    (`correct_and_store`: parse, correct, validate and encode, store), alternated draw by draw: on the
+    `fresh` bodies (each used once, alternately by one and the other) when given, else `rounds` times
+    over the `warm` ones (repeated observations)."""
     from cadloc.alignment.model import parse_poses
     from cadloc.alignment.plan import correct_planned
     from cadloc.service import workers
@@ -111,39 +119,43 @@ def worker_overhead(data: str, aid: str, bodies: list[dict[str, Any]], rounds: i
     url = f"sqlite:///{data}/cadloc.sqlite3"
     plan = workers.load_plan(url, aid)
     job = getattr(workers, "correct_and_store", None) or workers.correct_job  # the older service: no store
-    for b in bodies:  # the tables this worker would meet, compiled before the timing
+    for b in warm:  # the tables this worker would meet, compiled before the timing
         correct_planned(plan, parse_poses(b, plan.assembly))
+    pairs = list(zip(fresh[::2], fresh[1::2], strict=False)) if fresh else [(b, b) for b in warm] * rounds
     bare = whole = 0.0
-    for _ in range(rounds):
-        for b in bodies:
-            t = time.process_time()
-            correct_planned(plan, parse_poses(b, plan.assembly))
-            bare += time.process_time() - t
-            t = time.process_time()
-            job(url, aid, [b])
-            whole += time.process_time() - t
-    n = rounds * len(bodies)
-    return {"bare_ms": bare / n * 1e3, "job_ms": whole / n * 1e3}
+    for a, b in pairs:
+        t = time.process_time()
+        correct_planned(plan, parse_poses(a, plan.assembly))
+        bare += time.process_time() - t
+        t = time.process_time()
+        job(url, aid, [b])
+        whole += time.process_time() - t
+    return {"bare_ms": bare / len(pairs) * 1e3, "job_ms": whole / len(pairs) * 1e3}
 
 
 def pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.array(xs) * 1e3, q)) if xs else float("nan")
 
 
-def corrections(clients: int, seconds: float) -> dict[str, float]:
+def corrections(clients: int, seconds: float, distinct: int = 0) -> dict[str, float]:
+    """`distinct`: cycle through this many observations; 0 (the default), every request a new one, as a
+    cell sends them (a repeated observation meets the verdicts of its poses cached)."""
     from cadloc.alignment.correction import correct
     from cadloc.alignment.experiment import cranfield_assembly_doc, draw_observations
     from cadloc.cad.cranfield import cranfield_features, cranfield_layout
 
     instances, sequence = cranfield_layout()
-    draws = draw_observations(instances, "plate_bottom", "table1", 7, 64)
+    # enough new ones for 300 corrections/s (the service's) and the in-process run, never repeated
+    count = distinct or int(300 * seconds) + 64
+    draws = draw_observations(instances, "plate_bottom", "table1", 7, count)
     bodies = [{"poses": {n: o.pose.to_dict() for n, o in d.items()}} for d in draws]
+    local = draws if distinct else draw_observations(instances, "plate_bottom", "table1", 8, count)
     features = cranfield_features()
     asm = cranfield_assembly_doc(instances, sequence)
-    correct(asm, features, draws[0])
+    correct(asm, features, local[0])
     t0, c0, n = time.perf_counter(), time.process_time(), 0
     while time.perf_counter() - t0 < min(seconds, 10.0):
-        correct(asm, features, draws[n % len(draws)])
+        correct(asm, features, local[1 + n % (len(local) - 1)])
         n += 1
     inproc = n / (time.perf_counter() - t0)
     inproc_cpu = (time.process_time() - c0) / n
@@ -167,11 +179,12 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
         errors = [0]
         stop = time.perf_counter() + seconds
         lock = threading.Lock()
+        sent = itertools.count(1)  # the next body (the first one was sent above)
 
         def client(k: int) -> None:
             with httpx.Client(timeout=300, headers=AUTH) as c:
-                i = k
                 while time.perf_counter() < stop:
+                    i = next(sent)
                     t = time.perf_counter()
                     r = c.post(url, json=bodies[i % len(bodies)])
                     dt = time.perf_counter() - t
@@ -180,7 +193,6 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
                             latencies.append(dt)
                         else:
                             errors[0] += 1
-                    i += clients
 
         def probe() -> None:
             with httpx.Client(timeout=30) as c:
@@ -203,12 +215,22 @@ def corrections(clients: int, seconds: float) -> dict[str, float]:
         cpu1 = cpu_split(server.proc.pid)
     finally:
         server.stop()
-    worker = worker_overhead(server.data, aid, bodies)
+    sent_total = next(sent) - 1
+    worker = worker_overhead(server.data, aid, bodies[:64], [] if distinct else bodies[-384:])
     rate = len(latencies) / elapsed
     done = max(1, len(latencies) + errors[0])
     server_cpu = (cpu1[0] - cpu0[0]) / done
     worker_cpu = (cpu1[1] - cpu0[1]) / done
     print(f"Cranfield corrections, {clients} closed-loop clients for {seconds:g} s on loopback")
+    if distinct:
+        print(
+            f"  {distinct} observations, cycled: {sent_total} requests,"
+            f" each observation about {sent_total / distinct:.0f} times"
+        )
+    else:
+        print(
+            f"  every observation new ({sent_total} requests, {count} drawn{'; cycled' if sent_total > count else ''})"
+        )
     print(
         f"  service     {rate:8.2f} corrections/s   p50 {pct(latencies, 50):9.1f} ms   p99 {pct(latencies, 99):9.1f} ms"
         f"   errors {errors[0]}"
@@ -363,6 +385,12 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--parts", default="corrections,upload,restart,robots")
     ap.add_argument("--sizes", default="10000,50000,150000")
+    ap.add_argument(
+        "--distinct",
+        type=int,
+        default=0,
+        help="corrections: cycle through this many observations (0: every request a new one, as a cell sends)",
+    )
     args = ap.parse_args()
     parts = set(args.parts.split(","))
     print(f"load average before: {os.getloadavg()[0]:.2f}")
@@ -372,7 +400,7 @@ def main() -> None:
         restart([int(x) for x in args.sizes.split(",")])
     if "robots" in parts:
         robots(min(args.seconds, 15.0))
-    got = corrections(args.clients, args.seconds) if "corrections" in parts else None
+    got = corrections(args.clients, args.seconds, args.distinct) if "corrections" in parts else None
     if got is None:
         return
     print(
@@ -394,6 +422,7 @@ def main() -> None:
                 "inproc_cpu_ms": got["inproc_cpu_ms"],
                 "overhead_cpu_ms": got["overhead_cpu_ms"],
                 "worker_job_overhead_ms": got["worker_job_overhead_ms"],
+                "distinct_observations": args.distinct or "all",
             }
         )
     )
