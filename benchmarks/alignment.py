@@ -17,9 +17,11 @@ Also measured in the same run:
 
 Warm timings are medians over `--runs` observations (CPU time of this process, so that other work on
 the machine counts less; wall time is printed too), after `--warm` corrections that compile the
-configurations the draws meet. Some measured draws still meet new configurations (compiled then), so
-the steady figure runs the same draws `--repeats` times more and takes the fastest batch's mean: every
-configuration compiled, and the least disturbed by a machine whose speed varies from minute to minute.
+configurations the draws meet. CadQuery solves `--cadquery-runs` of the same observations, each right
+after ours, spread over the run, so that a change in the machine's speed falls on both alike. Some
+measured draws still meet new configurations (compiled then), so the steady figure runs the same draws
+`--repeats` times more and takes the fastest batch's mean: every configuration compiled, and the least
+disturbed by a machine whose speed varies from minute to minute.
 
     .venv/bin/python benchmarks/alignment.py [--runs 30] [--warm 30] [--repeats 3] [--seed 1] [--noise table1]
 """
@@ -162,11 +164,21 @@ def main() -> None:
     for obs in warm:
         correct_planned(plan, obs)
     cpu, wall, results = [], [], []
-    for obs in measured:
+    # CadQuery solves some of the same draws, each right after ours, spread over the run: a machine whose
+    # speed changes from minute to minute slows both alike
+    step = max(1, len(measured) // max(1, args.cadquery_runs))
+    solve_at = set(range(0, len(measured), step)[: args.cadquery_runs])
+    t_cq, solved_cq = [], []
+    cadquery_solve(products, instances, first)  # its first solve sets itself up (about 1 s): not timed
+    for i, obs in enumerate(measured):
         w0, c0 = time.perf_counter(), time.process_time()
         results.append(correct_planned(plan, obs))
         cpu.append(time.process_time() - c0)
         wall.append(time.perf_counter() - w0)
+        if i in solve_at:
+            c0 = time.process_time()
+            solved_cq.append(cadquery_solve(products, instances, obs))
+            t_cq.append(time.process_time() - c0)
     batches = []  # the same draws again: the fastest batch's mean, once their configurations are all compiled
     for _ in range(args.repeats):
         c0 = time.process_time()
@@ -189,7 +201,7 @@ def main() -> None:
         t_ref.append(time.process_time() - c0)
 
     geoms = PlanCache()
-    t_cq, e_ours, e_cq = [], [], []
+    e_ours, e_cq = [], []
     for c in results:
         e_ours += judge(
             {nm: pc.pose for nm, pc in c.parts.items()},
@@ -199,10 +211,7 @@ def main() -> None:
             instances,
             geoms,
         )
-    for obs in measured[: args.cadquery_runs]:
-        c0 = time.process_time()
-        solved = cadquery_solve(products, instances, obs)
-        t_cq.append(time.process_time() - c0)
+    for solved in solved_cq:
         axes = {nm: (solved[nm].position, solved[nm].rotation.apply(d)) for nm, d in FREE.items()}
         e_cq += judge(solved, axes, asm, features, instances, geoms)
 
