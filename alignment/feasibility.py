@@ -181,6 +181,8 @@ class Collider:
 
 
 VOXELS = 4096  # about this many voxels in a part's bound grid (its cells are then a few mm)
+FINE_CELL = 1.6e-3  # m: at most this fine a cell where a coarse cell of the bound grid is refined
+FINE_CELLS = 4096  # coarse cells refined per part at most (in each process; about 125 values each)
 
 CLEAR, PENETRATES, UNSURE = 0, 1, 2
 
@@ -192,7 +194,9 @@ class CollisionShape:
     `samples` (n, 3): surface and interior samples; `lo`, `hi` (3,): the mesh's bounding box; `com`,
     `radius`: a bounding sphere; `axis`: the continuous symmetry line (point, direction), if any; and,
     built on first use, a coarse grid of signed distances at cell centres (`bound`): with the distance
-    1-Lipschitz, it proves a point clear of the part, or deep inside it, without the mesh."""
+    1-Lipschitz, it proves a point clear of the part, or deep inside it, without the mesh. A coarse cell
+    the grid leaves a point unsure in is refined, the first time, into cells at most FINE_CELL across
+    (`_fine_classify`): each process refines its own (they are not pickled), up to FINE_CELLS a part."""
 
     def __init__(self, geom: PartGeometry) -> None:
         mesh = geom.features.mesh
@@ -219,6 +223,12 @@ class CollisionShape:
         self.center_t: _V = tuple(self.center.tolist())
         self.half_t: _V = tuple(self.half.tolist())
         self._grid: tuple[FloatArray, float, FloatArray] | None = None
+        self._fine: tuple[IntArray, np.ndarray] | None = None  # (slot of each coarse cell or -1, values)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_fine"] = None  # a per-process cache, refined where this process's tests need it
+        return state
 
     def signed(self, local: FloatArray) -> FloatArray:
         return signed_distance(self.key, self.vertices, self.triangles, local)
@@ -264,7 +274,72 @@ class CollisionShape:
         h = cell * np.sqrt(3) / 2  # a point is at most this far from its cell's centre
         if bool((d + h < -penetration).any()):
             return True, local
-        return False, floats(local.compress(d - h < -penetration, axis=1))
+        maybe = floats(local.compress(d - h < -penetration, axis=1))
+        if not maybe.shape[1] or self._divisions() == 1:
+            return False, maybe
+        return self._fine_classify(maybe, penetration)
+
+    def _divisions(self) -> int:
+        """Fine cells per coarse cell, along each axis."""
+        return max(1, math.ceil(self.bound()[1] / FINE_CELL - 1e-9))
+
+    def _fine_classify(self, local: FloatArray, penetration: float) -> tuple[bool, FloatArray]:
+        """`classify_t` for points (3, m) the coarse grid left unsure (all inside it), by the fine grids
+        of their coarse cells (refined now where they are not yet): each point is bounded by its own
+        distance from its fine cell's centre, so a point lying on the part's surface (a contact) is
+        proved no deeper than `penetration` when the fine cell is small enough."""
+        origin, cell, sd = self.bound()
+        n0, n1, n2 = sd.shape
+        f = self._divisions()
+        o0, o1, o2 = origin.tolist()
+        g = np.empty(local.shape)  # the coarse cell coordinates, as `classify_t` floors them
+        np.divide(local[0] - o0, cell, out=g[0])
+        np.divide(local[1] - o1, cell, out=g[1])
+        np.divide(local[2] - o2, cell, out=g[2])
+        i = np.floor(g).astype(np.int64)
+        flat = (i[0] * n1 + i[1]) * n2 + i[2]
+        fine = self._fine
+        if fine is None:
+            fine = self._fine = (np.full(n0 * n1 * n2, -1, dtype=np.int64), np.zeros((0, f, f, f), np.float32))
+        slots = fine[0][flat]
+        if (slots < 0).any():
+            fine = self._refine(np.unique(flat[slots < 0]), f)
+            slots = fine[0][flat]
+        known = slots >= 0  # False only past FINE_CELLS: those points stay unsure
+        j = np.floor((g - i) * f).astype(np.int64)
+        np.clip(j, 0, f - 1, out=j)
+        centre = origin[:, None] + (i + (j + 0.5) / f) * cell
+        dist = np.sqrt(_squared_rows(local - centre))
+        if known.all():
+            v = fine[1][slots, j[0], j[1], j[2]].astype(np.float64)
+            lo, hi = v - dist, v + dist
+        else:
+            lo, hi = np.full(len(flat), -np.inf), np.full(len(flat), np.inf)
+            v = fine[1][slots[known], j[0, known], j[1, known], j[2, known]].astype(np.float64)
+            lo[known], hi[known] = v - dist[known], v + dist[known]
+        if bool((hi < -penetration).any()):  # surely deeper
+            return True, local
+        return False, floats(local.compress(lo < -penetration, axis=1))
+
+    def _refine(self, cells: IntArray, f: int) -> tuple[IntArray, np.ndarray]:
+        """The fine grids of coarse `cells` (flat indices) added: the signed distance at the centres of
+        their f^3 fine cells. Made as new arrays and swapped in at once (a reader holds a whole pair)."""
+        assert self._fine is not None
+        slots, values = self._fine
+        room = FINE_CELLS - len(values)
+        cells = cells[: max(0, room)]
+        if not len(cells):
+            return self._fine
+        origin, cell, sd = self.bound()
+        n0, n1, n2 = sd.shape
+        i = np.stack([cells // (n1 * n2), (cells // n2) % n1, cells % n2], 1)  # (c, 3)
+        sub = (np.stack(np.meshgrid(*[np.arange(f)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5) / f  # (f^3, 3)
+        centres = origin + (i[:, None, :] + sub[None]) * cell
+        new = self._exact_signed(centres.reshape(-1, 3)).astype(np.float32).reshape(-1, f, f, f)
+        slots = slots.copy()
+        slots[cells] = len(values) + np.arange(len(cells))
+        self._fine = (slots, np.concatenate([values, new]))
+        return self._fine
 
     def classify(self, local: FloatArray, penetration: float) -> tuple[bool, FloatArray]:
         """For part-frame points: whether one is surely deeper inside than `penetration`, and the

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from cadloc.alignment import feasibility
 from cadloc.alignment.feasibility import Collider, Collisions, CollisionShape, _obb_separated
 from cadloc.alignment.mates import Placed
 from cadloc.alignment.options import CorrectionOptions
@@ -29,10 +30,13 @@ def _sat_numpy(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> 
     return bool((lhs > rhs).any())
 
 
+@pytest.mark.parametrize("fine", [True, False], ids=["fine-grids", "coarse-grid-only"])
 @pytest.mark.parametrize(
     "pair", [("face_plate", "shaft"), ("face_plate", "round_peg"), ("pendulum", "separator"), ("square_peg", "shaft")]
 )
-def test_fast_verdicts_are_the_reference_depths(cranfield_features, pair):
+def test_fast_verdicts_are_the_reference_depths(cranfield_features, pair, fine, monkeypatch):
+    if not fine:  # one fine cell per coarse cell: the coarse grid, then the mesh
+        monkeypatch.setattr(feasibility, "FINE_CELL", 1.0)
     pen = CorrectionOptions().penetration
     ga, gb = PartGeometry(cranfield_features[pair[0]]), PartGeometry(cranfield_features[pair[1]])
     sa, sb = CollisionShape(ga), CollisionShape(gb)
@@ -52,7 +56,11 @@ def test_fast_verdicts_are_the_reference_depths(cranfield_features, pair):
         assert fast.penetrates(a, sa, b, sb, pen) == want, k  # the cached verdict
         verdicts.append(want)
     assert any(verdicts) and not all(verdicts)  # the poses reach both verdicts
-    assert fast.tests > 0 and fast.hits == len(verdicts)  # some needed the mesh; the repeats were cached
+    assert fast.hits == len(verdicts)  # the repeats were cached
+    if fine:
+        assert any(s._fine is not None and len(s._fine[1]) for s in (sa, sb))  # some cells were refined
+    else:
+        assert fast.tests > 0  # some needed the mesh
 
 
 def test_plain_float_boxes_are_the_numpy_separating_axis_test(cranfield_features):
@@ -101,3 +109,37 @@ def test_the_samples_near_a_part_are_exactly_those_inside_its_box_and_sphere(cra
         assert np.allclose(got, want, rtol=0, atol=1e-15), k
         seen["empty" if not inside.any() else "all" if inside.all() else "some"] += 1
     assert seen["empty"] and seen["some"]  # poses apart and overlapping
+
+
+@pytest.mark.parametrize("name", ["face_plate", "shaft", "pendulum"])
+def test_fine_grids_bound_the_exact_signed_distance(cranfield_features, name):
+    """Points about the part's surface (its samples moved up to 3 mm): `classify_t` through the fine
+    grids never leaves out a point deeper than the allowed depth and says "deeper" only when one is; and
+    of the points 1 to 3 mm off the surface (a neighbour's samples near it, as placed parts lie), which
+    the coarse grid's cells of a few mm leave unsure, it leaves far fewer unsure."""
+    import pickle
+
+    pen = CorrectionOptions().penetration
+    shape = CollisionShape(PartGeometry(cranfield_features[name]))
+    rng = np.random.default_rng(5)
+    coarse_unsure = fine_unsure = 0
+    for k in range(30):
+        pts = shape.samples[rng.integers(0, len(shape.samples), 200)] + rng.uniform(-3e-3, 3e-3, (200, 3))
+        exact = shape._exact_signed(pts)
+        if k % 2:  # 1 mm or more outside: none deeper than allowed
+            pts, exact = pts[exact >= 1e-3], exact[exact >= 1e-3]
+        deep, maybe = shape.classify_t(np.ascontiguousarray(pts.T), pen)
+        assert not deep or bool((exact < -pen).any()), k  # "deeper" only when a point is
+        if not deep:
+            kept = {tuple(p) for p in maybe.T.tolist()}
+            assert all(tuple(p) in kept for p in pts[exact < -pen].tolist()), k  # no deep point left out
+        if k % 2:
+            assert not deep
+            fine_unsure += maybe.shape[1]
+            with pytest.MonkeyPatch.context() as m:
+                m.setattr(feasibility, "FINE_CELL", 1.0)
+                coarse_unsure += shape.classify_t(np.ascontiguousarray(pts.T), pen)[1].shape[1]
+    assert coarse_unsure > 100 and fine_unsure < coarse_unsure / 5
+    assert shape._fine is not None and 0 < len(shape._fine[1]) <= feasibility.FINE_CELLS
+    again = pickle.loads(pickle.dumps(shape))
+    assert again._fine is None and again._grid is not None  # the fine grids are each process's own
