@@ -264,39 +264,36 @@ class CollisionShape:
                 return False, local
         origin, cell, sd = self.bound()
         n0, n1, n2 = sd.shape
-        o0, o1, o2 = origin.tolist()
-        i0 = np.floor((local[0] - o0) / cell).astype(np.int64)
-        i1 = np.floor((local[1] - o1) / cell).astype(np.int64)
-        i2 = np.floor((local[2] - o2) / cell).astype(np.int64)
+        g = local - origin[:, None]  # the coarse cell coordinates (3, n)
+        g /= cell
+        i = np.floor(g).astype(np.int64)
+        i0, i1, i2 = i
         inside = (i0 >= 0) & (i0 < n0) & (i1 >= 0) & (i1 < n1) & (i2 >= 0) & (i2 < n2)
         d = np.full(local.shape[1], np.inf)
         d[inside] = sd[i0[inside], i1[inside], i2[inside]]
         h = cell * np.sqrt(3) / 2  # a point is at most this far from its cell's centre
         if bool((d + h < -penetration).any()):
             return True, local
-        maybe = floats(local.compress(d - h < -penetration, axis=1))
+        unsure = d - h < -penetration  # all inside the grid
+        maybe = floats(local.compress(unsure, axis=1))
         if not maybe.shape[1] or self._divisions() == 1:
             return False, maybe
-        return self._fine_classify(maybe, penetration)
+        return self._fine_classify(maybe, g.compress(unsure, axis=1), i.compress(unsure, axis=1), penetration)
 
     def _divisions(self) -> int:
         """Fine cells per coarse cell, along each axis."""
         return max(1, math.ceil(self.bound()[1] / FINE_CELL - 1e-9))
 
-    def _fine_classify(self, local: FloatArray, penetration: float) -> tuple[bool, FloatArray]:
-        """`classify_t` for points (3, m) the coarse grid left unsure (all inside it), by the fine grids
-        of their coarse cells (refined now where they are not yet): each point is bounded by its own
-        distance from its fine cell's centre, so a point lying on the part's surface (a contact) is
-        proved no deeper than `penetration` when the fine cell is small enough."""
+    def _fine_classify(
+        self, local: FloatArray, g: FloatArray, i: IntArray, penetration: float
+    ) -> tuple[bool, FloatArray]:
+        """`classify_t` for points (3, m) the coarse grid left unsure (`g` their coarse cell coordinates,
+        `i` their cells (3, m), all inside the grid), by the fine grids of their coarse cells (refined now
+        where they are not yet): each point is bounded by its own distance from its fine cell's centre,
+        so that a point a millimetre or two off the part is proved clear."""
         origin, cell, sd = self.bound()
         n0, n1, n2 = sd.shape
         f = self._divisions()
-        o0, o1, o2 = origin.tolist()
-        g = np.empty(local.shape)  # the coarse cell coordinates, as `classify_t` floors them
-        np.divide(local[0] - o0, cell, out=g[0])
-        np.divide(local[1] - o1, cell, out=g[1])
-        np.divide(local[2] - o2, cell, out=g[2])
-        i = np.floor(g).astype(np.int64)
         flat = (i[0] * n1 + i[1]) * n2 + i[2]
         fine = self._fine
         if fine is None:
@@ -306,8 +303,10 @@ class CollisionShape:
             fine = self._refine(np.unique(flat[slots < 0]), f)
             slots = fine[0][flat]
         known = slots >= 0  # False only past FINE_CELLS: those points stay unsure
-        j = np.floor((g - i) * f).astype(np.int64)
-        np.clip(j, 0, f - 1, out=j)
+        g -= i  # within the coarse cell, in [0, 1)
+        g *= f
+        j = np.floor(g).astype(np.int64)
+        np.minimum(j, f - 1, out=j)  # a product that rounds up to f
         centre = origin[:, None] + (i + (j + 0.5) / f) * cell
         dist = np.sqrt(_squared_rows(local - centre))
         if known.all():
