@@ -54,6 +54,7 @@ def test_fast_verdicts_are_the_reference_depths(cranfield_features, pair, fine, 
         want = ref.depth(a, b) > pen
         assert fast.penetrates(a, sa, b, sb, pen) == want, k
         assert fast.penetrates(a, sa, b, sb, pen) == want, k  # the cached verdict
+        assert Collisions().penetrates(a, sa, b, sb, pen) == want, k  # uncached: the cells met again refined
         verdicts.append(want)
     assert any(verdicts) and not all(verdicts)  # the poses reach both verdicts
     assert fast.hits == len(verdicts)  # the repeats were cached
@@ -128,11 +129,12 @@ def test_fine_grids_bound_the_exact_signed_distance(cranfield_features, name):
         exact = shape._exact_signed(pts)
         if k % 2:  # 1 mm or more outside: none deeper than allowed
             pts, exact = pts[exact >= 1e-3], exact[exact >= 1e-3]
-        deep, maybe = shape.classify_t(np.ascontiguousarray(pts.T), pen)
-        assert not deep or bool((exact < -pen).any()), k  # "deeper" only when a point is
-        if not deep:
-            kept = {tuple(p) for p in maybe.T.tolist()}
-            assert all(tuple(p) in kept for p in pts[exact < -pen].tolist()), k  # no deep point left out
+        for _ in range(2):  # a cell is refined when it is needed again
+            deep, maybe = shape.classify_t(np.ascontiguousarray(pts.T), pen)
+            assert not deep or bool((exact < -pen).any()), k  # "deeper" only when a point is
+            if not deep:
+                kept = {tuple(p) for p in maybe.T.tolist()}
+                assert all(tuple(p) in kept for p in pts[exact < -pen].tolist()), k  # no deep point left out
         if k % 2:
             assert not deep
             fine_unsure += maybe.shape[1]
