@@ -183,7 +183,8 @@ class Collider:
 VOXELS = 4096  # about this many voxels in a part's bound grid (its cells are then a few mm)
 FINE_CELL = 1.6e-3  # m: at most this fine a cell where a coarse cell of the bound grid is refined
 FINE_CELLS = 4096  # coarse cells refined per part at most (in each process; about 125 values each)
-_NEVER_NEEDED, _NEEDED_ONCE = -1, -2  # the slot of a coarse cell not refined (yet)
+FINE_RENT = 1.0  # a coarse cell is refined once it has left this many times its fine cells' count unsure
+_CALL_POINTS = 25  # what a mesh query costs beyond its points, in points (about 27 us, 1.1 us a point)
 
 CLEAR, PENETRATES, UNSURE = 0, 1, 2
 
@@ -196,8 +197,9 @@ class CollisionShape:
     `radius`: a bounding sphere; `axis`: the continuous symmetry line (point, direction), if any; and,
     built on first use, a coarse grid of signed distances at cell centres (`bound`): with the distance
     1-Lipschitz, it proves a point clear of the part, or deep inside it, without the mesh. A coarse cell
-    the grid leaves a point unsure in is refined, the second time, into cells at most FINE_CELL across
-    (`_fine_classify`): each process refines its own (they are not pickled), up to FINE_CELLS a part."""
+    the grid leaves points unsure in is refined, once it has left as many as refining it takes, into cells
+    at most FINE_CELL across (`_fine_classify`): each process refines its own (they are not pickled), up
+    to FINE_CELLS a part."""
 
     def __init__(self, geom: PartGeometry) -> None:
         mesh = geom.features.mesh
@@ -290,9 +292,11 @@ class CollisionShape:
     ) -> tuple[bool, FloatArray]:
         """`classify_t` for points (3, m) the coarse grid left unsure (`g` their coarse cell coordinates,
         `i` their cells (3, m), all inside the grid), by the fine grids of their coarse cells (refined now
-        where they are needed the second time: a cell met once, as most are by the first correction of an
-        assembly, is not worth its 125 mesh queries): each point is bounded by its own distance from its
-        fine cell's centre, so that a point a millimetre or two off the part is proved clear."""
+        where they have cost the mesh as much as refining them costs it, f^3 points, each time counted as
+        its points and a query's own cost (_CALL_POINTS): the rent-or-buy rule, which never spends more
+        than twice what the better choice in hindsight would, and leaves a cell met once or twice alone):
+        each point is bounded by its own distance from its fine cell's centre, so that a point a
+        millimetre or two off the part is proved clear."""
         origin, cell, sd = self.bound()
         n0, n1, n2 = sd.shape
         f = self._divisions()
@@ -301,13 +305,15 @@ class CollisionShape:
         if fine is None:
             fine = self._fine = (np.full(n0 * n1 * n2, -1, dtype=np.int64), np.zeros((0, f, f, f), np.float32))
         slots = fine[0][flat]
-        if (slots < 0).any():  # a cell is refined when it is needed again (-1: never yet, -2: once)
-            again = flat[slots == _NEEDED_ONCE]
-            fine[0][flat[slots == _NEVER_NEEDED]] = _NEEDED_ONCE
-            if len(again):
-                fine = self._refine(np.unique(again), f)
+        if (slots < 0).any():  # an unrefined cell's slot is -1 - what it has cost the mesh so far, in points
+            cells, counts = np.unique(flat[slots < 0], return_counts=True)
+            spent = fine[0][cells] - counts - _CALL_POINTS
+            fine[0][cells] = spent
+            due = cells[-1 - spent >= FINE_RENT * f**3]  # as many points to the mesh as refining them asks
+            if len(due):
+                fine = self._refine(due, f)
                 slots = fine[0][flat]
-        known = slots >= 0  # False in a cell needed once so far (or past FINE_CELLS): those stay unsure
+        known = slots >= 0  # False in a cell not refined yet (or past FINE_CELLS): those stay unsure
         g -= i  # within the coarse cell, in [0, 1)
         g *= f
         j = np.floor(g).astype(np.int64)

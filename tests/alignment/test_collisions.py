@@ -37,6 +37,8 @@ def _sat_numpy(a: Placed, sa: CollisionShape, b: Placed, sb: CollisionShape) -> 
 def test_fast_verdicts_are_the_reference_depths(cranfield_features, pair, fine, monkeypatch):
     if not fine:  # one fine cell per coarse cell: the coarse grid, then the mesh
         monkeypatch.setattr(feasibility, "FINE_CELL", 1.0)
+    else:  # every coarse cell refined the first time it leaves a point unsure
+        monkeypatch.setattr(feasibility, "FINE_RENT", 0.0)
     pen = CorrectionOptions().penetration
     ga, gb = PartGeometry(cranfield_features[pair[0]]), PartGeometry(cranfield_features[pair[1]])
     sa, sb = CollisionShape(ga), CollisionShape(gb)
@@ -54,7 +56,6 @@ def test_fast_verdicts_are_the_reference_depths(cranfield_features, pair, fine, 
         want = ref.depth(a, b) > pen
         assert fast.penetrates(a, sa, b, sb, pen) == want, k
         assert fast.penetrates(a, sa, b, sb, pen) == want, k  # the cached verdict
-        assert Collisions().penetrates(a, sa, b, sb, pen) == want, k  # uncached: the cells met again refined
         verdicts.append(want)
     assert any(verdicts) and not all(verdicts)  # the poses reach both verdicts
     assert fast.hits == len(verdicts)  # the repeats were cached
@@ -113,13 +114,14 @@ def test_the_samples_near_a_part_are_exactly_those_inside_its_box_and_sphere(cra
 
 
 @pytest.mark.parametrize("name", ["face_plate", "shaft", "pendulum"])
-def test_fine_grids_bound_the_exact_signed_distance(cranfield_features, name):
+def test_fine_grids_bound_the_exact_signed_distance(cranfield_features, name, monkeypatch):
     """Points about the part's surface (its samples moved up to 3 mm): `classify_t` through the fine
     grids never leaves out a point deeper than the allowed depth and says "deeper" only when one is; and
     of the points 1 to 3 mm off the surface (a neighbour's samples near it, as placed parts lie), which
     the coarse grid's cells of a few mm leave unsure, it leaves far fewer unsure."""
     import pickle
 
+    monkeypatch.setattr(feasibility, "FINE_RENT", 0.0)  # each coarse cell refined when first needed
     pen = CorrectionOptions().penetration
     shape = CollisionShape(PartGeometry(cranfield_features[name]))
     rng = np.random.default_rng(5)
@@ -129,7 +131,7 @@ def test_fine_grids_bound_the_exact_signed_distance(cranfield_features, name):
         exact = shape._exact_signed(pts)
         if k % 2:  # 1 mm or more outside: none deeper than allowed
             pts, exact = pts[exact >= 1e-3], exact[exact >= 1e-3]
-        for _ in range(2):  # a cell is refined when it is needed again
+        for _ in range(2):
             deep, maybe = shape.classify_t(np.ascontiguousarray(pts.T), pen)
             assert not deep or bool((exact < -pen).any()), k  # "deeper" only when a point is
             if not deep:
@@ -145,3 +147,40 @@ def test_fine_grids_bound_the_exact_signed_distance(cranfield_features, name):
     assert shape._fine is not None and 0 < len(shape._fine[1]) <= feasibility.FINE_CELLS
     again = pickle.loads(pickle.dumps(shape))
     assert again._fine is None and again._grid is not None  # the fine grids are each process's own
+
+
+def test_a_coarse_cell_is_refined_once_it_has_left_as_many_points_unsure_as_refining_it_takes(cranfield_features):
+    """The rent-or-buy rule: points 1 to 3 mm off the plate that its coarse grid leaves unsure, all in one
+    coarse cell, asked about in sets of 10: the cell stays coarse (its points go to the mesh) until they
+    have cost the mesh f^3 points (each query counted as its points and _CALL_POINTS more), then it is
+    refined and proves most of them clear."""
+    pen = CorrectionOptions().penetration
+    shape = CollisionShape(PartGeometry(cranfield_features["face_plate"]))
+    origin, cell, sd = shape.bound()
+    f = shape._divisions()
+    assert f > 1
+    rng = np.random.default_rng(2)
+    pts = shape.samples[rng.integers(0, len(shape.samples), 4000)] + rng.uniform(-3e-3, 3e-3, (4000, 3))
+    exact = shape._exact_signed(pts)
+    pts = pts[(exact > 1e-3) & (exact < 3e-3)]
+    with pytest.MonkeyPatch.context() as m:  # those the coarse grid leaves unsure (off its supporting planes)
+        m.setattr(feasibility, "FINE_CELL", 1.0)
+        pts = shape.classify_t(np.ascontiguousarray(pts.T), pen)[1].T
+    cells = np.floor((pts - origin) / cell).astype(np.int64)
+    ids, counts = np.unique(cells, axis=0, return_counts=True)
+    one = pts[(cells == ids[np.argmax(counts)]).all(1)]  # the cell with the most of them
+    flat = int(ids[np.argmax(counts)] @ [sd.shape[1] * sd.shape[2], sd.shape[2], 1])
+    one = np.resize(one, (f**3 + 10, 3))  # the same points again, as further corrections ask
+    left = 0
+    for k in range(0, len(one), 10):
+        _, maybe = shape.classify_t(np.ascontiguousarray(one[k : k + 10].T), pen)
+        if left + 10 + feasibility._CALL_POINTS < f**3:  # not yet refined
+            assert (
+                maybe.shape[1] > 0
+                and shape._fine is not None
+                and shape._fine[0][flat] == -1 - left - 10 - feasibility._CALL_POINTS
+            ), k
+        left += 10 + feasibility._CALL_POINTS
+    assert shape._fine[0][flat] >= 0  # refined
+    _, maybe = shape.classify_t(np.ascontiguousarray(one.T), pen)
+    assert maybe.shape[1] < len(one) / 5
