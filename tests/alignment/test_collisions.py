@@ -184,3 +184,29 @@ def test_a_coarse_cell_is_refined_once_it_has_left_as_many_points_unsure_as_refi
     assert shape._fine[0][flat] >= 0  # refined
     _, maybe = shape.classify_t(np.ascontiguousarray(one.T), pen)
     assert maybe.shape[1] < len(one) / 5
+
+
+def test_past_the_cap_the_cells_stay_coarse_and_their_points_unsure(cranfield_features, monkeypatch):
+    """FINE_CELLS bounds a part's fine grids: the cells past it are not refined, and their points stay
+    unsure (the mesh decides them), so the verdict does not change."""
+    monkeypatch.setattr(feasibility, "FINE_RENT", 0.0)
+    monkeypatch.setattr(feasibility, "FINE_CELLS", 2)
+    pen = CorrectionOptions().penetration
+    shape = CollisionShape(PartGeometry(cranfield_features["pendulum"]))
+    rng = np.random.default_rng(8)
+    pts = shape.samples[rng.integers(0, len(shape.samples), 400)] + rng.uniform(-3e-3, 3e-3, (400, 3))
+    exact = shape._exact_signed(pts)
+    pts = pts[exact > 1e-3]
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(feasibility, "FINE_CELL", 1.0)
+        coarse = shape.classify_t(np.ascontiguousarray(pts.T), pen)[1]
+    deep, maybe = shape.classify_t(np.ascontiguousarray(pts.T), pen)
+    assert not deep and shape._fine is not None and len(shape._fine[1]) == 2
+    origin, cell, sd = shape.bound()
+    n1, n2 = sd.shape[1:]
+    i = np.floor((coarse.T - origin) / cell).astype(np.int64)
+    flat = (i[:, 0] * n1 + i[:, 1]) * n2 + i[:, 2]
+    unrefined = shape._fine[0][flat] < 0
+    assert unrefined.any()
+    kept = {tuple(p) for p in maybe.T.tolist()}
+    assert all(tuple(p) in kept for p in coarse.T[unrefined].tolist())  # past the cap: still unsure
